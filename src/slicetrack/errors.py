@@ -1,0 +1,41 @@
+"""Error types shared by every layer.
+
+Every failure caused by bad input (a file, a parameter, a folder) raises a subclass of
+:class:`SlicetrackError`; the command line turns it into one line naming the culprit and exit code 2.
+Anything else escaping is a bug.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "SlicetrackError",
+    "CloudFormatError",
+    "EmptyCloudError",
+    "ParameterError",
+    "SequenceError",
+    "MotFormatError",
+]
+
+
+class SlicetrackError(Exception):
+    """Base of all expected, user-facing failures."""
+
+
+class CloudFormatError(SlicetrackError):
+    """A point-cloud file is missing, unreadable, truncated, malformed or of an unknown format."""
+
+
+class EmptyCloudError(SlicetrackError):
+    """A point cloud holds no finite point."""
+
+
+class ParameterError(SlicetrackError, ValueError):
+    """A parameter is out of its valid range."""
+
+
+class SequenceError(SlicetrackError):
+    """A sequence folder is malformed, incomplete, or clashes with what is asked of it."""
+
+
+class MotFormatError(SlicetrackError):
+    """A MOTChallenge text file (gt, det, results) or one of its sidecars is malformed."""
