@@ -62,7 +62,9 @@ def axis_basis(d: tuple[float, float, float] | np.ndarray) -> tuple[np.ndarray, 
     u, v, d : (3,) float64 each
     """
     d = np.asarray(d, dtype=np.float64)
-    d = d / np.linalg.norm(d)
+    norm = np.linalg.norm(d)
+    if abs(norm - 1.0) > 1e-12:  # keep a unit axis bit-exact: it is compared across runs
+        d = d / norm
     z = np.array([0.0, 0.0, 1.0])
     zd = np.cross(z, d)
     if np.linalg.norm(zd) < 1e-9:

@@ -10,7 +10,7 @@ holds only the CSR (8 bytes per point in a frame).
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -122,8 +122,9 @@ def slice_chunks(
     # pass 1: bounds in (a, b, c)
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
-    n_total, origin = 0, None
+    n_total, n_dropped, origin = 0, 0, None
     for part in chunks():
+        n_dropped += part.dropped
         if origin is None:
             origin = part.origin
         elif not np.array_equal(origin, part.origin):
@@ -137,6 +138,7 @@ def slice_chunks(
             progress("bounds", n_total, total or n_total)
     if n_total == 0 or origin is None:
         raise EmptyCloudError(f"{(source or {}).get('path', 'cloud')}: no finite point to slice")
+    source = {**(source or {}), "points": n_total, "dropped": n_dropped}
     mapping = SliceMapping.from_bounds(params, origin, lo, hi, source=source)
     L = mapping.frames
     if L < 1:
@@ -177,7 +179,7 @@ def slice_chunks(
             progress("fill", done, n_total)
     if done != n_total:
         raise ParameterError(f"the chunk stream changed between passes ({n_total:,} then {done:,} points)")
-    mapping = SliceMapping(**{**mapping.__dict__, "counts": tuple(int(x) for x in counts)})
+    mapping = replace(mapping, counts=tuple(int(x) for x in counts))
     return SliceResult(mapping, offsets, indices, pixels)
 
 
