@@ -27,24 +27,28 @@ COLOUR_NAMES = (
 )
 
 
-def to_uint8_colour(channel: np.ndarray) -> np.ndarray:
-    """One colour channel as uint8, whatever its storage.
+def to_uint8_colour(channels: np.ndarray) -> np.ndarray:
+    """Colour as uint8, whatever its storage; the rule is decided on all channels together.
 
-    uint8 stays; other integer types holding values above 255 are scaled from 16 bit (LAS stores
-    colour as 16 bit); floats within [0, 1] are scaled by 255, other floats are clipped to 0..255.
+    uint8 stays. Integers above 255 anywhere are 16-bit colour (LAS, E57) and are shifted down by 8
+    bits. Floats that are all within [0, 1] and not all integral are unit colour and are scaled by
+    255. Anything else is rounded and clipped to 0..255.
+
+    Parameters
+    ----------
+    channels : (N,) or (N, 3) array
     """
-    c = np.asarray(channel)
+    c = np.asarray(channels)
     if c.dtype == np.uint8:
         return c
     if np.issubdtype(c.dtype, np.integer):
         if c.size and int(c.max()) > 255:
-            return (c.astype(np.uint32) >> 8).astype(np.uint8)
+            return (np.clip(c, 0, 65535).astype(np.uint32) >> 8).astype(np.uint8)
         return np.clip(c, 0, 255).astype(np.uint8)
-    c = c.astype(np.float64)
-    finite = c[np.isfinite(c)]
-    if finite.size and finite.max() <= 1.0 and finite.min() >= 0.0:
+    c = np.nan_to_num(c.astype(np.float64))
+    if c.size and c.max() <= 1.0 and c.min() >= 0.0 and not np.all(c == np.round(c)):
         c = c * 255.0
-    return np.clip(np.nan_to_num(c), 0, 255).round().astype(np.uint8)
+    return np.clip(c, 0, 255).round().astype(np.uint8)
 
 
 def cloud_from_columns(
@@ -87,7 +91,7 @@ def cloud_from_columns(
     for triple in COLOUR_NAMES:
         if all(c in lower for c in triple):
             names = [lower[c] for c in triple]
-            rgb = np.stack([to_uint8_colour(columns[n]) for n in names], axis=1)
+            rgb = to_uint8_colour(np.stack([np.asarray(columns[n]) for n in names], axis=1))
             used.update(names)
             break
     fields = {name: np.asarray(values) for name, values in columns.items() if name not in used}

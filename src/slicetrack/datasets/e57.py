@@ -54,7 +54,7 @@ class E57Reader(CloudReader):
             intensity = data.get("intensity")
             rgb = None
             if all(k in data for k in ("colorRed", "colorGreen", "colorBlue")):
-                rgb = np.stack([to_uint8_colour(data[k]) for k in ("colorRed", "colorGreen", "colorBlue")], axis=1)
+                rgb = to_uint8_colour(np.stack([data[k] for k in ("colorRed", "colorGreen", "colorBlue")], axis=1))
             fields = {}
             if "rowIndex" in data and "columnIndex" in data:
                 fields = {"row": np.asarray(data["rowIndex"], dtype=np.int32),

@@ -69,8 +69,8 @@ class LasReader(CloudReader):
                     if not xyz_only:
                         intensity = np.asarray(rec.intensity, dtype=np.float32)
                         if self._has_rgb:
-                            rgb = np.stack([to_uint8_colour(np.asarray(rec[c])) for c in ("red", "green", "blue")],
-                                           axis=1)
+                            rgb = to_uint8_colour(np.stack([np.asarray(rec[c]) for c in ("red", "green", "blue")],
+                                                           axis=1))
                         fields = {d: np.array(rec[d]) for d in self._extra}
                     # xyz is already relative to the origin: build with a zero origin, then name it
                     cloud = PointCloud.from_absolute(xyz, origin=np.zeros(3), intensity=intensity, rgb=rgb,

@@ -1,0 +1,184 @@
+"""The ``slicetrack`` command.
+
+Subcommands import their modules lazily, so ``slicetrack info`` or ``slicetrack slice`` never load
+Qt. Every failure on bad input is one line naming the file and the problem, with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from slicetrack import __version__
+from slicetrack.errors import SlicetrackError
+
+__all__ = ["main", "build_parser"]
+
+_STAGE_NAMES = {"read": "reading", "bounds": "bounds", "count": "counting", "fill": "slicing",
+                "write": "writing frames"}
+_STAGE_UNITS = {"read": "file", "write": "frame"}
+
+
+class _Progress:
+    """A ``progress(stage, done, total)`` callback drawing one tqdm bar per stage."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self._stage: str | None = None
+        self._bar = None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        if stage != self._stage:
+            self.close()
+            unit = _STAGE_UNITS.get(stage, "pt")
+            self._bar = tqdm(total=total, desc=f"{_STAGE_NAMES.get(stage, stage):>14}", unit=unit,
+                             unit_scale=unit == "pt", leave=False, dynamic_ncols=True, file=sys.stderr)
+            self._stage = stage
+        if self._bar.total != total:
+            self._bar.total = total
+        self._bar.update(done - self._bar.n)  # tqdm rate-limits the redraws
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+            self._stage = None
+
+
+# ---------------------------------------------------------------------- commands
+def _slice_params(args: argparse.Namespace):
+    from slicetrack.slicing.params import RenderSpec, SliceParams
+
+    return SliceParams(axis=args.axis, interval=args.interval, half_width=args.half_width, pixel=args.pixel,
+                       render=RenderSpec(mode=args.render))
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    from slicetrack.datasets.clouds import open_cloud
+
+    reader = open_cloud(args.cloud)
+    cloud = reader.read()
+    print(f"format    {reader.format}" + (f" ({reader.count:,} points stored)" if reader.count is not None else ""))
+    print(cloud.describe())
+    return 0
+
+
+def _cmd_slice(args: argparse.Namespace) -> int:
+    from slicetrack.slicing.files import slice_file
+
+    params = _slice_params(args)
+    progress = _Progress(not args.quiet)
+    t0 = time.perf_counter()
+    try:
+        out, result = slice_file(args.cloud, args.output, params=params, chunk_points=args.chunk_points,
+                                 name=args.name, progress=progress)
+    finally:
+        progress.close()
+    m = result.mapping
+    counts = result.counts
+    print(f"{out}: {m.frames} frames of {m.width} x {m.height} px ({m.pixel:g} m), "
+          f"{int(counts.sum()):,} of {m.source.get('points', 0):,} points in frames, "
+          f"{time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
+    from slicetrack.datasets.ply import write_ply
+    from slicetrack.slicing.contact_sheet import contact_sheet
+    from slicetrack.slicing.files import slice_file
+    from slicetrack.synth.demo import demo_cloud
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    cloud_path = out / "cloud.ply"
+    cloud = demo_cloud(seed=args.seed)
+    write_ply(cloud_path, cloud)
+    progress = _Progress(not args.quiet)
+    try:
+        seq, result = slice_file(cloud_path, out / "seq-z", params=_slice_params(args), progress=progress)
+    finally:
+        progress.close()
+    occupied = np.nonzero(result.counts)[0] + 1
+    picks = occupied[np.linspace(0, len(occupied) - 1, min(8, len(occupied))).round().astype(int)]
+    m = result.mapping
+    sheet = contact_sheet([result.render(int(i)) for i in picks],
+                          [f"frame {i}  c = {float(m.frame_c(int(i))):.2f} m" for i in picks], columns=4)
+    sheet_path = out / "contact_sheet.png"
+    cv2.imwrite(str(sheet_path), sheet)
+    print(f"demo cloud     {cloud_path}  ({len(cloud):,} points)")
+    print(f"slice sequence {seq}  ({m.frames} frames of {m.width} x {m.height} px)")
+    print(f"contact sheet  {sheet_path}")
+    return 0
+
+
+# ---------------------------------------------------------------------- parser
+def _add_slicing_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("slicing (paper 4.1; defaults of 7.1)")
+    g.add_argument("--axis", default="z", help="slicing direction: x, y, z or nx,ny,nz (default z)")
+    g.add_argument("--interval", type=float, default=0.1, help="distance between slices, m (default 0.1)")
+    g.add_argument("--half-width", type=float, default=0.035,
+                   help="section neighbourhood: points within this of a slice plane, m (default 0.035)")
+    g.add_argument("--pixel", type=float, default=0.01, help="pixel size, m (default 0.01)")
+    g.add_argument("--render", choices=("log", "binary"), default="log",
+                   help="point count to grey level (default log)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``slicetrack``."""
+    parser = argparse.ArgumentParser(
+        prog="slicetrack",
+        description="Find cylinders in laser scans by slicing, tracking and detection (STD).")
+    parser.add_argument("--version", action="version", version=f"slicetrack {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("info", help="print a point cloud's points, bounds, fields and origin")
+    p.add_argument("cloud", help="PLY, PCD, LAS/LAZ, E57, XYZ/TXT/CSV or NPY file")
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("slice", help="cut a cloud into a slice sequence folder")
+    p.add_argument("cloud", help="point-cloud file")
+    p.add_argument("-o", "--output", required=True, help="sequence folder to write")
+    _add_slicing_options(p)
+    p.add_argument("--chunk-points", type=int, default=None,
+                   help="stream the file in chunks of this many points (default: only when it would not fit)")
+    p.add_argument("--name", default=None, help="sequence name in seqinfo.ini (default: the folder name)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_slice)
+
+    p = sub.add_parser("demo", help="make the demo cloud, slice it and write a contact sheet")
+    p.add_argument("-o", "--output", default="demo-output", help="folder to write (default ./demo-output)")
+    p.add_argument("--seed", type=int, default=0)
+    _add_slicing_options(p)
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``slicetrack``; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "chunk_points", None) is not None and args.chunk_points < 1:
+        parser.error(f"--chunk-points {args.chunk_points}: must be at least 1")
+    try:
+        return args.func(args)
+    except SlicetrackError as exc:
+        print(f"slicetrack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("slicetrack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
