@@ -270,7 +270,7 @@ def _binary_ply(n_header: int, n_data: int) -> bytes:
     ("text.csv", b"1,2\n3,4\n", "at least x y z"),
     ("ragged.xyz", b"1 2 3\n4 5\n", "line 2"),
     ("word.xyz", b"1 2 3\n4 5 six\n", "line 2: not a number"),
-    ("c.las.gz", b"xx", "unknown point-cloud format"),
+    ("c.las.gz", b"xx", "unknown point-cloud format '.gz'"),
     ("binary.txt", bytes(range(256)) * 4, "binary content"),
     ("bad.npy", b"\x93NUMPY garbage", "npy"),
 ])

@@ -39,7 +39,8 @@ class _Progress:
             self.close()
             unit = _STAGE_UNITS.get(stage, "pt")
             self._bar = tqdm(total=total, desc=f"{_STAGE_NAMES.get(stage, stage):>14}", unit=unit,
-                             unit_scale=unit == "pt", leave=False, dynamic_ncols=True, file=sys.stderr)
+                             unit_scale=unit == "pt", leave=False, dynamic_ncols=True, file=sys.stderr,
+                             disable=None)  # None: no bar when stderr is not a terminal
             self._stage = stage
         if self._bar.total != total:
             self._bar.total = total

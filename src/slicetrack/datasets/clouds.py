@@ -47,6 +47,8 @@ def open_cloud(path: str | Path) -> CloudReader:
         Missing, empty or malformed file, or a suffix no reader knows.
     """
     path = Path(path)
+    if not path.exists():
+        raise CloudFormatError(f"{path}: no such file")
     reader = READERS.get(path.suffix.lower())
     if reader is None:
         known = ", ".join(sorted(READERS))

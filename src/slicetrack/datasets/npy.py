@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from slicetrack.datasets.columns import cloud_from_columns
-from slicetrack.datasets.pointcloud import PointCloud, choose_origin
+from slicetrack.datasets.pointcloud import PointCloud, sampled_origin
 from slicetrack.datasets.reader import DEFAULT_CHUNK_POINTS, CloudReader
 
 __all__ = ["NpyReader", "write_npy"]
@@ -55,14 +55,14 @@ class NpyReader(CloudReader):
 
     def iter_chunks(self, chunk_points: int = DEFAULT_CHUNK_POINTS, *,
                     xyz_only: bool = False) -> Iterator[PointCloud]:
-        origin = None
+        a = self._arr
+        if a.dtype.names is not None:
+            lower = {n.lower(): n for n in a.dtype.names}
+            origin = sampled_origin(*(a[lower[k]] for k in "xyz"))
+        else:
+            origin = sampled_origin(a[:, 0], a[:, 1], a[:, 2])
         for start in range(0, self.count, chunk_points):
             cols = self._columns(self._arr[start:start + chunk_points], xyz_only)
-            if origin is None:
-                lower = {k.lower(): v for k, v in cols.items()}
-                pts = np.stack([np.asarray(lower[a], dtype=np.float64) for a in "xyz"], axis=1)
-                fin = pts[np.isfinite(pts).all(axis=1)]
-                origin = choose_origin(fin.min(0), fin.max(0)) if len(fin) else np.zeros(3)
             yield cloud_from_columns(cols, path=str(self.path), origin=origin)
 
 

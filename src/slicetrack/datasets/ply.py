@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from slicetrack.datasets.columns import cloud_from_columns
-from slicetrack.datasets.pointcloud import PointCloud, choose_origin
+from slicetrack.datasets.pointcloud import PointCloud, sampled_origin
 from slicetrack.datasets.reader import DEFAULT_CHUNK_POINTS, CloudReader
 from slicetrack.errors import CloudFormatError
 
@@ -160,12 +160,11 @@ class PlyReader(CloudReader):
             return
         rec = self._records()
         names = [n for n in rec.dtype.names if not xyz_only or n.lower() in ("x", "y", "z")]
-        origin = None
+        lower = {n.lower(): n for n in rec.dtype.names}
+        origin = sampled_origin(*(rec[lower[a]] for a in "xyz"))
         for start in range(0, len(rec), chunk_points):
             part = rec[start:start + chunk_points]
             cols = {name: np.asarray(part[name]) for name in names}
-            if origin is None:
-                origin = _origin_of(cols)
             yield cloud_from_columns(cols, path=str(self.path), origin=origin)
 
     def _read_all(self) -> PointCloud:
@@ -195,15 +194,6 @@ class PlyReader(CloudReader):
         cols = {name: table[:, k].astype(np.dtype(t)) if t[0] in "iu" else table[:, k]
                 for k, (name, t) in enumerate(self._vertex.properties)}
         return cloud_from_columns(cols, path=str(self.path))
-
-
-def _origin_of(cols: dict[str, np.ndarray]) -> np.ndarray:
-    lower = {k.lower(): v for k, v in cols.items()}
-    pts = np.stack([np.asarray(lower[a], dtype=np.float64) for a in "xyz"], axis=1)
-    finite = pts[np.isfinite(pts).all(axis=1)]
-    if not len(finite):
-        return np.zeros(3)
-    return choose_origin(finite.min(axis=0), finite.max(axis=0))
 
 
 # ---------------------------------------------------------------------- writing

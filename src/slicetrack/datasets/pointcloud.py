@@ -14,7 +14,7 @@ import numpy as np
 
 from slicetrack.errors import EmptyCloudError, ParameterError
 
-__all__ = ["PointCloud", "choose_origin", "ORIGIN_THRESHOLD"]
+__all__ = ["PointCloud", "choose_origin", "sampled_origin", "ORIGIN_THRESHOLD"]
 
 #: Clouds whose coordinates all lie within this many metres of 0 keep ``origin = 0``; float32 still
 #: resolves 0.06 mm there. Beyond it the origin is the whole-metre floor of the cloud's minimum corner.
@@ -39,6 +39,26 @@ def choose_origin(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     if np.all(np.abs(lo) <= ORIGIN_THRESHOLD) and np.all(np.abs(hi) <= ORIGIN_THRESHOLD):
         return np.zeros(3)
     return np.floor(lo)
+
+
+def sampled_origin(x: np.ndarray, y: np.ndarray, z: np.ndarray, *, samples: int = 65536) -> np.ndarray:
+    """:func:`choose_origin` from an evenly strided sample of (memory-mapped) coordinate columns.
+
+    Streaming readers fix the origin before the first chunk; taking it from a sample of the whole
+    file, not from the first chunk, makes it independent of the chunk size while touching at most
+    ``samples`` points of the file.
+
+    Parameters
+    ----------
+    x, y, z : (N,) arrays
+        Coordinate columns (views into a memory map are fine).
+    """
+    step = max(1, len(x) // samples)
+    pts = np.stack([np.asarray(c[::step], dtype=np.float64) for c in (x, y, z)], axis=1)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return np.zeros(3)
+    return choose_origin(pts.min(axis=0), pts.max(axis=0))
 
 
 @dataclass(eq=False)
