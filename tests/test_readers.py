@@ -296,3 +296,13 @@ def test_cloud_without_finite_point(tmp_path):
     (tmp_path / "nan.xyz").write_text("nan nan nan\ninf 1 2\n")
     with pytest.raises(EmptyCloudError, match="no finite point"):
         read_cloud(tmp_path / "nan.xyz")
+
+
+@pytest.mark.parametrize("name", ["pine_tree.laz", "pump_room.e57", "table_mug.pcd"])
+def test_read_xyz_equals_read(real, name):
+    reader = open_cloud(real / name)
+    whole = reader.read()
+    xyz = open_cloud(real / name).read_xyz(chunk_points=10_000)
+    np.testing.assert_array_equal(xyz.xyz, whole.xyz)
+    np.testing.assert_array_equal(xyz.origin, whole.origin)
+    assert xyz.dropped == whole.dropped and xyz.intensity is None and not xyz.fields

@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from slicetrack.datasets.pointcloud import PointCloud
 from slicetrack.errors import CloudFormatError, EmptyCloudError
 
@@ -94,6 +96,27 @@ class CloudReader:
                 part = PointCloud(part.xyz, part.origin, source=part.source)
             part.dropped = cloud.dropped if start == 0 else 0
             yield part
+
+    def read_xyz(self, chunk_points: int = DEFAULT_CHUNK_POINTS) -> PointCloud:
+        """The whole cloud's coordinates only, at the cost of one xyz array.
+
+        A streaming reader fills one preallocated (count, 3) float32 array chunk by chunk (no
+        attribute is decoded into memory, no concatenation copy); the others read whole.
+        """
+        if not self.streams or self.count is None:
+            whole = self.read()
+            return PointCloud(whole.xyz, whole.origin, dropped=whole.dropped, source=whole.source)
+        xyz = np.empty((self.count, 3), dtype=np.float32)
+        n, dropped, origin = 0, 0, np.zeros(3)
+        for part in self.iter_chunks(chunk_points, xyz_only=True):
+            xyz[n:n + len(part)] = part.xyz
+            n += len(part)
+            dropped += part.dropped
+            origin = part.origin
+        if n == 0:
+            raise EmptyCloudError(f"{self.path}: no finite point"
+                                  + (f" ({dropped:,} non-finite dropped)" if dropped else ""))
+        return PointCloud(xyz[:n], origin, dropped=dropped, source=str(self.path))
 
     def _read_all(self) -> PointCloud:  # pragma: no cover - every subclass overrides one of the two
         raise NotImplementedError

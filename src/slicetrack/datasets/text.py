@@ -42,7 +42,7 @@ class TextReader(CloudReader):
                  if ln.strip() and not ln.lstrip().startswith(("#", "//"))]
         if not lines:
             raise self._fail("no point lines")
-        first_no, first = lines[0]
+        first = lines[0][1]
         delim = _sniff(first)
         names = None
         words = _split(first, delim)
@@ -54,16 +54,14 @@ class TextReader(CloudReader):
         if not lines:
             raise self._fail("a header line but no point lines")
         width = len(_split(lines[0][1], delim))
-        for k, ln in lines:
-            row = _split(ln, delim)
-            if len(row) != width:
-                raise self._fail(f"line {k}: {len(row)} values, expected {width}")
-            bad = [w for w in row if not _NUMBER.match(w)]
-            if bad:
-                raise self._fail(f"line {k}: not a number: {bad[0]!r}")
         body = "\n".join(ln for _, ln in lines)
-        table = np.loadtxt(io.StringIO(body), dtype=np.float64, delimiter=None if delim == " " else delim,
-                           ndmin=2)
+        try:  # numpy's C parser first; the slow line-by-line check only to name a bad line
+            table = np.loadtxt(io.StringIO(body), dtype=np.float64,
+                               delimiter=None if delim == " " else delim, ndmin=2)
+        except ValueError:
+            table = None
+        if table is None or table.shape != (len(lines), width):
+            self._raise_bad_line(lines, delim, width)
         if names is None:
             if width < 3:
                 raise self._fail(f"{width} values per line, need at least x y z")
@@ -72,6 +70,16 @@ class TextReader(CloudReader):
             raise self._fail(f"header names {len(names)} columns, the lines hold {width}")
         cols = {name: table[:, j] for j, name in enumerate(names)}
         return cloud_from_columns(cols, path=str(self.path))
+
+    def _raise_bad_line(self, lines: list[tuple[int, str]], delim: str, width: int) -> None:
+        for k, ln in lines:
+            row = _split(ln, delim)
+            if len(row) != width:
+                raise self._fail(f"line {k}: {len(row)} values, expected {width}")
+            bad = [w for w in row if not _NUMBER.match(w)]
+            if bad:
+                raise self._fail(f"line {k}: not a number: {bad[0]!r}")
+        raise self._fail("malformed point lines")
 
 
 def _sniff(line: str) -> str:

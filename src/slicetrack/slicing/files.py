@@ -50,7 +50,7 @@ def slice_file(
     chunk_points : int, optional
         Stream the file in chunks of this many points. By default a streaming format is streamed
         when its xyz would take more than a quarter of the available memory, and read whole
-        otherwise (one read instead of three).
+        otherwise, coordinates only (one read instead of three).
     name : str, optional
         Sequence name.
     progress : callable, optional
@@ -74,7 +74,7 @@ def slice_file(
     else:
         if progress:
             progress("read", 0, 1)
-        cloud = reader.read()
+        cloud = reader.read_xyz(step)
         if progress:
             progress("read", 1, 1)
         chunks = lambda: (cloud,)  # noqa: E731
