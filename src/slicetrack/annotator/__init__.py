@@ -1,1 +1,1 @@
-"""slicetrack.annotator."""
+"""The Qt-free annotation document: tracks, boxes, orientation labels, keyframes, undo commands."""

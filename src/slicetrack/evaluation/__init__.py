@@ -1,1 +1,1 @@
-"""slicetrack.evaluation."""
+"""The paper's ratios (7.2), MOT metrics and proposal recall. Filled by the evaluation issues."""

@@ -1,1 +1,1 @@
-"""slicetrack.geometry."""
+"""Shared geometry: points on primitive surfaces; boxes (IoU, NMS) and cylinder fits and matching follow."""
