@@ -147,7 +147,10 @@ class PlyReader(CloudReader):
         return [p[0] for p in self._vertex.properties]
 
     # ------------------------------------------------------------------ data
-    def _records(self) -> np.ndarray:
+    def records(self) -> np.ndarray:
+        """The vertex records of a binary file as a read-only memory map, (count,) structured."""
+        if self._encoding == "ascii":
+            raise self._fail("records() needs a binary PLY")
         if self._vertex.count == 0:
             return np.zeros(0, dtype=self._dtype)
         return np.memmap(self.path, dtype=self._dtype, mode="r", offset=self._vertex_offset,
@@ -158,7 +161,7 @@ class PlyReader(CloudReader):
         if not self.streams:
             yield from super().iter_chunks(chunk_points, xyz_only=xyz_only)
             return
-        rec = self._records()
+        rec = self.records()
         names = [n for n in rec.dtype.names if not xyz_only or n.lower() in ("x", "y", "z")]
         lower = {n.lower(): n for n in rec.dtype.names}
         origin = sampled_origin(*(rec[lower[a]] for a in "xyz"))

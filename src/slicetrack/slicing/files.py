@@ -37,6 +37,7 @@ def slice_file(
     chunk_points: int | None = None,
     name: str | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    extras: Callable[[Path, SliceResult], None] | None = None,
 ) -> tuple[Path, SliceResult]:
     """Slice the cloud in ``path`` and write the sequence folder ``out``.
 
@@ -55,6 +56,8 @@ def slice_file(
         Sequence name.
     progress : callable, optional
         ``progress(stage, done, total)`` for the stages read, bounds, count, fill, write.
+    extras : callable, optional
+        ``extras(staged_folder, result)`` adds files to the sequence before it lands.
 
     Returns
     -------
@@ -82,6 +85,7 @@ def slice_file(
     result = slice_chunks(chunks, params=params, progress=progress, total=total,
                           source={"path": os.path.abspath(path), "format": reader.format})
     result = replace(result, mapping=replace(result.mapping, source={**result.mapping.source, "hash": digest}))
-    write_sequence(result, out, name=name, progress=progress)
+    write_sequence(result, out, name=name, progress=progress,
+                   extras=None if extras is None else (lambda stage: extras(stage, result)))
     return Path(out), result
 

@@ -66,6 +66,7 @@ def write_sequence(
     workers: int = 2,
     png_compression: int = PNG_COMPRESSION,
     progress: Callable[[str, int, int], None] | None = None,
+    extras: Callable[[Path], None] | None = None,
 ) -> Path:
     """Write ``result`` as the sequence folder ``out``.
 
@@ -83,6 +84,9 @@ def write_sequence(
         zlib level 0-9.
     progress : callable, optional
         ``progress("write", frames_done, frames_total)``.
+    extras : callable, optional
+        ``extras(folder)`` writes more files (``gt/``) into the staged folder before it is renamed
+        into place, so they land together or not at all.
 
     Returns
     -------
@@ -118,4 +122,6 @@ def write_sequence(
         write_seqinfo(stage / "seqinfo.ini", info)
         (stage / "slices.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
         write_point_index(stage / "points.npz", result.offsets, result.indices)
+        if extras is not None:
+            extras(stage)
     return out
