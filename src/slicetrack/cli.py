@@ -18,8 +18,10 @@ from slicetrack.errors import SlicetrackError
 __all__ = ["main", "build_parser"]
 
 _STAGE_NAMES = {"read": "reading", "bounds": "bounds", "count": "counting", "fill": "slicing",
-                "write": "writing frames"}
-_STAGE_UNITS = {"read": "file", "write": "frame"}
+                "write": "writing frames", "scan": "scanning", "truth": "ground truth",
+                "cylinders": "cylinders", "negatives": "negatives"}
+_STAGE_UNITS = {"read": "file", "write": "frame", "scan": "ray", "truth": "step", "cylinders": "cyl",
+                "negatives": "patch"}
 
 
 class _Progress:
@@ -39,7 +41,7 @@ class _Progress:
             self.close()
             unit = _STAGE_UNITS.get(stage, "pt")
             self._bar = tqdm(total=total, desc=f"{_STAGE_NAMES.get(stage, stage):>14}", unit=unit,
-                             unit_scale=unit == "pt", leave=False, dynamic_ncols=True, file=sys.stderr,
+                             unit_scale=unit in ("pt", "ray"), leave=False, dynamic_ncols=True, file=sys.stderr,
                              disable=None)  # None: no bar when stderr is not a terminal
             self._stage = stage
         if self._bar.total != total:
@@ -122,6 +124,58 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_synth_patches(args: argparse.Namespace) -> int:
+    from slicetrack.slicing.params import RenderSpec
+    from slicetrack.synth.patches import PatchParams, generate_patches
+
+    params = PatchParams(angle_step=args.angle_step, plane_step=args.plane_step, axis_step=args.axis_step,
+                         pixel=args.pixel, half_width=args.half_width, render=RenderSpec(mode=args.render))
+    progress = _Progress(not args.quiet)
+    try:
+        meta = generate_patches(args.output, cylinders=args.cylinders, per_cylinder=args.per_cylinder,
+                                negatives=args.negatives, params=params, seed=args.seed, progress=progress)
+    finally:
+        progress.close()
+    by_label: dict[str, int] = {}
+    for key, n in meta["counts"].items():
+        by_label[key.split("/")[0]] = by_label.get(key.split("/")[0], 0) + n
+    print(f"{args.output}: {meta['patches']:,} patches ("
+          + ", ".join(f"{k} {v:,}" for k, v in sorted(by_label.items())) + ")")
+    print(f"contact sheet  {Path(args.output) / 'contact_sheet.png'}")
+    return 0
+
+
+def _cmd_synth_scene(args: argparse.Namespace) -> int:
+    from slicetrack.synth.scene import generate_scene
+
+    progress = _Progress(not args.quiet)
+    try:
+        doc = generate_scene(args.output, preset=args.preset, seed=args.seed, noise_percent=args.noise,
+                             density=args.density, outliers=args.outliers, progress=progress)
+    finally:
+        progress.close()
+    print(f"{args.output}: {doc['scan']['points']:,} points, {len(doc['cylinders'])} truth cylinders, "
+          f"{len(doc['distractors'])} distractors, {len(doc['stations'])} stations, {doc['seconds']:.1f} s")
+    print(f"preview        {Path(args.output) / 'preview.png'}")
+    return 0
+
+
+def _cmd_synth_sequence(args: argparse.Namespace) -> int:
+    from slicetrack.synth.sequence_gt import write_sequence_gt
+
+    progress = _Progress(not args.quiet)
+    try:
+        path, gt, tracks = write_sequence_gt(args.scene, args.output, params=_slice_params(args),
+                                             progress=progress)
+    finally:
+        progress.close()
+    inv = sum(t.orientation == "invariant" for t in tracks)
+    counting = int((gt.column("flag") == 1).sum())
+    print(f"{path}: {len(tracks)} tracks ({inv} invariant, {len(tracks) - inv} variant), "
+          f"{len(gt):,} boxes of which {counting:,} count")
+    return 0
+
+
 # ---------------------------------------------------------------------- parser
 def _add_slicing_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("slicing (paper 4.1; defaults of 7.1)")
@@ -155,6 +209,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", default=None, help="sequence name in seqinfo.ini (default: the folder name)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_slice)
+
+    synth = sub.add_parser("synth", help="synthesise training patches, plants and their ground truth")
+    ssub = synth.add_subparsers(dest="synth_command", metavar="WHAT", required=True)
+    p = ssub.add_parser("patches", help="rotated-cut ingredient patches and negatives (paper 5.2.1)")
+    p.add_argument("-o", "--output", required=True, help="patch folder to write")
+    p.add_argument("--cylinders", type=int, default=60, help="synthetic cylinders (default 60)")
+    p.add_argument("--per-cylinder", type=int, default=20, help="patches cut from each (default 20)")
+    p.add_argument("--negatives", type=float, default=1.0, help="negatives per positive (default 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--angle-step", type=float, default=5.0, help="plane rotation step, degrees (default 5)")
+    p.add_argument("--plane-step", type=float, default=0.01, help="plane position step, m (default 0.01)")
+    p.add_argument("--axis-step", type=float, default=0.01, help="rotation-axis step, m (default 0.01)")
+    p.add_argument("--pixel", type=float, default=0.01, help="pixel size, m (default 0.01)")
+    p.add_argument("--half-width", type=float, default=0.035, help="section neighbourhood, m (default 0.035)")
+    p.add_argument("--render", choices=("log", "binary"), default="log")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_synth_patches)
+
+    p = ssub.add_parser("scene", help="a synthetic plant scanned from stations, with exact truth")
+    p.add_argument("-o", "--output", required=True, help="scene folder to write")
+    p.add_argument("--preset", default="small", help="small (< 1 M points), medium (~10 M) or large (> 100 M)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise", type=float, default=1.0, help="noise, %% of the radius (0-10, default 1)")
+    p.add_argument("--density", type=float, default=1.0, help="point-count multiplier (default 1)")
+    p.add_argument("--outliers", type=float, default=0.002, help="fraction of outlier points (default 0.002)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_synth_scene)
+
+    p = ssub.add_parser("sequence", help="slice a synthetic scene and write its gt/")
+    p.add_argument("scene", help="scene folder (cloud.ply, scene.json)")
+    p.add_argument("-o", "--output", required=True, help="sequence folder to write")
+    _add_slicing_options(p)
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_synth_sequence)
 
     p = sub.add_parser("demo", help="make the demo cloud, slice it and write a contact sheet")
     p.add_argument("-o", "--output", default="demo-output", help="folder to write (default ./demo-output)")

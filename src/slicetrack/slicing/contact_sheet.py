@@ -58,6 +58,6 @@ def contact_sheet(images: Sequence[np.ndarray], labels: Sequence[str] | None = N
         sheet[y0 + oy:y0 + oy + nh, x0 + ox:x0 + ox + nw] = small[..., None]
         cv2.rectangle(sheet, (x0, y0), (x0 + tile - 1, y0 + tile - 1), (200, 200, 200), 1)
         if labels:
-            cv2.putText(sheet, str(labels[k]), (x0 + 2, y0 - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+            cv2.putText(sheet, str(labels[k]), (x0 + 2, y0 - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.5 if tile >= 240 else 0.4,
                         (40, 40, 40) if invert else (230, 230, 230), 1, cv2.LINE_AA)
     return sheet
