@@ -156,17 +156,53 @@ class PlyReader(CloudReader):
         return np.memmap(self.path, dtype=self._dtype, mode="r", offset=self._vertex_offset,
                          shape=(self._vertex.count,))
 
+    def iter_record_chunks(self, chunk_points: int = DEFAULT_CHUNK_POINTS) -> Iterator[np.ndarray]:
+        """The vertex records of a binary file in consecutive chunks, read (not mapped) from disk.
+
+        Plain reads keep the resident memory at one chunk however large the file; a memory map
+        would leave every page it touched resident.
+        """
+        if self._encoding == "ascii":
+            raise self._fail("chunked record reading needs a binary PLY")
+        with open(self.path, "rb") as f:
+            f.seek(self._vertex_offset)
+            for start in range(0, self._vertex.count, chunk_points):
+                k = min(chunk_points, self._vertex.count - start)
+                rec = np.fromfile(f, dtype=self._dtype, count=k)
+                if len(rec) != k:
+                    raise self._fail(f"truncated at vertex {start + len(rec):,} of {self._vertex.count:,}")
+                yield rec
+
+    def read_columns(self, names: list[str], chunk_points: int = DEFAULT_CHUNK_POINTS) -> dict[str, np.ndarray]:
+        """Whole vertex properties by name (``["instance"]``), without the rest of the records.
+
+        Raises
+        ------
+        CloudFormatError
+            A property the file does not have.
+        """
+        missing = [n for n in names if n not in self._dtype.names]
+        if missing:
+            raise self._fail(f"no vertex properties {missing} (it has {list(self._dtype.names)})")
+        out = {n: np.empty(self._vertex.count, dtype=self._dtype[n].newbyteorder("=")) for n in names}
+        pos = 0
+        for rec in self.iter_record_chunks(chunk_points):
+            for n in names:
+                out[n][pos:pos + len(rec)] = rec[n]
+            pos += len(rec)
+        return out
+
     def iter_chunks(self, chunk_points: int = DEFAULT_CHUNK_POINTS, *,
                     xyz_only: bool = False) -> Iterator[PointCloud]:
         if not self.streams:
             yield from super().iter_chunks(chunk_points, xyz_only=xyz_only)
             return
+        names = [n for n in self._dtype.names if not xyz_only or n.lower() in ("x", "y", "z")]
+        lower = {n.lower(): n for n in self._dtype.names}
         rec = self.records()
-        names = [n for n in rec.dtype.names if not xyz_only or n.lower() in ("x", "y", "z")]
-        lower = {n.lower(): n for n in rec.dtype.names}
         origin = sampled_origin(*(rec[lower[a]] for a in "xyz"))
-        for start in range(0, len(rec), chunk_points):
-            part = rec[start:start + chunk_points]
+        del rec
+        for part in self.iter_record_chunks(chunk_points):
             cols = {name: np.asarray(part[name]) for name in names}
             yield cloud_from_columns(cols, path=str(self.path), origin=origin)
 

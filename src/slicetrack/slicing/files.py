@@ -9,6 +9,7 @@ from pathlib import Path
 
 from slicetrack.datasets.clouds import open_cloud
 from slicetrack.datasets.hashing import file_hash
+from slicetrack.datasets.pointcloud import PointCloud
 from slicetrack.datasets.reader import DEFAULT_CHUNK_POINTS
 from slicetrack.slicing.output import check_target, write_sequence
 from slicetrack.slicing.params import SliceParams
@@ -38,6 +39,7 @@ def slice_file(
     name: str | None = None,
     progress: Callable[[str, int, int], None] | None = None,
     extras: Callable[[Path, SliceResult], None] | None = None,
+    cloud: PointCloud | None = None,
 ) -> tuple[Path, SliceResult]:
     """Slice the cloud in ``path`` and write the sequence folder ``out``.
 
@@ -58,6 +60,8 @@ def slice_file(
         ``progress(stage, done, total)`` for the stages read, bounds, count, fill, write.
     extras : callable, optional
         ``extras(staged_folder, result)`` adds files to the sequence before it lands.
+    cloud : PointCloud, optional
+        The file's points already read (by ``read_xyz``), so they are not read again.
 
     Returns
     -------
@@ -71,7 +75,10 @@ def slice_file(
     stream = reader.streams and (
         chunk_points is not None or (n is not None and n * 12 * 4 > available_memory()))
     step = chunk_points or DEFAULT_CHUNK_POINTS
-    if stream:
+    if cloud is not None:
+        chunks = lambda: (cloud,)  # noqa: E731
+        total = len(cloud)
+    elif stream:
         chunks = lambda: reader.iter_chunks(step, xyz_only=True)  # noqa: E731
         total = n
     else:

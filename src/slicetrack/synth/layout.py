@@ -240,7 +240,7 @@ def _equipment(lay: Layout, occ: Occupancy, preset: ScenePreset, rng: np.random.
 
     for k in range(preset.vessels):
         column = k % 3 == 2
-        r = float(rng.uniform(0.35, 0.9) if column else rng.uniform(0.5, min(1.8, X / 8)))
+        r = float(rng.uniform(0.35, 0.9) if column else rng.uniform(0.5, min(2.0, X / 8)))
         h = float(rng.uniform(0.6, 0.9) * (Z - 1) if column else rng.uniform(2.5, min(Z - 1.5, 8.0)))
         at = place(r, r, h + r)
         if at is None:

@@ -37,11 +37,22 @@ def _palette(n: int) -> np.ndarray:
     return bgr
 
 
-def render_preview(ply: str | Path, out: str | Path, *, size: np.ndarray, px: int = 900,
+def render_preview(ply: str | Path, out: str | Path, *, size: np.ndarray, instances: int, px: int = 900,
                    chunk_points: int = 4_000_000) -> Path:
     """Top (x-y) and side (x-z) views of a scene cloud, truth cylinders coloured by instance.
 
     Streams the cloud, so it works on the large preset too.
+
+    Parameters
+    ----------
+    ply : str or Path
+        A scene cloud (x, y, z, instance).
+    out : str or Path
+        PNG to write.
+    size : (3,) float
+        Scene extent, metres.
+    instances : int
+        Highest instance id (for the palette).
     """
     size = np.asarray(size, float)
     scale = px / max(size[0], size[1], size[2])
@@ -49,11 +60,8 @@ def render_preview(ply: str | Path, out: str | Path, *, size: np.ndarray, px: in
     top = np.full((h_top, w, 3), 255, np.uint8)
     side = np.full((h_side, w, 3), 255, np.uint8)
     reader = PlyReader(ply)
-    rec = reader.records()
-    n_inst = int(rec["instance"].max()) + 1 if len(rec) else 1
-    colours = _palette(max(n_inst, 2))
-    for start in range(0, len(rec), chunk_points):
-        part = rec[start:start + chunk_points]
+    colours = _palette(instances + 2)
+    for part in reader.iter_record_chunks(chunk_points):
         x, y, z = (np.asarray(part[a], np.float64) for a in "xyz")
         inst = np.asarray(part["instance"])
         order = np.argsort(inst > 0, kind="stable")          # truth drawn last, on top
@@ -126,6 +134,7 @@ def generate_scene(
             "semantic_names": {str(v): k for k, v in SEMANTIC.items()},
         }
         (stage / "scene.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
-        render_preview(stage / "cloud.ply", stage / "preview.png", size=np.asarray(spec.size))
+        render_preview(stage / "cloud.ply", stage / "preview.png", size=np.asarray(spec.size),
+                       instances=len(layout.cylinders))
     doc["seconds"] = round(time.perf_counter() - t0, 2)
     return doc

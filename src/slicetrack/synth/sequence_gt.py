@@ -52,8 +52,8 @@ def _expected_bins(cyl: dict, mapping: SliceMapping) -> np.ndarray:
     return (ci[:, None] >= lo[None, :] - hw) & (ci[:, None] <= hi[None, :] + hw)
 
 
-def sequence_ground_truth(result: SliceResult, instance: np.ndarray, xyz: np.ndarray, scene: dict) -> tuple[
-        MotTable, list[sidecars.TrackInfo], np.ndarray]:
+def sequence_ground_truth(result: SliceResult, instance: np.ndarray, coords: Callable[[np.ndarray], np.ndarray],
+                          scene: dict) -> tuple[MotTable, list[sidecars.TrackInfo], np.ndarray]:
     """The gt of a sliced scene.
 
     Parameters
@@ -61,8 +61,9 @@ def sequence_ground_truth(result: SliceResult, instance: np.ndarray, xyz: np.nda
     result : SliceResult
     instance : (N,) int
         Instance of every point of the cloud (0 for distractors).
-    xyz : (N, 3) float
-        The cloud's coordinates relative to the mapping's origin (for the visibility arcs).
+    coords : callable
+        ``coords(indices)``: (m, 3) coordinates of those points relative to the mapping's origin
+        (for the visibility arcs; called per frame, so the cloud need not be in memory).
     scene : dict
         ``scene.json``.
 
@@ -88,6 +89,7 @@ def sequence_ground_truth(result: SliceResult, instance: np.ndarray, xyz: np.nda
         cols, rows = cols[keep], rows[keep]
         order = np.argsort(inst, kind="stable")
         inst, cols, rows, idx = inst[order], cols[order], rows[order], idx[order]
+        xyz = coords(idx)
         starts = np.flatnonzero(np.r_[True, inst[1:] != inst[:-1]])
         ends = np.r_[starts[1:], len(inst)]
         c0, c1 = np.minimum.reduceat(cols, starts), np.maximum.reduceat(cols, starts)
@@ -101,7 +103,7 @@ def sequence_ground_truth(result: SliceResult, instance: np.ndarray, xyz: np.nda
             n = int(e - s)
             if k not in expected:
                 expected[k] = _expected_bins(cyl, m)
-            seen = _arc_bins(xyz[idx[s:e]], cyl, m)
+            seen = _arc_bins(xyz[s:e], cyl, m)
             want = expected[k][frame - 1]
             visibility = float((seen & want).sum() / want.sum()) if want.any() else float(seen.mean())
             frames_out.append(frame)
@@ -163,20 +165,26 @@ def write_sequence_gt(
     reader = PlyReader(ply)
     if "instance" not in reader.properties:
         raise SequenceError(f"{ply}: has no 'instance' property")
-    rec = reader.records()
-    instance = np.asarray(rec["instance"], dtype=np.int32)
+    if progress:
+        progress("read", 0, 1)
+    cloud = reader.read_xyz()
+    instance = reader.read_columns(["instance"])["instance"].astype(np.int32, copy=False)
+    if progress:
+        progress("read", 1, 1)
     written: dict = {}
 
     def add_gt(stage: Path, result: SliceResult) -> None:
-        rel = np.stack([np.asarray(rec[a], np.float64) for a in "xyz"], axis=1) - result.mapping.origin
+        def coords(idx: np.ndarray) -> np.ndarray:   # the mapping's origin is the cloud's
+            return cloud.xyz[idx].astype(np.float64)
+
         if progress:
             progress("truth", 0, 1)
-        gt, tracks, keyframes = sequence_ground_truth(result, instance, rel, scene)
+        gt, tracks, keyframes = sequence_ground_truth(result, instance, coords, scene)
         folder = SequenceFolder(stage)
         folder.write_gt(gt, tracks, keyframes=keyframes)
         written.update(gt=gt, tracks=tracks)
         if progress:
             progress("truth", 1, 1)
 
-    path, _ = slice_file(ply, out, params=params, progress=progress, extras=add_gt)
+    path, _ = slice_file(ply, out, params=params, progress=progress, extras=add_gt, cloud=cloud)
     return path, written["gt"], written["tracks"]
