@@ -193,10 +193,12 @@ def _rack(lay: Layout, occ: Occupancy, preset: ScenePreset, rng: np.random.Gener
         lay.table.aabox(lo, hi, semantic="stairs")
     lay.distractor("stairs", lo=(sx - tread * steps, ys[0] - 2.2, 0.0), hi=(sx, ys[0] - 1.3, z1), steps=steps)
     occ.mark_box((sx - tread * steps, ys[0] - 2.2, 0.0), (sx, ys[0] - 1.3, z1))
-    # bundles of parallel pipes on every level, some split by flanges
+    # bundles of parallel pipes on every level, some split by flanges; at most a third of the truth,
+    # so the free runs (with their vertical and oblique legs) are not crowded out
+    budget = max(4, preset.cylinders // 3)
     for z in levels:
         y = ys[0] + 0.3
-        while y < ys[-1] - 0.3:
+        while y < ys[-1] - 0.3 and len(lay.cylinders) < budget:
             r = _pick_radius(rng, 0.3)
             yc = y + r
             if yc + r > ys[-1] - 0.2:
@@ -336,7 +338,11 @@ def _run(lay: Layout, occ: Occupancy, rng: np.random.Generator, start, direction
             turn = e1 if rng.random() < 0.5 else e2
             nd = d + turn if rng.random() < 0.5 else turn
         else:
-            nd = perp[rng.integers(len(perp))]
+            vertical = [a for a in perp if abs(a[2]) > 0.5]
+            if vertical and rng.random() < 0.6:     # plants rise and fall: prefer vertical legs
+                nd = vertical[rng.integers(len(vertical))]
+            else:
+                nd = perp[rng.integers(len(perp))]
             if rng.random() < 0.1:
                 nd = d + nd  # a 45-degree turn into an oblique run
         nd = nd / np.linalg.norm(nd)
@@ -413,7 +419,7 @@ def _pipes(lay: Layout, occ: Occupancy, preset: ScenePreset, nozzles: list, rng:
         else:
             r = _pick_radius(rng)
             start = rng.uniform([r + 0.5, r + 0.5, r + 0.3], [X - r - 0.5, Y - r - 0.5, Z - r - 0.5])
-            weights = np.array([1, 1, 1, 1, 1.6, 0.4])
+            weights = np.array([1, 1, 1, 1, 2.5, 1.0])
             d = _AXES[rng.choice(6, p=weights / weights.sum())]
             if rng.random() < 0.1:
                 d = d + _perpendicular_dirs(d)[rng.integers(4)]
