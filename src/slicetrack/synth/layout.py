@@ -159,7 +159,7 @@ def _rack(lay: Layout, occ: Occupancy, preset: ScenePreset, rng: np.random.Gener
     X, Y, Z = preset.size
     nbx, nby = preset.bays
     bay_x = min(6.0, (X - 2) / nbx)
-    bay_y = min(3.5, (Y * 0.4) / nby)
+    bay_y = min(3.5, (Y * 0.3) / nby)
     x0 = (X - nbx * bay_x) / 2
     y0 = Y * 0.3
     levels = [3.0 + 2.6 * k for k in range(preset.levels) if 3.0 + 2.6 * k < Z - 1.0]
