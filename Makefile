@@ -14,7 +14,8 @@ DEB_PACKAGES := xvfb xauth libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-re
 .PHONY: run test demo bench deps system-deps venv clean
 
 run: deps
-	$(BIN)/slicetrack demo
+	$(BIN)/slicetrack demo -q
+	$(BIN)/slicetrack annotate demo-output/seq-z
 
 demo: run
 
