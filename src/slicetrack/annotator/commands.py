@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from slicetrack.annotator.model import Box, Document, Keyframe, Track, keyframe_of
 
 __all__ = ["Command", "AddBox", "SetBox", "DeleteOnFrame", "EndTrackHere", "DeleteTrack", "MergeTracks",
-           "SplitTrack", "Relabel", "ToggleKeyframe", "AcceptProposals", "UndoStack"]
+           "SplitTrack", "Relabel", "ToggleKeyframe", "AcceptProposals", "ReplaceTracks", "UndoStack"]
 
 
 class Command:
@@ -281,6 +281,24 @@ class AcceptProposals(Command):
         t = doc.track(self.track_id)
         for f, b in self.boxes.items():
             t.keyframes[f] = keyframe_of(b)
+
+
+class ReplaceTracks(Command):
+    """Replace every track by those of another document (an import)."""
+
+    text = "import tracks"
+
+    def __init__(self, tracks: list[Track]) -> None:
+        super().__init__()
+        self.new = {t.id: t.copy() for t in tracks}
+
+    def touched(self, doc):
+        self._created = list(self.new)
+        return list(doc.tracks)
+
+    def apply(self, doc):
+        doc.tracks.clear()
+        doc.tracks.update({i: t.copy() for i, t in self.new.items()})
 
 
 @dataclass

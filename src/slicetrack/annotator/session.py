@@ -29,6 +29,9 @@ class Session:
         #: proposals waiting for accept or reject: track id (None: a new track) and boxes by frame
         self.proposal_track: int | None = None
         self.proposals: dict[int, Box] = {}
+        #: boxes imported from another file (ImportedBoxes) and the group picked among them
+        self.imported = None
+        self.imported_selected: int | None = None
         self._observers: list[Callable[[str], None]] = []
 
     def subscribe(self, callback: Callable[[str], None]) -> None:
@@ -69,6 +72,15 @@ class Session:
     def propose(self, track: int | None, boxes: dict[int, Box]) -> None:
         self.proposal_track = track
         self.proposals = dict(boxes)
+        self._emit("proposals")
+
+    def set_imported(self, imported) -> None:
+        self.imported = imported
+        self.imported_selected = None
+        self._emit("proposals")
+
+    def pick_imported(self, group: int | None) -> None:
+        self.imported_selected = group
         self._emit("proposals")
 
     def clear_proposals(self) -> None:

@@ -35,10 +35,12 @@ class BoxItem(QGraphicsRectItem):
     """One track's box: solid when a keyframe, dashed when interpolated, dotted for a proposal."""
 
     def __init__(self, view: "SliceView", track: int, box: Box, *, keyframe: bool, selected: bool,
-                 proposal: bool = False) -> None:
+                 proposal: bool = False, imported: bool = False, label: str | None = None) -> None:
         super().__init__(box_to_rect(box))
-        self.view, self.track, self.keyframe, self.proposal = view, track, keyframe, proposal
-        colour = QColor(255, 255, 255) if proposal else track_colour(track)
+        self.view, self.track, self.keyframe, self.proposal = view, track, keyframe, proposal or imported
+        self.imported = imported
+        colour = QColor(255, 255, 255) if proposal else (QColor(255, 190, 60) if imported else track_colour(track))
+        proposal = proposal or imported
         pen = QPen(colour, 3 if selected else 1.5)
         pen.setCosmetic(True)
         pen.setStyle(Qt.PenStyle.DotLine if proposal else
@@ -50,7 +52,9 @@ class BoxItem(QGraphicsRectItem):
             self.setBrush(QBrush(fill))
         self.setAcceptHoverEvents(True)
         self._drag: tuple[str, QPointF, QRectF] | None = None
-        label = QGraphicsSimpleTextItem(("proposal " if proposal else "") + str(track) if track else "new", self)
+        if label is None:
+            label = ("proposal " if proposal else "") + str(track) if track else "new"
+        label = QGraphicsSimpleTextItem(label, self)
         label.setBrush(QBrush(colour))
         label.setFlag(QGraphicsItem.GraphicsItemFlag.ItemIgnoresTransformations)
         label.setPos(self.rect().topLeft())
@@ -72,6 +76,10 @@ class BoxItem(QGraphicsRectItem):
         self.setCursor(cursor)
 
     def mousePressEvent(self, event) -> None:
+        if event.button() == Qt.MouseButton.LeftButton and self.imported:
+            self.view.importedClicked.emit(self.track)
+            event.accept()
+            return
         if event.button() != Qt.MouseButton.LeftButton or self.proposal:
             event.ignore()
             return
@@ -130,6 +138,7 @@ class SliceView(QGraphicsView):
     boxDrawn = Signal(object)
     boxEdited = Signal(int, object)
     boxClicked = Signal(int)
+    importedClicked = Signal(int)
     backgroundClicked = Signal()
     cursorMoved = Signal(float, float)
 
@@ -171,8 +180,10 @@ class SliceView(QGraphicsView):
             self.fitInView(self._pixmap, Qt.AspectRatioMode.KeepAspectRatio)
 
     def set_boxes(self, boxes: list[tuple[int, Box, bool]], *, selected: int | None,
-                  proposals: list[tuple[int, Box]] = ()) -> None:
-        """Replace the boxes drawn: ``(track, box, is_keyframe)`` and ``(track, box)`` proposals."""
+                  proposals: list[tuple[int, Box]] = (),
+                  imported: list[tuple[int, Box, float]] = (), imported_selected: int | None = None) -> None:
+        """Replace the boxes drawn: ``(track, box, is_keyframe)``, ``(track, box)`` tracker proposals and
+        ``(group, box, score)`` imported proposals."""
         for item in self._boxes:
             self.scene().removeItem(item)
         self._boxes = []
@@ -184,6 +195,12 @@ class SliceView(QGraphicsView):
         for tid, box in proposals:
             item = BoxItem(self, tid or 0, box, keyframe=False, selected=False, proposal=True)
             item.setZValue(3)
+            self.scene().addItem(item)
+            self._boxes.append(item)
+        for group, box, score in imported:
+            item = BoxItem(self, group, box, keyframe=False, selected=group == imported_selected, imported=True,
+                           label=f"{group}: {score:.2f}")
+            item.setZValue(2.5)
             self.scene().addItem(item)
             self._boxes.append(item)
 

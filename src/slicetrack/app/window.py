@@ -19,7 +19,9 @@ from slicetrack.annotator import commands as cmd
 from slicetrack.annotator.model import Box, Document
 from slicetrack.annotator.session import Session
 from slicetrack.annotator.storage import autosave, autosave_path, load_document, read_autosave, save_document
+from slicetrack.annotator.interchange import export_cvat_zip, export_mot_folder, import_mot, load_imported
 from slicetrack.app.frames import FrameCache
+from slicetrack.app.slice_dialog import SliceDialog, start_slicing
 from slicetrack.app.slice_view import SliceView
 from slicetrack.app.track_list import QtTrackList
 from slicetrack.app.undo import QtCommand
@@ -28,6 +30,7 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.detection.template_tracker import TemplateTracker
 from slicetrack.errors import SlicetrackError
 from slicetrack.slicing.mapping import SliceMapping
+from slicetrack.slicing.params import SliceParams
 
 __all__ = ["AnnotationWindow", "SHORTCUTS"]
 
@@ -52,6 +55,7 @@ SHORTCUTS = [
     ("Ctrl+S", "save gt/ (autosave runs every 20 s)"),
     ("wheel, right or middle drag", "zoom at the cursor, pan"),
     ("0", "fit the frame in the window"),
+    ("3", "the 3D view: cloud, slice plane, tracks; P over a point jumps to its slice"),
     ("O", "overlay of the previous (red) and next (blue) slices"),
     ("F1", "this help"),
 ]
@@ -89,6 +93,11 @@ class AnnotationWindow(QMainWindow):
         self.undo_stack = QUndoStack(self)
         self.tracker = TemplateTracker()
         self.job: Job | None = None
+        self.view3d = None
+        self._3d_timer = QTimer(self)
+        self._3d_timer.setSingleShot(True)
+        self._3d_timer.setInterval(150)
+        self._3d_timer.timeout.connect(self._update_3d)
         self._saved_revision = 0
         self._autosaved_revision = 0
         self.overlay = False
@@ -100,6 +109,7 @@ class AnnotationWindow(QMainWindow):
         self.view.boxDrawn.connect(self._on_box_drawn)
         self.view.boxEdited.connect(self._on_box_edited)
         self.view.boxClicked.connect(self.session_select)
+        self.view.importedClicked.connect(lambda g: self.session.pick_imported(g))
         self.view.backgroundClicked.connect(lambda: self.session_select(None))
         self.view.cursorMoved.connect(self._on_cursor)
 
@@ -177,9 +187,15 @@ class AnnotationWindow(QMainWindow):
         m = self.menuBar()
         f = m.addMenu("&File")
         self._action(f, "Open sequence…", QKeySequence.StandardKey.Open, self._ask_open)
+        self._action(f, "Open point cloud (slice it)…", "Ctrl+Shift+O", self._ask_open_cloud)
         self.recent_menu = f.addMenu("Recent")
         self._refresh_recent()
         self._action(f, "Save", QKeySequence.StandardKey.Save, self.save)
+        f.addSeparator()
+        self._action(f, "Import MOT ground truth…", None, self._ask_import_gt)
+        self._action(f, "Import proposals (det.txt or a tracker's result)…", None, self._ask_import_proposals)
+        self._action(f, "Export MOT sequence (TrackEval, py-motmetrics)…", None, self._ask_export_mot)
+        self._action(f, "Export CVAT MOT 1.1 zip…", None, self._ask_export_cvat)
         f.addSeparator()
         self._action(f, "Quit", QKeySequence.StandardKey.Quit, self.close)
         e = m.addMenu("&Edit")
@@ -214,6 +230,7 @@ class AnnotationWindow(QMainWindow):
         self._action(v, "Draw mode", "W", lambda: self.draw_box.toggle())
         self._action(v, "Overlay previous/next", "O", lambda: self.overlay_box.toggle())
         self._action(v, "Fit frame", "0", self.view.fit)
+        self._action(v, "3D view", "3", self.show_3d)
         self._action(v, "Zoom in", "+", lambda: self.view.zoom(1.25))
         self._action(v, "Zoom out", "-", lambda: self.view.zoom(0.8))
         h = m.addMenu("&Help")
@@ -314,6 +331,8 @@ class AnnotationWindow(QMainWindow):
         self.settings.setValue("window/state", self.saveState())
         if self.cache is not None:
             self.cache.close()
+        if self.view3d is not None:
+            self.view3d.close_plotter()
         super().closeEvent(event)
 
     # ------------------------------------------------------------------ drawing the frame
@@ -346,7 +365,11 @@ class AnnotationWindow(QMainWindow):
         self.view.set_image(self.composite(f))
         props = [(self.session.proposal_track or 0, self.session.proposals[f])] if f in self.session.proposals \
             else []
-        self.view.set_boxes(self.doc.boxes_in(f), selected=self.session.selected, proposals=props)
+        imported = self.session.imported.in_frame(f) if self.session.imported is not None else []
+        self.view.set_boxes(self.doc.boxes_in(f), selected=self.session.selected, proposals=props,
+                            imported=imported, imported_selected=self.session.imported_selected)
+        if self.view3d is not None and self.mapping is not None:
+            self._3d_timer.start()
         height = ""
         if self.mapping is not None:
             height = f"  c = {float(self.mapping.frame_c(f)):.3f} m"
@@ -495,10 +518,119 @@ class AnnotationWindow(QMainWindow):
         self.statusBar().showMessage(f"{len(boxes)} proposals ({reason}); Enter accepts, Esc rejects", 10_000)
 
     def accept_proposals(self) -> None:
+        """Enter: the tracker's proposals, else the picked imported box (or its whole result track)."""
         if self.session.proposals:
             self.push(cmd.AcceptProposals(self.session.proposal_track, self.session.proposals))
             self.session.clear_proposals()
+        elif self.session.imported is not None and self.session.imported_selected is not None:
+            imp, group = self.session.imported, self.session.imported_selected
+            boxes = imp.group(group)
+            c = cmd.AcceptProposals(None, boxes)
+            self.push(c)
+            imp.remove_group(group)
+            self.session.pick_imported(None)
+            self.session.select(c.track_id)
 
     def reject_proposals(self) -> None:
-        self.session.clear_proposals()
+        """Esc: drop the tracker's proposals, else the picked imported box (or result track)."""
+        if self.session.proposals:
+            self.session.clear_proposals()
+        elif self.session.imported is not None and self.session.imported_selected is not None:
+            self.session.imported.remove_group(self.session.imported_selected)
+            self.session.pick_imported(None)
         self.draw_box.setChecked(False)
+
+    # ------------------------------------------------------------------ clouds, imports, exports
+    def _ask_open_cloud(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open a point cloud", str(self.settings.value(
+            "last_dir", str(Path.home()))), "Point clouds (*.ply *.pcd *.las *.laz *.e57 *.xyz *.txt *.csv *.pts *.npy)")
+        if not path:
+            return
+        dlg = SliceDialog(Path(path), self)
+        if dlg.exec():
+            self.open_cloud(Path(path), Path(dlg.output.text()), dlg.params())
+
+    def open_cloud(self, cloud: Path, out: Path, params: SliceParams) -> Job:
+        """Slice a cloud on a worker thread (with a cancellable progress dialog), then open it."""
+        return start_slicing(self, Path(cloud), Path(out), params, self.open_sequence)
+
+    def _ask_import_gt(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Import MOT ground truth", "", "MOT files (*.txt)")
+        if path:
+            self.import_gt(path)
+
+    def import_gt(self, path: str | Path) -> None:
+        """Replace the tracks by those of a MOT gt or result file (undoable)."""
+        other = import_mot(path, frames=self.doc.frames, width=self.doc.width, height=self.doc.height)
+        self.push(cmd.ReplaceTracks(list(other.tracks.values())))
+        self.statusBar().showMessage(f"imported {len(other.tracks)} tracks from {path}", 8000)
+
+    def _ask_import_proposals(self) -> None:
+        start = str(self.folder.path / "det") if self.folder else ""
+        path, _ = QFileDialog.getOpenFileName(self, "Import proposals", start, "MOT files (*.txt)")
+        if path:
+            self.import_proposals(path)
+
+    def import_proposals(self, path: str | Path) -> None:
+        """Show a det.txt or a tracker's result as proposals: click one, Enter accepts, Esc rejects."""
+        imp = load_imported(path)
+        self.session.set_imported(imp)
+        kind = "result tracks" if imp.is_tracks else "detections"
+        self.statusBar().showMessage(f"{len(imp)} {kind} from {path}: click one, Enter accepts, Esc rejects", 10_000)
+
+    def _ask_export_mot(self) -> None:
+        path = QFileDialog.getExistingDirectory(self, "Export into folder")
+        if path:
+            self.export_mot(path)
+
+    def export_mot(self, out: str | Path) -> Path:
+        name = self.folder.info.name if self.folder else "sequence"
+        rate = self.folder.info.frame_rate if self.folder else 10
+        return export_mot_folder(self.doc, out, name=name, frame_rate=rate)
+
+    def _ask_export_cvat(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(self, "Export CVAT MOT 1.1 zip", "gt.zip", "Zip (*.zip)")
+        if path:
+            self.export_cvat(path)
+
+    def export_cvat(self, path: str | Path) -> Path:
+        return export_cvat_zip(self.doc, path)
+
+    # ------------------------------------------------------------------ 3D
+    def show_3d(self) -> None:
+        """Open the 3D dock: the cloud (read on a worker thread), the slice plane, the tracks."""
+        if self.view3d is not None or self.mapping is None:
+            return
+        from slicetrack.app.view3d import View3D
+
+        self.view3d = View3D(self)
+        dock = QDockWidget("3D", self)
+        dock.setObjectName("view3d")
+        dock.setWidget(self.view3d)
+        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
+        self.dock3d = dock
+        self.view3d.pointPicked.connect(self._on_picked_3d)
+        source = Path(self.mapping.source.get("path", ""))
+        if source.is_file():
+            def work(progress, should_stop):
+                from slicetrack.datasets.clouds import open_cloud
+
+                return open_cloud(source).read_xyz().absolute()
+
+            self._cloud_job = Job(work)
+            self._cloud_job.signals.finished.connect(lambda xyz: (self.view3d.set_cloud(xyz), self._update_3d()))
+            self._cloud_job.signals.failed.connect(lambda m: self.statusBar().showMessage(f"3D: {m}", 8000))
+            run_job(self._cloud_job)
+        self._update_3d()
+
+    def _update_3d(self) -> None:
+        if self.view3d is None or self.mapping is None:
+            return
+        self.view3d.set_plane(self.mapping, self.session.frame)
+        self.view3d.set_tracks(self.doc, self.mapping)
+        self.view3d.render()
+
+    def _on_picked_3d(self, x: float, y: float, z: float) -> None:
+        abc = self.mapping.world_to_abc(np.array([[x, y, z]]))
+        frame = int(np.clip(np.rint((abc[0, 2] - self.mapping.c_min) / self.mapping.interval), 1, self.doc.frames))
+        self.session.go_to(frame)
