@@ -20,7 +20,8 @@ run: deps
 demo: run
 
 test: deps
-	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -n 2 --dist loadfile -q
+	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -n 2 --dist loadfile -q -m "not xvfb"
+	xvfb-run -a -s "-screen 0 1600x1000x24" env QT_QPA_PLATFORM=xcb $(BIN)/python -m pytest -q -m xvfb tests/xvfb
 	$(BIN)/lint-imports
 
 bench: deps

@@ -154,6 +154,8 @@ class SliceView(QGraphicsView):
         self._pixmap.setTransformationMode(Qt.TransformationMode.FastTransformation)
         self.scene().addItem(self._pixmap)
         self._boxes: list[BoxItem] = []
+        self._image: np.ndarray | None = None
+        self._pool = 0
         self.draw_mode = False
         self._rubber: QGraphicsRectItem | None = None
         self._rubber_start: QPointF | None = None
@@ -163,21 +165,51 @@ class SliceView(QGraphicsView):
     # ------------------------------------------------------------------ content
     def set_image(self, rgb_or_grey: np.ndarray) -> None:
         """Show an image (uint8, grey or RGB); the scene takes its size."""
-        pix = QPixmap.fromImage(to_qimage(rgb_or_grey))
-        self._pixmap.setPixmap(pix)
-        self.scene().setSceneRect(QRectF(-20, -20, pix.width() + 40, pix.height() + 40))
+        self._image = np.asarray(rgb_or_grey)
+        h, w = self._image.shape[:2]
+        self.scene().setSceneRect(QRectF(-20, -20, w + 40, h + 40))
+        self._pool = 0
         if not self.user_zoomed:
-            self.fitInView(self._pixmap, Qt.AspectRatioMode.KeepAspectRatio)
+            self.fitInView(QRectF(0, 0, w, h), Qt.AspectRatioMode.KeepAspectRatio)
+        self._update_pixmap()
+
+    def _update_pixmap(self) -> None:
+        """Draw the image; zoomed out, each screen pixel shows the brightest image pixel under it
+        (max pooling), so thin rings of single points do not vanish as they would when subsampled."""
+        img = getattr(self, "_image", None)
+        if img is None:
+            return
+        scale = self.transform().m11()
+        k = max(1, int(np.floor(1.0 / scale))) if scale > 0 else 1
+        if k == self._pool:
+            return
+        self._pool = k
+        if k > 1:
+            h, w = img.shape[:2]
+            ph, pw = -(-h // k) * k, -(-w // k) * k
+            padded = np.zeros((ph, pw) + img.shape[2:], img.dtype)
+            padded[:h, :w] = img
+            pooled = padded.reshape(ph // k, k, pw // k, k, *img.shape[2:]).max(axis=(1, 3))
+        else:
+            pooled = img
+        self._pixmap.setPixmap(QPixmap.fromImage(to_qimage(pooled)))
+        self._pixmap.setScale(k)
+
+    def _frame_rect(self) -> QRectF:
+        img = getattr(self, "_image", None)
+        return QRectF(0, 0, img.shape[1], img.shape[0]) if img is not None else QRectF(0, 0, 1, 1)
 
     def fit(self) -> None:
         """Fit the whole frame in the window (and keep it fitted as the window resizes)."""
         self.user_zoomed = False
-        self.fitInView(self._pixmap, Qt.AspectRatioMode.KeepAspectRatio)
+        self.fitInView(self._frame_rect(), Qt.AspectRatioMode.KeepAspectRatio)
+        self._update_pixmap()
 
     def resizeEvent(self, event) -> None:
         super().resizeEvent(event)
         if not self.user_zoomed:
-            self.fitInView(self._pixmap, Qt.AspectRatioMode.KeepAspectRatio)
+            self.fitInView(self._frame_rect(), Qt.AspectRatioMode.KeepAspectRatio)
+            self._update_pixmap()
 
     def set_boxes(self, boxes: list[tuple[int, Box, bool]], *, selected: int | None,
                   proposals: list[tuple[int, Box]] = (),
@@ -221,10 +253,12 @@ class SliceView(QGraphicsView):
         if 0.02 < scale < 80:
             self.user_zoomed = True
             self.scale(factor, factor)
+            self._update_pixmap()
 
     def zoom(self, factor: float) -> None:
         self.user_zoomed = True
         self.scale(factor, factor)
+        self._update_pixmap()
 
     # ------------------------------------------------------------------ mouse
     def mousePressEvent(self, event) -> None:
