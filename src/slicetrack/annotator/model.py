@@ -70,6 +70,43 @@ class Keyframe:
             raise ValueError("an inside keyframe needs a box")
 
 
+class KeyframeDict(dict):
+    """A dict of keyframes by frame that knows when it changed (tracks cache their sorted frames)."""
+
+    version = 0
+
+    def _bump(self) -> None:
+        self.version += 1
+
+    def __setitem__(self, key, value) -> None:
+        super().__setitem__(key, value)
+        self._bump()
+
+    def __delitem__(self, key) -> None:
+        super().__delitem__(key)
+        self._bump()
+
+    def pop(self, *args):
+        self._bump()
+        return super().pop(*args)
+
+    def clear(self) -> None:
+        super().clear()
+        self._bump()
+
+    def update(self, *args, **kwargs) -> None:
+        super().update(*args, **kwargs)
+        self._bump()
+
+    def setdefault(self, key, default=None):
+        self._bump()
+        return super().setdefault(key, default)
+
+    def popitem(self):
+        self._bump()
+        return super().popitem()
+
+
 @dataclass
 class Track:
     """One track: its labels and its keyframes by frame."""
@@ -78,14 +115,41 @@ class Track:
     orientation: str = ""
     cylinder_id: int | None = None
     note: str = ""
-    keyframes: dict[int, Keyframe] = field(default_factory=dict)
+    keyframes: dict[int, Keyframe] = field(default_factory=KeyframeDict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.keyframes, KeyframeDict):
+            self.keyframes = KeyframeDict(self.keyframes)
+        self._cache: tuple[int, int, list[int]] | None = None
+
+    def __setattr__(self, name, value) -> None:
+        if name == "keyframes" and not isinstance(value, KeyframeDict):
+            value = KeyframeDict(value)
+        super().__setattr__(name, value)
 
     def copy(self) -> "Track":
-        return Track(self.id, self.orientation, self.cylinder_id, self.note, dict(self.keyframes))
+        return Track(self.id, self.orientation, self.cylinder_id, self.note, KeyframeDict(self.keyframes))
 
     # ------------------------------------------------------------------ evaluation of the keyframes
     def _sorted(self) -> list[int]:
-        return sorted(self.keyframes)
+        key = (id(self.keyframes), self.keyframes.version)
+        if self._cache is None or self._cache[:2] != key:
+            self._cache = (*key, sorted(self.keyframes))
+        return self._cache[2]
+
+    def segments(self) -> list[tuple[int, int]]:
+        """The runs of frames with a box, as inclusive ``(first, last)`` pairs, ascending."""
+        frames = self._sorted()
+        out: list[tuple[int, int]] = []
+        for i, f in enumerate(frames):
+            if self.keyframes[f].outside:
+                continue
+            end = frames[i + 1] - 1 if i + 1 < len(frames) else f
+            if out and out[-1][1] + 1 == f:
+                out[-1] = (out[-1][0], end)
+            else:
+                out.append((f, end))
+        return out
 
     def box_at(self, frame: int) -> tuple[Box, bool, Keyframe] | None:
         """``(box, is_keyframe, keyframe_it_follows)`` at ``frame``, or None when absent there."""
@@ -109,22 +173,16 @@ class Track:
 
     def span(self) -> tuple[int, int] | None:
         """First and last frame with a box."""
-        inside = [f for f, k in self.keyframes.items() if not k.outside]
-        if not inside:
-            return None
-        frames = self._sorted()
-        last = max(inside)
-        # a last inside keyframe followed by an outside one holds its box until then
-        later = [f for f in frames if f > last]
-        end = later[0] - 1 if later else last
-        return min(inside), end
+        segs = self.segments()
+        return (segs[0][0], segs[-1][1]) if segs else None
 
     def frames(self) -> list[int]:
         """Every frame with a box, ascending."""
-        s = self.span()
-        if s is None:
-            return []
-        return [f for f in range(s[0], s[1] + 1) if self.box_at(f) is not None]
+        return [f for a, b in self.segments() for f in range(a, b + 1)]
+
+    def count(self) -> int:
+        """Number of frames with a box."""
+        return sum(b - a + 1 for a, b in self.segments())
 
 
 @dataclass(frozen=True)
@@ -193,37 +251,41 @@ class Document:
         for tid in sorted(self.tracks):
             t = self.tracks[tid]
             span = t.span()
-            frames = t.frames()
             rows.append({"id": tid, "orientation": t.orientation, "first": span[0] if span else None,
-                         "last": span[1] if span else None, "boxes": len(frames),
+                         "last": span[1] if span else None, "boxes": t.count(),
                          "keyframes": sum(not k.outside for k in t.keyframes.values()),
                          "cylinder_id": t.cylinder_id, "note": t.note})
         return rows
 
     # ------------------------------------------------------------------ validation
     def validate(self) -> list[Issue]:
-        """Boxes outside the image, empty boxes, gaps inside a track, tracks without orientation."""
+        """Boxes outside the image, empty boxes, gaps inside a track, tracks without orientation.
+
+        Only keyframes need checking: an interpolated box is a blend of two inside keyframes, so it
+        is inside the image and non-empty whenever they are.
+        """
         issues = []
         for tid in sorted(self.tracks):
             t = self.tracks[tid]
             if t.orientation not in ORIENTATIONS:
                 issues.append(Issue(tid, None, "no orientation (invariant or variant)"))
-            span = t.span()
-            if span is None:
+            segs = t.segments()
+            if not segs:
                 issues.append(Issue(tid, None, "no box"))
                 continue
-            for f in range(span[0], span[1] + 1):
-                got = t.box_at(f)
-                if got is None:
-                    issues.append(Issue(tid, f, "gap: the track is absent inside its span"))
+            for (_, end), (start, _) in zip(segs[:-1], segs[1:]):
+                issues.append(Issue(tid, end + 1, f"gap: the track is absent for frames {end + 1}..{start - 1}"))
+            for f in t._sorted():
+                k = t.keyframes[f]
+                if k.outside:
                     continue
-                b = got[0]
+                b = k.box
                 if b.width <= 0 or b.height <= 0:
                     issues.append(Issue(tid, f, f"empty box {b.width:g} x {b.height:g}"))
                 elif b.left < 1 or b.top < 1 or b.right - 1 > self.width or b.bottom - 1 > self.height:
                     issues.append(Issue(tid, f, "box outside the image"))
-            if span[1] > self.frames or span[0] < 1:
-                issues.append(Issue(tid, None, f"frames {span[0]}..{span[1]} outside 1..{self.frames}"))
+            if segs[-1][1] > self.frames or segs[0][0] < 1:
+                issues.append(Issue(tid, None, f"frames {segs[0][0]}..{segs[-1][1]} outside 1..{self.frames}"))
         return issues
 
     # ------------------------------------------------------------------ raw edits (used by commands)

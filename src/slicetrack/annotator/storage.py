@@ -39,9 +39,10 @@ def document_from_gt(gt: MotTable, tracks: list[sidecars.TrackInfo], keyframes: 
     flag = gt.column("flag") if gt.layout == 9 else np.ones(len(gt))
     vis = gt.column("visibility") if gt.layout == 9 else np.ones(len(gt))
     rows: dict[int, dict[int, tuple[Box, int, float]]] = {}
-    for k in range(len(gt)):
-        f, tid = int(gt.frame[k]), int(gt.ids[k])
-        rows.setdefault(tid, {})[f] = (Box(*map(float, gt.boxes[k])), int(flag[k]), float(vis[k]))
+    all_frames, all_ids, all_boxes = gt.frame.tolist(), gt.ids.tolist(), gt.boxes.tolist()
+    flag, vis = flag.tolist(), vis.tolist()
+    for f, tid, b, fl, vi in zip(all_frames, all_ids, all_boxes, flag, vis):
+        rows.setdefault(tid, {})[f] = (Box(*b), int(fl), float(vi))
     for tid in sorted(set(rows) | set(labels)):
         info = labels.get(tid, sidecars.TrackInfo(tid))
         track = Track(tid, info.orientation, info.cylinder_id, info.note)

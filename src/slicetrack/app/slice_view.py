@@ -8,6 +8,7 @@ state of its own.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from PySide6.QtCore import QPointF, QRectF, Qt, Signal
 from PySide6.QtGui import QBrush, QColor, QPainter, QPen, QPixmap
@@ -155,6 +156,7 @@ class SliceView(QGraphicsView):
         self.scene().addItem(self._pixmap)
         self._boxes: list[BoxItem] = []
         self._image: np.ndarray | None = None
+        self._layers: tuple = (None, None, None, 1.0)
         self._pool = 0
         self.draw_mode = False
         self._rubber: QGraphicsRectItem | None = None
@@ -163,36 +165,48 @@ class SliceView(QGraphicsView):
         self.user_zoomed = False   # until the user zooms, the frame follows the window's size
 
     # ------------------------------------------------------------------ content
-    def set_image(self, rgb_or_grey: np.ndarray) -> None:
-        """Show an image (uint8, grey or RGB); the scene takes its size."""
-        self._image = np.asarray(rgb_or_grey)
-        h, w = self._image.shape[:2]
+    def set_image(self, image: np.ndarray, *, previous: np.ndarray | None = None, following: np.ndarray | None = None,
+                  gain: float = 1.0) -> None:
+        """Show a frame (uint8, (h, w)); with ``previous``/``following`` a faint red/blue overlay of the
+        neighbouring slices; ``gain`` brightens. The scene takes the frame's size."""
+        self._layers = (np.asarray(image), previous, following, float(gain))
+        h, w = self._layers[0].shape[:2]
         self.scene().setSceneRect(QRectF(-20, -20, w + 40, h + 40))
+        self._image = self._layers[0]
         self._pool = 0
         if not self.user_zoomed:
             self.fitInView(QRectF(0, 0, w, h), Qt.AspectRatioMode.KeepAspectRatio)
-        self._update_pixmap()
+        self._update_pixmap(force=True)
 
-    def _update_pixmap(self) -> None:
-        """Draw the image; zoomed out, each screen pixel shows the brightest image pixel under it
-        (max pooling), so thin rings of single points do not vanish as they would when subsampled."""
-        img = getattr(self, "_image", None)
-        if img is None:
+    @staticmethod
+    def _max_pool(img: np.ndarray, k: int) -> np.ndarray:
+        if k <= 1:
+            return img
+        # max over each k x k block: dilate with the kernel anchored at its corner, then take every k-th
+        return cv2.dilate(img, np.ones((k, k), np.uint8), anchor=(0, 0))[::k, ::k].copy()
+
+    def _update_pixmap(self, force: bool = False) -> None:
+        """Draw the frame. Zoomed out, each screen pixel shows the brightest image pixel under it (max
+        pooling), so thin rings of single points do not vanish; the overlay and the contrast are
+        applied at that pooled size, so their cost does not grow with the slice."""
+        if self._image is None:
             return
         scale = self.transform().m11()
         k = max(1, int(np.floor(1.0 / scale))) if scale > 0 else 1
-        if k == self._pool:
+        if k == self._pool and not force:
             return
         self._pool = k
-        if k > 1:
-            h, w = img.shape[:2]
-            ph, pw = -(-h // k) * k, -(-w // k) * k
-            padded = np.zeros((ph, pw) + img.shape[2:], img.dtype)
-            padded[:h, :w] = img
-            pooled = padded.reshape(ph // k, k, pw // k, k, *img.shape[2:]).max(axis=(1, 3))
+        cur, prev, nxt, gain = self._layers
+        cur = self._max_pool(cur, k)
+        if gain != 1.0:
+            cur = cv2.convertScaleAbs(cur, alpha=gain)
+        if prev is not None or nxt is not None:
+            faint = lambda x: (cv2.convertScaleAbs(self._max_pool(x, k), alpha=0.45 * gain)  # noqa: E731
+                               if x is not None else np.zeros_like(cur))
+            shown = cv2.merge([cv2.max(cur, faint(prev)), cur, cv2.max(cur, faint(nxt))])
         else:
-            pooled = img
-        self._pixmap.setPixmap(QPixmap.fromImage(to_qimage(pooled)))
+            shown = cur
+        self._pixmap.setPixmap(QPixmap.fromImage(to_qimage(shown)))
         self._pixmap.setScale(k)
 
     def _frame_rect(self) -> QRectF:

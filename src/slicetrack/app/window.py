@@ -294,7 +294,7 @@ class AnnotationWindow(QMainWindow):
         self.doc = doc
         self.session = Session(doc)
         self.undo_stack.clear()
-        doc.subscribe(lambda what, detail: self._refresh())
+        doc.subscribe(lambda what, detail: self._refresh_boxes())
         doc.subscribe(lambda what, detail: self._update_title())
         self.session.subscribe(self._on_session)
         self.track_list.model_.set_document(doc)
@@ -344,25 +344,31 @@ class AnnotationWindow(QMainWindow):
                 w.blockSignals(False)
         if what == "selection":
             self.track_list.show_selected(self.session.selected)
-        self._refresh()
-
-    def composite(self, frame: int) -> np.ndarray:
-        """What the view shows for a frame: the slice (with contrast), over a faint previous (red) and
-        next (blue) slice when the overlay is on."""
-        img = self.cache.get(frame)
-        cur = np.clip(img.astype(np.float32) * self.gain, 0, 255).astype(np.uint8)
-        if not self.overlay:
-            return cur
-        prev = self.cache.get(frame - 1) if frame > 1 else np.zeros_like(img)
-        nxt = self.cache.get(frame + 1) if frame < self.doc.frames else np.zeros_like(img)
-        faint = lambda x: (np.clip(x.astype(np.float32) * self.gain, 0, 255) * 0.45).astype(np.uint8)  # noqa
-        return np.stack([np.maximum(cur, faint(prev)), cur, np.maximum(cur, faint(nxt))], axis=-1)
+        if what == "frame":
+            self._refresh()
+        else:
+            self._refresh_boxes()
 
     def _refresh(self) -> None:
+        """Redraw the frame and its boxes (frame, contrast or overlay changed)."""
         if self.folder is None:
             return
         f = self.session.frame
-        self.view.set_image(self.composite(f))
+        img = self.cache.get(f)
+        prev = nxt = None
+        if self.overlay:
+            prev = self.cache.get(f - 1) if f > 1 else None
+            nxt = self.cache.get(f + 1) if f < self.doc.frames else None
+        self.view.set_image(img, previous=prev, following=nxt, gain=self.gain)
+        height = f"  c = {float(self.mapping.frame_c(f)):.3f} m" if self.mapping is not None else ""
+        self.status_frame.setText(f"frame {f} / {self.doc.frames}{height}   ")
+        self._refresh_boxes()
+
+    def _refresh_boxes(self) -> None:
+        """Redraw the boxes only (the document, the selection or the proposals changed)."""
+        if self.folder is None:
+            return
+        f = self.session.frame
         props = [(self.session.proposal_track or 0, self.session.proposals[f])] if f in self.session.proposals \
             else []
         imported = self.session.imported.in_frame(f) if self.session.imported is not None else []
@@ -370,11 +376,7 @@ class AnnotationWindow(QMainWindow):
                             imported=imported, imported_selected=self.session.imported_selected)
         if self.view3d is not None and self.mapping is not None:
             self._3d_timer.start()
-        height = ""
-        if self.mapping is not None:
-            height = f"  c = {float(self.mapping.frame_c(f)):.3f} m"
-        self.status_frame.setText(f"frame {f} / {self.doc.frames}{height}   ")
-        self._validate_timer.start()   # debounced: validation walks every box
+        self._validate_timer.start()   # debounced
 
     def _show_issues(self) -> None:
         issues = self.doc.validate()

@@ -174,6 +174,9 @@ def read_mot(path: str | Path, *, layout: int | None = None, kind: str = "gt") -
         raise MotFormatError(f"{path}: no such file")
     if kind not in ("gt", "det", "results"):
         raise ValueError(f"kind {kind!r}: expected gt, det or results")
+    fast = _read_fast(path, layout, kind)
+    if fast is not None:
+        return fast
     rows: list[list[float]] = []
     with open(path, encoding="utf-8", errors="replace") as f:
         for lineno, line in enumerate(f, start=1):
@@ -207,6 +210,30 @@ def read_mot(path: str | Path, *, layout: int | None = None, kind: str = "gt") -
     if layout is None:
         layout = 9 if kind == "gt" else 10
     return MotTable(_LAYOUTS[layout], np.asarray(rows, dtype=np.float64).reshape(-1, layout))
+
+
+def _read_fast(path: Path, layout: int | None, kind: str) -> MotTable | None:
+    """numpy's C parser and vectorised checks; None when anything is off (the line-by-line reader
+    then finds and names the bad line)."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")     # an empty file warns
+            vals = np.loadtxt(path, delimiter=",", dtype=np.float64, ndmin=2)
+    except (ValueError, OSError):
+        return None
+    if vals.size == 0:
+        return None
+    if vals.shape[1] not in _LAYOUTS or (layout is not None and vals.shape[1] != layout):
+        return None
+    frame, tid, w, h = vals[:, 0], vals[:, 1], vals[:, 4], vals[:, 5]
+    if not np.isfinite(vals).all() or (frame < 1).any() or (frame != np.floor(frame)).any() \
+            or (tid != np.floor(tid)).any() or (w < 0).any() or (h < 0).any():
+        return None
+    if kind in ("gt", "results") and (tid < 1).any():
+        return None
+    return MotTable(_LAYOUTS[vals.shape[1]], vals)
 
 
 def write_mot(path: str | Path, table: MotTable) -> Path:
