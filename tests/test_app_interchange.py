@@ -124,3 +124,16 @@ def test_imported_proposals_are_accepted_or_rejected_with_mouse_and_keys(qtbot, 
                          w.view.mapFromScene(items[0].rect().center()))
         QTest.keyClick(w.view, Qt.Key.Key_Escape)       # rejected: gone, no track made
         assert len(w.doc.tracks) == 1 and len([i for i in w.view.box_items() if i.imported]) == len(rows) - 2
+
+
+def test_annotate_refuses_bad_paths_with_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "notes.doc").write_text("hello")
+    (tmp_path / "plain").mkdir()
+    for target, problem in ((tmp_path / "missing", "no such file"), (tmp_path / "plain", "not a sequence folder"),
+                            (tmp_path / "notes.doc", "unknown point-cloud format")):
+        p = subprocess.run([sys.executable, "-m", "slicetrack.cli", "annotate", str(target)], capture_output=True,
+                           text=True, timeout=60, env={**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen"})
+        assert p.returncode == 2 and problem in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

@@ -179,26 +179,19 @@ def _cmd_synth_sequence(args: argparse.Namespace) -> int:
 def _cmd_annotate(args: argparse.Namespace) -> int:
     from slicetrack.datasets.sequence import SequenceFolder
 
-    path = args.path
-    if path is not None:
-        p = Path(path)
+    if args.path is not None:
+        p = Path(args.path)
         if p.is_dir():
-            SequenceFolder(p)   # a clear error for a folder that is not a sequence
+            SequenceFolder(p)   # one clear line for a folder that is not a sequence
         elif p.exists():
-            from slicetrack.slicing.files import slice_file
+            from slicetrack.datasets.clouds import open_cloud
 
-            out = Path(args.output) if args.output else p.with_name(p.stem + "-seq-z")
-            progress = _Progress(True)
-            try:
-                slice_file(p, out, params=_slice_params(args), progress=progress)
-            finally:
-                progress.close()
-            path = str(out)
+            open_cloud(p)       # and for a file that is not a cloud, before any window opens
         else:
             raise SlicetrackError(f"{p}: no such file or folder")
     from slicetrack.app.main import run_annotate
 
-    return run_annotate(path)
+    return run_annotate(args.path)
 
 
 # ---------------------------------------------------------------------- parser
@@ -270,9 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_synth_sequence)
 
     p = sub.add_parser("annotate", help="the annotation window on a sequence folder (or a cloud it slices)")
-    p.add_argument("path", nargs="?", help="sequence folder, or a point cloud to slice first")
-    p.add_argument("-o", "--output", help="where a cloud's sequence goes (default: beside it, NAME-seq-z)")
-    _add_slicing_options(p)
+    p.add_argument("path", nargs="?", help="sequence folder, or a point cloud (a slicing dialog comes first)")
     p.set_defaults(func=_cmd_annotate)
 
     p = sub.add_parser("demo", help="make the demo cloud, slice it and write a contact sheet")

@@ -1,7 +1,8 @@
 """Slice images for the view: an LRU cache with background prefetch of the neighbouring frames.
 
 Qt-free (the window turns arrays into pixmaps), so frame switching is a dictionary look-up once the
-neighbours have been read; decoding runs on a thread pool (OpenCV releases the GIL).
+neighbours have been read. Decoding and the max pooling the zoomed-out view shows both run on a
+thread pool (OpenCV releases the GIL), ahead of the frame being asked for.
 """
 
 from __future__ import annotations
@@ -10,11 +11,20 @@ import threading
 from collections import OrderedDict
 from concurrent.futures import Future, ThreadPoolExecutor
 
+import cv2
 import numpy as np
 
 from slicetrack.datasets.sequence import SequenceFolder
 
-__all__ = ["FrameCache"]
+__all__ = ["FrameCache", "max_pool"]
+
+
+def max_pool(img: np.ndarray, k: int) -> np.ndarray:
+    """The maximum of each k x k block (so single-point rings survive being shown smaller)."""
+    if k <= 1:
+        return img
+    # dilate with the kernel anchored at its corner, then keep every k-th pixel
+    return cv2.dilate(img, np.ones((k, k), np.uint8), anchor=(0, 0))[::k, ::k].copy()
 
 
 class FrameCache:
@@ -33,42 +43,51 @@ class FrameCache:
         self.folder = folder
         self.capacity = capacity
         self.prefetch = prefetch
-        self._frames: OrderedDict[int, np.ndarray] = OrderedDict()
-        self._pending: dict[int, Future] = {}
+        self._frames: OrderedDict[tuple[int, int], np.ndarray] = OrderedDict()
+        self._pending: dict[tuple[int, int], Future] = {}
         self._lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="frames")
+        self._last_k = 1
 
-    def _load(self, frame: int) -> np.ndarray:
-        img = self.folder.read_image(frame)
+    def _load(self, frame: int, k: int) -> np.ndarray:
         with self._lock:
-            self._frames[frame] = img
-            self._frames.move_to_end(frame)
+            raw = self._frames.get((frame, 1))
+        if raw is None:
+            raw = self.folder.read_image(frame)
+        img = max_pool(raw, k)
+        with self._lock:
+            for key, value in (((frame, 1), raw), ((frame, k), img)):
+                self._frames[key] = value
+                self._frames.move_to_end(key)
             while len(self._frames) > self.capacity:
                 self._frames.popitem(last=False)
-            self._pending.pop(frame, None)
+            self._pending.pop((frame, k), None)
         return img
 
-    def get(self, frame: int) -> np.ndarray:
-        """The image of ``frame`` (read now if neither cached nor being read), then prefetch around it."""
+    def get(self, frame: int, pool: int = 1) -> np.ndarray:
+        """The image of ``frame`` max-pooled by ``pool`` (read now if neither cached nor being read),
+        then prefetch its neighbours at the same pooling."""
+        key = (frame, int(pool))
         with self._lock:
-            img = self._frames.get(frame)
+            img = self._frames.get(key)
             if img is not None:
-                self._frames.move_to_end(frame)
-            fut = self._pending.get(frame)
+                self._frames.move_to_end(key)
+            fut = self._pending.get(key)
         if img is None:
-            img = fut.result() if fut is not None else self._load(frame)
-        self._prefetch(frame)
+            img = fut.result() if fut is not None else self._load(frame, key[1])
+        self._last_k = key[1]
+        self._prefetch(frame, key[1])
         return img
 
-    def _prefetch(self, frame: int) -> None:
+    def _prefetch(self, frame: int, k: int) -> None:
         n = self.folder.frames
-        for k in range(1, self.prefetch + 1):
-            for f in (frame + k, frame - k):
+        for d in range(1, self.prefetch + 1):
+            for f in (frame + d, frame - d):
                 if 1 <= f <= n:
                     with self._lock:
-                        if f in self._frames or f in self._pending:
+                        if (f, k) in self._frames or (f, k) in self._pending:
                             continue
-                        self._pending[f] = self._pool.submit(self._load, f)
+                        self._pending[(f, k)] = self._pool.submit(self._load, f, k)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)

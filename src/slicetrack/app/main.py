@@ -9,7 +9,9 @@ __all__ = ["run_annotate"]
 
 
 def run_annotate(path: str | None = None) -> int:
-    """Open the annotation window on a sequence folder (or empty) and run the event loop."""
+    """Open the annotation window on a sequence folder, or on a cloud (the slicing dialog comes up
+    first and slicing runs on a worker thread), or empty; run the event loop."""
+    from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication
 
     from slicetrack.app.window import AnnotationWindow
@@ -17,6 +19,9 @@ def run_annotate(path: str | None = None) -> int:
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("slicetrack")
     app.setOrganizationName("slicetrack")
-    window = AnnotationWindow(Path(path) if path else None)
+    p = Path(path) if path else None
+    window = AnnotationWindow(p if p is not None and p.is_dir() else None)
     window.show()
+    if p is not None and p.is_file():
+        QTimer.singleShot(0, lambda: window.ask_slice_cloud(p))
     return app.exec()

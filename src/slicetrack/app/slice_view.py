@@ -134,6 +134,8 @@ class SliceView(QGraphicsView):
     backgroundClicked()
     cursorMoved(float, float)
         Scene position of the cursor (image pixels).
+    zoomChanged()
+        The zoom now wants images at another pooling (:meth:`pool_factor`).
     """
 
     boxDrawn = Signal(object)
@@ -142,6 +144,7 @@ class SliceView(QGraphicsView):
     importedClicked = Signal(int)
     backgroundClicked = Signal()
     cursorMoved = Signal(float, float)
+    zoomChanged = Signal()
 
     def __init__(self, parent=None) -> None:
         super().__init__(parent)
@@ -155,8 +158,7 @@ class SliceView(QGraphicsView):
         self._pixmap.setTransformationMode(Qt.TransformationMode.FastTransformation)
         self.scene().addItem(self._pixmap)
         self._boxes: list[BoxItem] = []
-        self._image: np.ndarray | None = None
-        self._layers: tuple = (None, None, None, 1.0)
+        self._size = (1, 1)
         self._pool = 0
         self.draw_mode = False
         self._rubber: QGraphicsRectItem | None = None
@@ -165,65 +167,63 @@ class SliceView(QGraphicsView):
         self.user_zoomed = False   # until the user zooms, the frame follows the window's size
 
     # ------------------------------------------------------------------ content
-    def set_image(self, image: np.ndarray, *, previous: np.ndarray | None = None, following: np.ndarray | None = None,
+    def pool_factor(self) -> int:
+        """How many image pixels per screen pixel (and side) the current zoom shows: the max-pooling
+        factor images should be given at."""
+        scale = self.transform().m11()
+        return max(1, int(np.floor(1.0 / scale))) if scale > 0 else 1
+
+    def set_image(self, image: np.ndarray, *, size: tuple[int, int], pooled: int = 1,
+                  previous: np.ndarray | None = None, following: np.ndarray | None = None,
                   gain: float = 1.0) -> None:
-        """Show a frame (uint8, (h, w)); with ``previous``/``following`` a faint red/blue overlay of the
-        neighbouring slices; ``gain`` brightens. The scene takes the frame's size."""
-        self._layers = (np.asarray(image), previous, following, float(gain))
-        h, w = self._layers[0].shape[:2]
+        """Show a frame.
+
+        Parameters
+        ----------
+        image : (h', w') uint8
+            The frame, max-pooled by ``pooled``.
+        size : (int, int)
+            Width and height of the full-resolution frame (the scene's size).
+        pooled : int
+        previous, following : arrays like ``image``, optional
+            Faint red and blue overlays of the neighbouring slices.
+        gain : float
+            Contrast.
+        """
+        w, h = size
+        self._size = (w, h)
         self.scene().setSceneRect(QRectF(-20, -20, w + 40, h + 40))
-        self._image = self._layers[0]
-        self._pool = 0
         if not self.user_zoomed:
             self.fitInView(QRectF(0, 0, w, h), Qt.AspectRatioMode.KeepAspectRatio)
-        self._update_pixmap(force=True)
-
-    @staticmethod
-    def _max_pool(img: np.ndarray, k: int) -> np.ndarray:
-        if k <= 1:
-            return img
-        # max over each k x k block: dilate with the kernel anchored at its corner, then take every k-th
-        return cv2.dilate(img, np.ones((k, k), np.uint8), anchor=(0, 0))[::k, ::k].copy()
-
-    def _update_pixmap(self, force: bool = False) -> None:
-        """Draw the frame. Zoomed out, each screen pixel shows the brightest image pixel under it (max
-        pooling), so thin rings of single points do not vanish; the overlay and the contrast are
-        applied at that pooled size, so their cost does not grow with the slice."""
-        if self._image is None:
-            return
-        scale = self.transform().m11()
-        k = max(1, int(np.floor(1.0 / scale))) if scale > 0 else 1
-        if k == self._pool and not force:
-            return
-        self._pool = k
-        cur, prev, nxt, gain = self._layers
-        cur = self._max_pool(cur, k)
-        if gain != 1.0:
-            cur = cv2.convertScaleAbs(cur, alpha=gain)
-        if prev is not None or nxt is not None:
-            faint = lambda x: (cv2.convertScaleAbs(self._max_pool(x, k), alpha=0.45 * gain)  # noqa: E731
-                               if x is not None else np.zeros_like(cur))
-            shown = cv2.merge([cv2.max(cur, faint(prev)), cur, cv2.max(cur, faint(nxt))])
+        cur = image if gain == 1.0 else cv2.convertScaleAbs(image, alpha=gain)
+        if previous is not None or following is not None:
+            faint = lambda x: (cv2.convertScaleAbs(x, alpha=0.45 * gain) if x is not None  # noqa: E731
+                               else np.zeros_like(cur))
+            shown = cv2.merge([cv2.max(cur, faint(previous)), cur, cv2.max(cur, faint(following))])
         else:
             shown = cur
         self._pixmap.setPixmap(QPixmap.fromImage(to_qimage(shown)))
-        self._pixmap.setScale(k)
+        self._pixmap.setScale(pooled)
+        self._pool = pooled
+
+    def _zoom_changed(self) -> None:
+        if self.pool_factor() != self._pool:
+            self.zoomChanged.emit()
 
     def _frame_rect(self) -> QRectF:
-        img = getattr(self, "_image", None)
-        return QRectF(0, 0, img.shape[1], img.shape[0]) if img is not None else QRectF(0, 0, 1, 1)
+        return QRectF(0, 0, *self._size)
 
     def fit(self) -> None:
         """Fit the whole frame in the window (and keep it fitted as the window resizes)."""
         self.user_zoomed = False
         self.fitInView(self._frame_rect(), Qt.AspectRatioMode.KeepAspectRatio)
-        self._update_pixmap()
+        self._zoom_changed()
 
     def resizeEvent(self, event) -> None:
         super().resizeEvent(event)
         if not self.user_zoomed:
             self.fitInView(self._frame_rect(), Qt.AspectRatioMode.KeepAspectRatio)
-            self._update_pixmap()
+            self._zoom_changed()
 
     def set_boxes(self, boxes: list[tuple[int, Box, bool]], *, selected: int | None,
                   proposals: list[tuple[int, Box]] = (),
@@ -267,12 +267,12 @@ class SliceView(QGraphicsView):
         if 0.02 < scale < 80:
             self.user_zoomed = True
             self.scale(factor, factor)
-            self._update_pixmap()
+            self._zoom_changed()
 
     def zoom(self, factor: float) -> None:
         self.user_zoomed = True
         self.scale(factor, factor)
-        self._update_pixmap()
+        self._zoom_changed()
 
     # ------------------------------------------------------------------ mouse
     def mousePressEvent(self, event) -> None:

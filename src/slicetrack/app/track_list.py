@@ -33,8 +33,14 @@ class TrackTableModel(QAbstractTableModel):
         doc.subscribe(self._on_change)
 
     def _on_change(self, what: str, detail: object) -> None:
+        rows = self.doc.summary()
+        if [r["id"] for r in rows] == [r["id"] for r in self._rows]:
+            self._rows = rows          # same tracks: repaint, no reset (the view keeps its state)
+            if rows:
+                self.dataChanged.emit(self.index(0, 0), self.index(len(rows) - 1, len(_COLUMNS) - 1))
+            return
         self.beginResetModel()
-        self._rows = self.doc.summary()
+        self._rows = rows
         self.endResetModel()
 
     def rowCount(self, parent=QModelIndex()) -> int:
@@ -85,8 +91,10 @@ class QtTrackList(QTableView):
         self.setSelectionMode(QAbstractItemView.SelectionMode.SingleSelection)
         self.setEditTriggers(QAbstractItemView.EditTrigger.NoEditTriggers)
         self.verticalHeader().setVisible(False)
-        self.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
+        # sized once to the contents: resizing to contents on every change would read every row
+        self.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeMode.Interactive)
         self.horizontalHeader().setStretchLastSection(True)
+        self.model_.modelReset.connect(self.resizeColumnsToContents)
         self.setFocusPolicy(Qt.FocusPolicy.NoFocus)   # keys belong to the slice view
         self.clicked.connect(lambda index: self.trackActivated.emit(self.model_.track_at(index.row())))
 

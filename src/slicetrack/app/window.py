@@ -112,6 +112,7 @@ class AnnotationWindow(QMainWindow):
         self.view.importedClicked.connect(lambda g: self.session.pick_imported(g))
         self.view.backgroundClicked.connect(lambda: self.session_select(None))
         self.view.cursorMoved.connect(self._on_cursor)
+        self.view.zoomChanged.connect(self._refresh)
 
         self.track_list = QtTrackList(self.doc, self)
         dock = QDockWidget("Tracks", self)
@@ -354,12 +355,17 @@ class AnnotationWindow(QMainWindow):
         if self.folder is None:
             return
         f = self.session.frame
-        img = self.cache.get(f)
+        k = self.view.pool_factor()
+        img = self.cache.get(f, k)
         prev = nxt = None
         if self.overlay:
-            prev = self.cache.get(f - 1) if f > 1 else None
-            nxt = self.cache.get(f + 1) if f < self.doc.frames else None
-        self.view.set_image(img, previous=prev, following=nxt, gain=self.gain)
+            prev = self.cache.get(f - 1, k) if f > 1 else None
+            nxt = self.cache.get(f + 1, k) if f < self.doc.frames else None
+        self.view.set_image(img, size=(self.folder.info.width, self.folder.info.height), pooled=k, previous=prev,
+                            following=nxt, gain=self.gain)
+        if self.view.pool_factor() != k:       # the first image fitted the view to the window: redo once
+            self._refresh()
+            return
         height = f"  c = {float(self.mapping.frame_c(f)):.3f} m" if self.mapping is not None else ""
         self.status_frame.setText(f"frame {f} / {self.doc.frames}{height}   ")
         self._refresh_boxes()
@@ -546,11 +552,14 @@ class AnnotationWindow(QMainWindow):
     def _ask_open_cloud(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open a point cloud", str(self.settings.value(
             "last_dir", str(Path.home()))), "Point clouds (*.ply *.pcd *.las *.laz *.e57 *.xyz *.txt *.csv *.pts *.npy)")
-        if not path:
-            return
-        dlg = SliceDialog(Path(path), self)
+        if path:
+            self.ask_slice_cloud(Path(path))
+
+    def ask_slice_cloud(self, cloud: Path) -> None:
+        """The slicing dialog for a cloud, then slicing on a worker thread, then the sequence opens."""
+        dlg = SliceDialog(Path(cloud), self)
         if dlg.exec():
-            self.open_cloud(Path(path), Path(dlg.output.text()), dlg.params())
+            self.open_cloud(Path(cloud), Path(dlg.output.text()), dlg.params())
 
     def open_cloud(self, cloud: Path, out: Path, params: SliceParams) -> Job:
         """Slice a cloud on a worker thread (with a cancellable progress dialog), then open it."""
