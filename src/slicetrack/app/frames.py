@@ -81,6 +81,10 @@ class FrameCache:
 
     def _prefetch(self, frame: int, k: int) -> None:
         n = self.folder.frames
+        with self._lock:   # after a jump, reads queued for the old neighbourhood only compete: drop them
+            for key, fut in list(self._pending.items()):
+                if (abs(key[0] - frame) > self.prefetch or key[1] != k) and fut.cancel():
+                    del self._pending[key]
         for d in range(1, self.prefetch + 1):
             for f in (frame + d, frame - d):
                 if 1 <= f <= n:
