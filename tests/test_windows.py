@@ -1,0 +1,63 @@
+"""Scanning windows: the faithful exhaustive scan and the region-restricted one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slicetrack.detection.windows import (FAITHFUL_WINDOWS, WindowParams, candidate_regions, occupancy_integral,
+                                          scan_windows, window_counts)
+from slicetrack.errors import ParameterError
+from slicetrack.geometry.boxes import iou_matrix
+
+
+def ring(img, cx, cy, r):
+    phi = np.linspace(0, 2 * np.pi, int(8 * r) + 8)
+    img[np.round(cy + r * np.sin(phi)).astype(int), np.round(cx + r * np.cos(phi)).astype(int)] = 200
+    return (cx - r + 1, cy - r + 1, 2 * r + 1, 2 * r + 1)
+
+
+def test_region_windows_cover_each_ingredient_and_skip_empty_space():
+    img = np.zeros((400, 600), np.uint8)
+    truths = [ring(img, 100, 100, 3), ring(img, 300, 200, 12), ring(img, 500, 80, 40)]
+    img[300:303, 50:450] = 200                              # a strip
+    truths.append((51, 301, 400, 3))
+    windows = scan_windows(img, WindowParams())
+    best = iou_matrix(np.asarray(truths, float), windows).max(axis=1)
+    assert (best >= 0.75).all(), best
+    counts = window_counts(occupancy_integral(img), windows)
+    assert (counts >= 3).all()
+    # far fewer windows than the exhaustive scan of the same (square) sizes
+    square = dict(min_size=5, max_size=400, aspects=(1.0,))
+    regions = scan_windows(img, WindowParams(**square))
+    exhaustive = scan_windows(img, WindowParams(mode="exhaustive", min_occupied=0, **square))
+    assert len(regions) < len(exhaustive) / 20
+
+
+def test_exhaustive_scan_is_the_papers():
+    img = np.zeros((120, 160), np.uint8)
+    windows = scan_windows(img, FAITHFUL_WINDOWS)
+    assert (windows[:, 2] == windows[:, 3]).all() and windows[:, 2].min() == 40
+    sizes = sorted(set(windows[:, 2]))
+    assert sizes[:3] == [40, 48, 58]                        # 40 * 1.2^k, rounded
+    assert (windows[:, 0] >= 1).all() and (windows[:, 0] + windows[:, 2] - 1 <= 160).all()
+    w40 = windows[windows[:, 2] == 40]
+    assert set(np.diff(np.unique(w40[:, 0]))) == {2.0}     # 5 % of 40 px
+
+
+def test_candidate_regions_link_nearby_pixels():
+    img = np.zeros((50, 50), np.uint8)
+    img[10, 10] = img[10, 12] = img[10, 13] = 1
+    img[40, 40] = img[40, 41] = img[41, 40] = 1
+    regions = candidate_regions(img, link=3)
+    assert len(regions) == 2
+    assert sorted(map(tuple, regions.tolist())) == [(10, 10, 14, 11), (40, 40, 42, 42)]
+
+
+def test_bad_window_parameters():
+    with pytest.raises(ParameterError):
+        WindowParams(scale_step=1.0)
+    with pytest.raises(ParameterError):
+        WindowParams(shift=0)
+    with pytest.raises(ParameterError):
+        WindowParams(min_size=10, max_size=5)
