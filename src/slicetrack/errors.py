@@ -14,6 +14,7 @@ __all__ = [
     "ParameterError",
     "SequenceError",
     "MotFormatError",
+    "ModelError",
 ]
 
 
@@ -39,3 +40,7 @@ class SequenceError(SlicetrackError):
 
 class MotFormatError(SlicetrackError):
     """A MOTChallenge text file (gt, det, results) or one of its sidecars is malformed."""
+
+
+class ModelError(SlicetrackError):
+    """A model directory is missing, corrupt, of another format version, or does not fit the data."""
