@@ -1,0 +1,91 @@
+"""HOG-like gradient features of many windows at once, from integral images of orientation channels.
+
+A slice (or a crop of it around a candidate region) is blurred, its gradients are binned into
+``ORIENTATIONS`` unsigned orientation channels weighted by magnitude, plus one channel of the grey
+level itself (slices are sparse: where the points are matters as much as their edges). The
+integral image of each channel turns the feature of any cell of any window into four look-ups, so
+a window's feature grid at any size costs the same. Each window's grid is normalised by its own
+energy (a window-level version of HOG's block normalisation).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+__all__ = ["ORIENTATIONS", "CHANNELS", "channel_integrals", "window_grids"]
+
+ORIENTATIONS = 9
+CHANNELS = ORIENTATIONS + 1
+
+
+def channel_integrals(image: np.ndarray, *, blur: float = 1.0) -> np.ndarray:
+    """(h + 1, w + 1, CHANNELS) float64 integral images of the orientation channels and the grey level.
+
+    Parameters
+    ----------
+    image : (h, w) uint8
+    blur : float
+        Gaussian sigma before the gradients (points of a ring are a pixel apart).
+    """
+    img = np.asarray(image, dtype=np.float32) / 255.0
+    if blur > 0:
+        k = int(2 * round(3 * blur) + 1)
+        sm = cv2.GaussianBlur(img, (k, k), blur)
+    else:
+        sm = img
+    gx = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
+    mag = np.sqrt(gx * gx + gy * gy)
+    ang = np.mod(np.arctan2(gy, gx), np.pi)                       # unsigned orientation
+    b = ang / np.pi * ORIENTATIONS
+    b0 = np.floor(b).astype(np.int64) % ORIENTATIONS
+    frac = (b - np.floor(b)).astype(np.float32)
+    h, w = img.shape
+    chans = np.zeros((h, w, CHANNELS), np.float32)
+    rows, cols = np.indices((h, w))
+    # soft binning between the two nearest orientation bins
+    chans[rows, cols, b0] += mag * (1 - frac)
+    chans[rows, cols, (b0 + 1) % ORIENTATIONS] += mag * frac
+    chans[:, :, ORIENTATIONS] = sm
+    out = np.zeros((h + 1, w + 1, CHANNELS), np.float64)   # float64: sums of large crops stay exact
+    np.cumsum(np.cumsum(chans, axis=0, dtype=np.float64), axis=1, out=out[1:, 1:])
+    return out
+
+
+def window_grids(integrals: np.ndarray, windows: np.ndarray, cells: tuple[int, int], *, pad: int = 0,
+                 offset: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Per-cell channel sums of every window on a ``cells`` grid, normalised per window.
+
+    Parameters
+    ----------
+    integrals : (h + 1, w + 1, C)
+        :func:`channel_integrals` of the image (or of a crop).
+    windows : (n, 4)
+        MOT boxes in the full slice.
+    cells : (rows, cols)
+        Grid over the window.
+    pad : int
+        Extra cells on every side (parts may move beyond the window).
+    offset : (x, y)
+        Where the crop the integrals were made of starts in the slice (0-based).
+
+    Returns
+    -------
+    (n, rows + 2 pad, cols + 2 pad, C) float32
+    """
+    w = np.asarray(windows, dtype=np.float64).reshape(-1, 4)
+    H, W = integrals.shape[0] - 1, integrals.shape[1] - 1
+    nr, nc = cells
+    x0 = w[:, 0] - 1 - offset[0]
+    y0 = w[:, 1] - 1 - offset[1]
+    tx = (np.arange(-pad, nc + pad + 1) / nc)
+    ty = (np.arange(-pad, nr + pad + 1) / nr)
+    xs = np.clip(np.round(x0[:, None] + tx[None, :] * w[:, 2:3]), 0, W).astype(np.int64)
+    ys = np.clip(np.round(y0[:, None] + ty[None, :] * w[:, 3:4]), 0, H).astype(np.int64)
+    g = integrals[ys[:, :, None], xs[:, None, :]]                       # (n, R+1, C'+1, ch)
+    sums = g[:, 1:, 1:] - g[:, :-1, 1:] - g[:, 1:, :-1] + g[:, :-1, :-1]
+    area = (np.diff(ys, axis=1)[:, :, None] * np.diff(xs, axis=1)[:, None, :]).astype(np.float32)
+    feats = sums / np.maximum(area, 1.0)[..., None]
+    norm = np.sqrt((feats ** 2).sum(axis=(1, 2, 3), keepdims=True)) + 1e-6
+    return (feats / norm).astype(np.float32)
