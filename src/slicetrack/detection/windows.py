@@ -23,8 +23,8 @@ import numpy as np
 
 from slicetrack.errors import ParameterError
 
-__all__ = ["WindowParams", "scan_windows", "candidate_regions", "occupancy_integral", "window_counts",
-           "FAITHFUL_WINDOWS"]
+__all__ = ["WindowParams", "scan_windows", "region_windows", "candidate_regions", "occupancy_integral",
+           "window_counts", "FAITHFUL_WINDOWS"]
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,55 @@ def _place(x0: int, y0: int, x1: int, y1: int, ww: float, wh: float, shift: floa
     return np.stack([gx.ravel() + 1, gy.ravel() + 1, np.full(n, round(ww)), np.full(n, round(wh))], axis=1)
 
 
+def region_windows(image: np.ndarray, params: WindowParams) -> list[tuple[tuple[int, int, int, int], np.ndarray]]:
+    """Windows grouped by the crop their features are computed on: ``[((x0, y0, x1, y1), windows)]``.
+
+    The exhaustive mode gives one crop, the whole slice; the region mode one crop per candidate
+    region, grown so every window and its part padding fit.
+    """
+    img = np.asarray(image)
+    h, w = img.shape[:2]
+    if params.mode == "exhaustive":
+        parts = []
+        for s in _sizes(params.min_size, min(params.max_size, min(w, h)), params.scale_step):
+            for a in params.aspects:
+                ww, wh = s * math.sqrt(a), s / math.sqrt(a)
+                if ww <= w and wh <= h:
+                    parts.append(_place(0, 0, w, h, ww, wh, params.shift))
+        wins = _dedupe(np.concatenate(parts)) if parts else np.zeros((0, 4))
+        return [((0, 0, w, h), wins)] if len(wins) else []
+    out = []
+    m = params.margin
+    occ = occupancy_integral(img)
+    for x0, y0, x1, y1 in candidate_regions(img, link=params.link, min_pixels=params.min_occupied):
+        rw, rh = x1 - x0, y1 - y0
+        own = min(max(rw / max(rh, 1), 1 / 400), 400)
+        bx0, by0, bx1, by1 = max(0, x0 - m), max(0, y0 - m), min(w, x1 + m), min(h, y1 + m)
+        parts = []
+        for a in tuple(params.aspects) + ((own,) if not 1 / 8 <= own <= 8 else ()):
+            top = min(params.max_size, 1.25 * max(rw / math.sqrt(a), rh * math.sqrt(a)))
+            for s in _sizes(params.min_size, top, params.scale_step):
+                ww, wh = s * math.sqrt(a), s / math.sqrt(a)
+                if ww > 1.25 * rw + 2 or wh > 1.25 * rh + 2:
+                    continue
+                parts.append(_place(bx0, by0, bx1, by1, ww, wh, params.shift))
+        if not parts:
+            continue
+        wins = _dedupe(np.concatenate(parts))
+        if params.min_occupied > 0:
+            wins = wins[window_counts(occ, wins) >= params.min_occupied]
+        if not len(wins):
+            continue
+        # the crop: every window plus a third of its size (the parts' padding) on each side
+        pad_x = int(np.ceil((wins[:, 2] / 3).max())) + 2
+        pad_y = int(np.ceil((wins[:, 3] / 3).max())) + 2
+        cx0, cy0 = max(0, int(wins[:, 0].min()) - 1 - pad_x), max(0, int(wins[:, 1].min()) - 1 - pad_y)
+        cx1 = min(w, int((wins[:, 0] + wins[:, 2]).max()) + pad_x)
+        cy1 = min(h, int((wins[:, 1] + wins[:, 3]).max()) + pad_y)
+        out.append(((cx0, cy0, cx1, cy1), wins))
+    return out
+
+
 def scan_windows(image: np.ndarray, params: WindowParams | None = None) -> np.ndarray:
     """Every scanning window of a slice.
 
@@ -153,40 +202,8 @@ def scan_windows(image: np.ndarray, params: WindowParams | None = None) -> np.nd
     (n, 4) float64
         MOT boxes, duplicates removed.
     """
-    params = params or WindowParams()
-    img = np.asarray(image)
-    h, w = img.shape[:2]
-    parts = []
-    if params.mode == "exhaustive":
-        for s in _sizes(params.min_size, min(params.max_size, min(w, h)), params.scale_step):
-            for a in params.aspects:
-                ww, wh = s * math.sqrt(a), s / math.sqrt(a)
-                if ww <= w and wh <= h:
-                    parts.append(_place(0, 0, w, h, ww, wh, params.shift))
-        windows = np.concatenate(parts) if parts else np.zeros((0, 4))
-    else:
-        regions = candidate_regions(img, link=params.link, min_pixels=params.min_occupied)
-        m = params.margin
-        for x0, y0, x1, y1 in regions:
-            rw, rh = x1 - x0, y1 - y0
-            x0, y0, x1, y1 = max(0, x0 - m), max(0, y0 - m), min(w, x1 + m), min(h, y1 + m)
-            # the region's own aspect too: strips run far longer than any fixed aspect
-            own = min(max(rw / max(rh, 1), 1 / 400), 400)
-            for a in tuple(params.aspects) + ((own,) if not 1 / 8 <= own <= 8 else ()):
-                # the window's long side up to the region's (and a bit more) in its direction
-                top = min(params.max_size, 1.25 * max(rw / math.sqrt(a), rh * math.sqrt(a)))
-                for s in _sizes(params.min_size, top, params.scale_step):
-                    ww, wh = s * math.sqrt(a), s / math.sqrt(a)
-                    if ww < params.min_size * 0.99 and wh < params.min_size * 0.99:
-                        continue
-                    if ww > 1.25 * rw + 2 or wh > 1.25 * rh + 2:
-                        continue
-                    parts.append(_place(x0, y0, x1, y1, ww, wh, params.shift))
-        windows = np.concatenate(parts) if parts else np.zeros((0, 4))
-        if len(windows) and params.min_occupied > 0:
-            counts = window_counts(occupancy_integral(img), windows)
-            windows = windows[counts >= params.min_occupied]
-    return _dedupe(windows)
+    groups = region_windows(image, params or WindowParams())
+    return _dedupe(np.concatenate([wins for _, wins in groups])) if groups else np.zeros((0, 4))
 
 
 def _dedupe(windows: np.ndarray) -> np.ndarray:

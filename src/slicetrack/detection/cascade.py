@@ -1,0 +1,163 @@
+"""The ingredient detector: scanning windows through the cascade of paper 5.2.2, then NMS.
+
+Stages, cheapest first: the root filter of the part-based model (DPM's own cascade rejects on it
+before placing parts), the full part-based score ``s_d`` (eq. 1-2) against its threshold, then the
+fern ensemble's mean posterior ``s_e`` (eq. 3) against its threshold. Survivors are suppressed by
+NMS and labelled invariant or variant by a logistic classifier on their root features and shape.
+Features are computed per candidate region on a crop of the slice, so memory follows the regions,
+not the slice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
+from slicetrack.detection.hog import channel_integrals, window_grids
+from slicetrack.detection.parts import PartModel
+from slicetrack.detection.windows import WindowParams, region_windows
+from slicetrack.geometry.boxes import iou_matrix, nms
+
+__all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features"]
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Stage thresholds (calibrated on held-back data by the trainer and stored in the model)."""
+
+    root: float = -np.inf
+    parts: float = 0.0
+    ferns: float = 0.5
+    nms_iou: float = 0.4
+    orientation: float = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class Detections:
+    """Proposals of one slice.
+
+    Attributes
+    ----------
+    boxes : (n, 4) float64
+        MOT boxes.
+    scores : (n,) float64
+        Fern posterior (0..1) of each proposal.
+    orientation : tuple of str
+    stages : dict of str to int
+        Windows entering each stage and surviving it.
+    """
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    orientation: tuple[str, ...]
+    part_scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stages: dict = field(default_factory=dict)
+
+
+def orientation_features(root: np.ndarray, windows: np.ndarray) -> np.ndarray:
+    """Features of the orientation classifier: the root grid, log aspect and log size."""
+    w = np.asarray(windows, float)
+    shape = np.stack([np.log(w[:, 2] / w[:, 3]), np.log(np.sqrt(w[:, 2] * w[:, 3]))], axis=1)
+    return np.concatenate([root.reshape(len(w), -1), shape], axis=1)
+
+
+class CascadeDetector:
+    """Proposals by the cascade of 5.2.2.
+
+    Parameters
+    ----------
+    parts : PartModel
+    ferns : FernEnsemble
+    orientation : (d + 1,) float64
+        Logistic weights (last: bias) of P(variant | features).
+    thresholds : Thresholds
+    windows : WindowParams
+    """
+
+    def __init__(self, parts: PartModel, ferns: FernEnsemble, orientation: np.ndarray, *,
+                 thresholds: Thresholds | None = None, windows: WindowParams | None = None) -> None:
+        self.parts = parts
+        self.ferns = ferns
+        self.orientation = np.asarray(orientation, float)
+        self.thresholds = thresholds or Thresholds()
+        self.windows = windows or WindowParams()
+
+    #: windows whose features are computed at once (bounds the memory of a large region)
+    CHUNK = 4096
+
+    def score_windows(self, image: np.ndarray, *, keep_all: bool = False, near: np.ndarray | None = None) -> dict:
+        """Every window's stage scores (for calibration and for the stage table).
+
+        Parameters
+        ----------
+        image : (h, w) uint8
+        keep_all : bool
+            Score every stage of every window, ignoring the thresholds.
+        near : (k, 4), optional
+            Only windows overlapping one of these boxes by IoU >= 0.5 (calibration around the gt).
+
+        Returns
+        -------
+        dict with ``windows`` (n, 4), ``root``, ``parts``, ``ferns`` (n,) scores (NaN where a stage
+        did not run because an earlier one rejected), ``variant`` (n,) P(variant).
+        """
+        img = np.asarray(image)
+        t = self.thresholds
+        L = self.parts.layout
+        outs = {k: [] for k in ("windows", "root", "parts", "ferns", "variant")}
+        for (x0, y0, x1, y1), wins in region_windows(img, self.windows):
+            if near is not None:
+                if not len(near):
+                    continue
+                wins = wins[iou_matrix(wins, near).max(axis=1) >= 0.5]
+                if not len(wins):
+                    continue
+            crop = img[y0:y1, x0:x1]
+            integ = channel_integrals(crop)
+            grey = None
+            for c in range(0, len(wins), self.CHUNK):
+                w = wins[c:c + self.CHUNK]
+                root = window_grids(integ, w, L.root, offset=(x0, y0))
+                rs = self.parts.root_scores(root)
+                ps = np.full(len(w), np.nan)
+                fs = np.full(len(w), np.nan)
+                stage = np.ones(len(w), bool) if keep_all else rs >= t.root
+                if stage.any():
+                    fine = window_grids(integ, w[stage], L.fine, pad=L.max_shift, offset=(x0, y0))
+                    ps[stage] = rs[stage] + self.parts.part_responses(fine).max(axis=2).sum(axis=1)
+                    stage2 = stage & ((ps >= t.parts) | keep_all)
+                    if stage2.any():
+                        grey = image_integral(crop) if grey is None else grey
+                        local = w[stage2].copy()
+                        local[:, 0] -= x0
+                        local[:, 1] -= y0
+                        fs[stage2] = self.ferns.predict_proba(patch_grid(grey, local, self.ferns.patch_size))
+                z = orientation_features(root, w) @ self.orientation[:-1] + self.orientation[-1]
+                outs["windows"].append(w)
+                outs["root"].append(rs)
+                outs["parts"].append(ps)
+                outs["ferns"].append(fs)
+                outs["variant"].append(1 / (1 + np.exp(-np.clip(z, -50, 50))))
+        if not outs["windows"]:
+            return {"windows": np.zeros((0, 4)), **{k: np.zeros(0) for k in ("root", "parts", "ferns", "variant")}}
+        return {k: np.concatenate(v) for k, v in outs.items()}
+
+    def detect(self, image: np.ndarray) -> Detections:
+        """Proposals of one slice image."""
+        t = self.thresholds
+        s = self.score_windows(image)
+        n = len(s["windows"])
+        pass_root = s["root"] >= t.root
+        pass_parts = pass_root & (np.nan_to_num(s["parts"], nan=-np.inf) >= t.parts)
+        pass_ferns = pass_parts & (np.nan_to_num(s["ferns"], nan=-np.inf) >= t.ferns)
+        idx = np.flatnonzero(pass_ferns)
+        boxes, ferns, parts = s["windows"][idx], s["ferns"][idx], s["parts"][idx]
+        # rank by the fern posterior, ties broken by the part score
+        rank = ferns + 1e-3 * (1 / (1 + np.exp(-np.clip(parts, -50, 50))))
+        keep = idx[nms(boxes, rank, threshold=t.nms_iou)] if len(idx) else idx
+        orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
+        stages = {"windows": n, "root": int(pass_root.sum()), "parts": int(pass_parts.sum()),
+                  "ferns": int(pass_ferns.sum()), "nms": len(keep)}
+        return Detections(s["windows"][keep], s["ferns"][keep], orient, s["parts"][keep], stages)

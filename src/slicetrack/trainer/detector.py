@@ -1,0 +1,287 @@
+"""Training the ingredient detector: ``slicetrack train detector``.
+
+1. Examples: synthetic patches (each patch its own window) and labelled sequences (counting gt
+   boxes as positives, windows far from every gt box as negatives). Every fifth frame of each
+   sequence is held back for calibration and validation.
+2. Fit the part-based stage (latent SVM), the fern ensemble and the orientation classifier.
+3. Hard-negative mining over whole training slices: the windows the cascade accepts that match no
+   gt box become negatives, and the stages are fitted again.
+4. Calibrate the stage thresholds on the held-back slices so each stage keeps the held-back
+   ingredients a window can find, and measure recall and false proposals per frame.
+5. Write ``MODEL/detector/`` with parameters, arrays, provenance and the validation figures.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from slicetrack import __version__
+from slicetrack.datasets.hashing import file_hash
+from slicetrack.datasets.sequence import SequenceFolder
+from slicetrack.detection.cascade import CascadeDetector, Thresholds, orientation_features
+from slicetrack.detection.detector_files import save_detector
+from slicetrack.detection.ferns import FernEnsemble
+from slicetrack.detection.parts import PartLayout, PartModel
+from slicetrack.detection.windows import WindowParams
+from slicetrack.errors import ModelError, ParameterError
+from slicetrack.geometry.boxes import iou_matrix
+from slicetrack.slicing.mapping import SliceMapping
+from slicetrack.trainer.examples import Examples, frame_examples, frame_truth, patch_examples, read_patch_meta, \
+    window_crop_features
+
+__all__ = ["DetectorTrainingParams", "train_detector", "validate"]
+
+
+@dataclass(frozen=True)
+class DetectorTrainingParams:
+    """How the detector is trained.
+
+    Parameters
+    ----------
+    seed : int
+    negatives_per_frame : int
+        Random far-away windows per training slice.
+    mining_rounds : int
+        Rounds of hard-negative mining.
+    mined_per_frame : int
+        Most false windows added per slice and round (the highest-scoring).
+    stage_recall : (float, float, float)
+        Share of held-back ingredients each stage (root, parts, ferns) must keep when calibrated.
+    max_false_per_frame : float
+        If validation finds more false proposals per frame, the fern threshold rises until it does not.
+    C : float
+        Regularisation of the part-based SVM.
+    held_out_every : int
+        Every n-th frame of a sequence is held back.
+    """
+
+    seed: int = 0
+    negatives_per_frame: int = 40
+    mining_rounds: int = 1
+    mined_per_frame: int = 30
+    stage_recall: tuple[float, float, float] = (0.995, 0.99, 0.985)
+    max_false_per_frame: float = 2.0
+    C: float = 0.05
+    held_out_every: int = 5
+
+    def __post_init__(self) -> None:
+        if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:
+            raise ParameterError("negatives-per-frame >= 1, mining rounds >= 0, held-out-every >= 2")
+        if not all(0 < r <= 1 for r in self.stage_recall):
+            raise ParameterError("stage recalls must be within (0, 1]")
+
+
+def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
+         windows: WindowParams) -> CascadeDetector:
+    from sklearn.linear_model import LogisticRegression
+
+    parts = PartModel(layout=layout, C=params.C, random_state=params.seed).fit(ex.root, ex.fine, ex.label)
+    ferns = FernEnsemble(random_state=params.seed).fit(ex.fern, ex.label)
+    pos = ex.label == 1
+    feats = orientation_features(ex.root[pos], ex.windows[pos])
+    y = ex.variant[pos]
+    if len(set(y.tolist())) == 2:
+        lr = LogisticRegression(C=1.0, max_iter=2000, class_weight="balanced").fit(feats, y)
+        orient = np.r_[lr.coef_[0], lr.intercept_[0]]
+    else:   # one class only: a constant answer
+        orient = np.r_[np.zeros(feats.shape[1]), 20.0 if (y == 1).all() else -20.0]
+    # provisional thresholds until calibration: the root filter keeps 98 % of the training positives
+    root_t = float(np.quantile(parts.root_scores(ex.root[pos]), 0.02))
+    return CascadeDetector(parts, ferns, orient, thresholds=Thresholds(root=root_t, parts=0.0, ferns=0.5),
+                           windows=windows)
+
+
+def _frames(folders: list[SequenceFolder], every: int):
+    """(folder, frame, truth, held_out) of every frame with gt."""
+    for folder in folders:
+        truth = frame_truth(folder)
+        for k, f in enumerate(sorted(truth)):
+            yield folder, f, truth[f], (k % every) == every - 1
+
+
+def _mine(detector: CascadeDetector, image: np.ndarray, truth, limit: int) -> np.ndarray:
+    """The accepted windows of a slice that overlap no gt box (the hard negatives), best first."""
+    det = detector.detect(image)
+    boxes = det.boxes
+    if not len(boxes):
+        return np.zeros((0, 4))
+    if len(truth[0]):
+        boxes = boxes[iou_matrix(boxes, truth[0]).max(axis=1) < 0.3]
+        scores = det.scores[iou_matrix(det.boxes, truth[0]).max(axis=1) < 0.3]
+    else:
+        scores = det.scores
+    return boxes[np.argsort(-scores)][:limit]
+
+
+def _calibrate(detector: CascadeDetector, held: list, recalls: tuple[float, float, float]) -> Thresholds:
+    """Stage thresholds that keep the held-back ingredients: for each counting gt box the windows
+    overlapping it by IoU >= 0.5; each stage's threshold is the quantile of the best score over
+    those windows that leaves the wanted share."""
+    best = {"root": [], "parts": [], "ferns": []}
+    per_gt = []
+    for image, truth in held:
+        boxes, flags, _ = truth
+        pos = boxes[flags == 1]
+        if not len(pos):
+            continue
+        s = detector.score_windows(image, keep_all=True, near=pos)
+        if not len(s["windows"]):
+            per_gt += [None] * len(pos)
+            continue
+        ov = iou_matrix(pos, s["windows"]) >= 0.5
+        for g in range(len(pos)):
+            idx = np.flatnonzero(ov[g])
+            per_gt.append((s["root"][idx], s["parts"][idx], s["ferns"][idx]) if len(idx) else None)
+    found = [p for p in per_gt if p is not None]
+    if not found:
+        raise ModelError("no held-back ingredient is covered by any scanning window: nothing to calibrate on")
+    t_root = float(np.quantile([r.max() for r, _, _ in found], 1 - recalls[0]))
+    kept = [(r, p, f) for r, p, f in found if (r >= t_root).any()]
+    t_parts = float(np.quantile([p[r >= t_root].max() for r, p, f in kept], 1 - recalls[1]))
+    kept2 = [(r, p, f) for r, p, f in kept if ((r >= t_root) & (p >= t_parts)).any()]
+    t_ferns = float(np.quantile([f[(r >= t_root) & (p >= t_parts)].max() for r, p, f in kept2], 1 - recalls[2]))
+    return replace(detector.thresholds, root=t_root, parts=t_parts, ferns=min(t_ferns, 0.999))
+
+
+def validate(detector: CascadeDetector, held: list) -> dict:
+    """Recall of counting gt boxes at IoU >= 0.5 (all, invariant, variant) and false proposals per frame."""
+    hit = {"invariant": [0, 0], "variant": [0, 0]}
+    false, frames, stages = 0, 0, {}
+    for image, (boxes, flags, variant) in held:
+        det = detector.detect(image)
+        frames += 1
+        for k, v in det.stages.items():
+            stages[k] = stages.get(k, 0) + v
+        ov = iou_matrix(boxes, det.boxes) if len(det.boxes) and len(boxes) else np.zeros((len(boxes), len(det.boxes)))
+        for g in np.flatnonzero(flags == 1):
+            key = "variant" if variant[g] else "invariant"
+            hit[key][1] += 1
+            hit[key][0] += bool(ov.shape[1] and ov[g].max() >= 0.5)
+        if len(det.boxes):
+            matched = ov.max(axis=0) >= 0.5 if len(boxes) else np.zeros(len(det.boxes), bool)
+            false += int((~matched).sum())
+    total = [hit["invariant"][0] + hit["variant"][0], hit["invariant"][1] + hit["variant"][1]]
+    rec = lambda h: round(h[0] / h[1], 4) if h[1] else None  # noqa: E731
+    return {"recall": rec(total), "recall_invariant": rec(hit["invariant"]), "recall_variant": rec(hit["variant"]),
+            "gt": total[1], "false_per_frame": round(false / max(frames, 1), 3), "frames": frames,
+            "stages": stages}
+
+
+def train_detector(
+    out: str | Path,
+    *,
+    patches: list[str | Path] = (),
+    sequences: list[str | Path] = (),
+    params: DetectorTrainingParams | None = None,
+    windows: WindowParams | None = None,
+    layout: PartLayout | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict:
+    """Train the cascade and write ``out/detector/``.
+
+    Parameters
+    ----------
+    out : str or Path
+        Model directory.
+    patches : list of patch folders
+    sequences : list of sequence folders with gt
+    params : DetectorTrainingParams
+    windows : WindowParams, optional
+        By default set from the sequences' pixel size (a 0.03 m radius pipe must be found).
+    layout : PartLayout
+    progress : callable, optional
+
+    Returns
+    -------
+    dict
+        The provenance written into the model (with the validation figures).
+    """
+    params = params or DetectorTrainingParams()
+    layout = layout or PartLayout()
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(params.seed)
+    folders = [SequenceFolder(s) for s in sequences]
+    if not folders and not patches:
+        raise ParameterError("give patch folders, sequences or both")
+    pixels, renders = set(), []
+    for folder in folders:
+        m = SliceMapping.from_json(folder.slices_json(), where=str(folder.path / "slices.json"))
+        pixels.add(round(m.pixel, 9))
+        renders.append(m.render.to_json())
+    for pdir in patches:
+        meta = read_patch_meta(pdir)["params"]
+        pixels.add(round(meta["pixel"], 9))
+        renders.append(meta["render"])
+    if len(pixels) != 1:
+        raise ModelError(f"training data rendered at different pixel sizes {sorted(pixels)}")
+    keys = ("mode", "saturate", "floor_level")
+    if any(tuple(r.get(k) for k in keys) != tuple(renders[0].get(k) for k in keys) for r in renders):
+        raise ModelError("training data rendered with different grey mappings")
+    pixel = pixels.pop()
+    windows = windows or WindowParams.for_pixel(pixel)
+
+    parts: list[Examples] = []
+    for k, pdir in enumerate(patches):
+        parts.append(patch_examples(pdir, layout))
+        if progress:
+            progress("patches", k + 1, len(patches))
+    frames = list(_frames(folders, params.held_out_every))
+    train_frames = [(fo, f, tr) for fo, f, tr, held in frames if not held]
+    held_frames = [(fo, f, tr) for fo, f, tr, held in frames if held]
+    for k, (folder, f, truth) in enumerate(train_frames):
+        parts.append(frame_examples(folder.read_image(f), truth, layout, windows, rng,
+                                    negatives=params.negatives_per_frame))
+        if progress:
+            progress("examples", k + 1, len(train_frames))
+    ex = Examples.join(parts)
+    counts = {"positives": int(ex.label.sum()), "negatives": int((ex.label == 0).sum())}
+    detector = _fit(ex, layout, params, windows)
+    held = [(folder.read_image(f), truth) for folder, f, truth in held_frames]
+    before = validate(detector, held) if held else {}
+    mined_total = 0
+    for round_ in range(params.mining_rounds):
+        mined = []
+        for k, (folder, f, truth) in enumerate(train_frames):
+            img = folder.read_image(f)
+            hard = _mine(detector, img, truth, params.mined_per_frame)
+            if len(hard):
+                r, fi, fe = window_crop_features(img, hard, layout)
+                mined.append(Examples(r, fi, fe, hard, np.zeros(len(hard), int), np.zeros(len(hard), int)))
+            if progress:
+                progress(f"mining {round_ + 1}", k + 1, len(train_frames))
+        if not mined:
+            break
+        add = Examples.join(mined)
+        mined_total += len(add)
+        ex = Examples.join([ex, add])
+        detector = _fit(ex, layout, params, windows)
+    if held:
+        if progress:
+            progress("calibrating", 0, 1)
+        detector.thresholds = _calibrate(detector, held, params.stage_recall)
+        figures = validate(detector, held)
+        # too many false proposals: raise the fern threshold until there are few enough
+        while figures["false_per_frame"] > params.max_false_per_frame and detector.thresholds.ferns < 0.99:
+            detector.thresholds = replace(detector.thresholds, ferns=min(0.99, detector.thresholds.ferns + 0.05))
+            figures = validate(detector, held)
+        if progress:
+            progress("calibrating", 1, 1)
+    else:
+        figures = {}
+    provenance = {
+        "slicetrack": __version__, "seed": params.seed, "trained_seconds": round(time.perf_counter() - t0, 1),
+        "training": asdict(params), "patches": [str(Path(p).resolve()) for p in patches],
+        "sequences": [{"path": str(f.path.resolve()), "slices": file_hash(f.path / "slices.json")} for f in folders],
+        "examples": counts, "mined_negatives": mined_total, "held_out_frames": len(held),
+        "validation_before_mining": before, "validation": figures,
+        "thresholds": asdict(detector.thresholds),
+        "summary": f"recall {figures.get('recall')} at {figures.get('false_per_frame')} false/frame" if figures else "",
+    }
+    render = renders[0]
+    save_detector(out, detector, pixel=pixel, render=render, provenance=provenance)
+    return provenance

@@ -1,0 +1,77 @@
+"""The cascade end to end on procedural slices: fit, calibrate, mine hard negatives, save and load."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from slicetrack.detection.cascade import Thresholds
+from slicetrack.detection.detector_files import load_detector, save_detector
+from slicetrack.detection.parts import PartLayout
+from slicetrack.detection.windows import WindowParams
+from slicetrack.trainer.detector import DetectorTrainingParams, _calibrate, _fit, _mine, validate
+from slicetrack.trainer.examples import Examples, frame_examples, window_crop_features
+
+WINDOWS = WindowParams(min_size=8, aspects=(1.0,), max_size=80)
+
+
+def slice_image(rng, size=(150, 200)):
+    """Rings (ingredients) among strips, boxes and specks (not)."""
+    img = np.zeros(size, np.uint8)
+    boxes = []
+    for _ in range(3):
+        r = rng.uniform(5, 14)
+        cx, cy = rng.uniform(r + 4, size[1] - r - 4), rng.uniform(r + 4, size[0] - r - 4)
+        phi = rng.uniform(0, 2 * np.pi, int(9 * r))
+        xs, ys = np.round(cx + r * np.cos(phi)).astype(int), np.round(cy + r * np.sin(phi)).astype(int)
+        img[ys, xs] = 220
+        boxes.append((xs.min() + 1, ys.min() + 1, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+    for _ in range(2):
+        y = int(rng.uniform(5, size[0] - 5))
+        img[y, int(rng.uniform(0, 60)):int(rng.uniform(100, 200))] = 180
+    x0, y0 = int(rng.uniform(10, 150)), int(rng.uniform(10, 100))
+    img[y0, x0:x0 + 25] = img[y0 + 18, x0:x0 + 25] = img[y0:y0 + 19, x0] = img[y0:y0 + 19, x0 + 24] = 160
+    img[rng.integers(0, size[0], 30), rng.integers(0, size[1], 30)] = 100
+    b = np.asarray(boxes, float)
+    return img, (b, np.ones(len(b)), np.zeros(len(b), bool))
+
+
+def test_cascade_fit_calibrate_mine_save_load(tmp_path):
+    rng = np.random.default_rng(0)
+    layout = PartLayout()
+    params = DetectorTrainingParams(negatives_per_frame=30)
+    train = [slice_image(rng) for _ in range(16)]
+    held = [slice_image(rng) for _ in range(6)]
+    ex = Examples.join([frame_examples(img, tr, layout, WINDOWS, rng, negatives=30) for img, tr in train])
+    det = _fit(ex, layout, params, WINDOWS)
+    # loose thresholds, so the model before mining does accept things that are no ring
+    provisional = replace(det.thresholds, root=det.thresholds.root - 1.5, parts=-2.0, ferns=0.05)
+    det.thresholds = provisional
+    before = validate(det, held)
+    # hard negatives: what the cascade accepts on training slices that is no ring
+    hard = []
+    for img, tr in train:
+        boxes = _mine(det, img, tr, 20)
+        if len(boxes):
+            r, f, fe = window_crop_features(img, boxes, layout)
+            hard.append(Examples(r, f, fe, boxes, np.zeros(len(boxes), int), np.zeros(len(boxes), int)))
+    assert hard
+    mined = _fit(Examples.join([ex] + hard), layout, params, WINDOWS)
+    mined.thresholds = provisional                    # the same thresholds: only the mining differs
+    after = validate(mined, held)
+    assert before["false_per_frame"] > 0 and after["false_per_frame"] < before["false_per_frame"], (before, after)
+    mined.thresholds = _calibrate(mined, held, (0.99, 0.99, 0.98))
+    calibrated = validate(mined, held)
+    assert calibrated["recall"] >= 0.8 and calibrated["false_per_frame"] <= 2, calibrated
+    after = calibrated
+    assert set(after["stages"]) == {"windows", "root", "parts", "ferns", "nms"}
+    assert after["stages"]["windows"] > after["stages"]["root"] >= after["stages"]["ferns"] >= after["stages"]["nms"]
+    # a saved model loads and gives identical scores
+    save_detector(tmp_path / "model", mined, pixel=0.01, render={"mode": "log", "saturate": 16, "floor_level": 64},
+                  provenance={"test": True})
+    again, doc = load_detector(tmp_path / "model")
+    a, b = mined.detect(held[0][0]), again.detect(held[0][0])
+    np.testing.assert_array_equal(a.boxes, b.boxes)
+    np.testing.assert_array_equal(a.scores, b.scores)
+    assert isinstance(again.thresholds, Thresholds) and doc["provenance"]["test"] is True
