@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -14,7 +13,7 @@ import pytest
 from slicetrack.annotator.commands import (AcceptProposals, AddBox, DeleteOnFrame, DeleteTrack, EndTrackHere,
                                            MergeTracks, Relabel, SetBox, SplitTrack, ToggleKeyframe, UndoStack)
 from slicetrack.annotator.model import Box, Document
-from slicetrack.annotator.storage import (autosave, autosave_path, document_to_gt, load_document, read_autosave,
+from slicetrack.annotator.storage import (autosave_path, document_to_gt, load_document, read_autosave,
                                           save_document)
 from slicetrack.cli import main
 from slicetrack.datasets import SequenceFolder

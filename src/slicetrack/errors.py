@@ -15,6 +15,7 @@ __all__ = [
     "SequenceError",
     "MotFormatError",
     "ModelError",
+    "require_positive",
 ]
 
 
@@ -44,3 +45,17 @@ class MotFormatError(SlicetrackError):
 
 class ModelError(SlicetrackError):
     """A model directory is missing, corrupt, of another format version, or does not fit the data."""
+
+
+def require_positive(obj: object, names: tuple[str, ...], *, what: str = "", unit: str = "") -> None:
+    """Raise :class:`ParameterError` unless each named attribute of ``obj`` is a finite number > 0.
+
+    The message names the option as a user types it (``half-width``), with ``what`` before it.
+    """
+    import math
+
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
+            label = f"{what} {name.replace('_', '-')}".strip()
+            raise ParameterError(f"{label} {value!r}: must be a positive number{f' ({unit})' if unit else ''}")

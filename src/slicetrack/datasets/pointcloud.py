@@ -8,7 +8,6 @@ input's coordinates.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 

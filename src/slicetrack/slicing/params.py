@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slicetrack.errors import ParameterError
+from slicetrack.errors import ParameterError, require_positive
 
 __all__ = ["SliceParams", "RenderSpec", "parse_axis", "axis_basis", "AXIS_NAMES"]
 
@@ -153,10 +153,7 @@ class SliceParams:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "axis", parse_axis(self.axis))
-        for name in ("interval", "half_width", "pixel"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ParameterError(f"{name.replace('_', '-')} {value!r}: must be a positive number (metres)")
+        require_positive(self, ("interval", "half_width", "pixel"), unit="metres")
         if self.half_width >= self.interval / 2:
             raise ParameterError(
                 f"half-width {self.half_width} must be below interval/2 = {self.interval / 2:g}, "

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slicetrack.errors import ParameterError
+from slicetrack.errors import ParameterError, require_positive
 
 __all__ = ["CylinderSpec", "synth_cylinder"]
 
@@ -50,10 +50,7 @@ class CylinderSpec:
     falloff: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("radius", "length", "density"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ParameterError(f"cylinder {name} {v!r}: must be a positive number")
+        require_positive(self, ("radius", "length", "density"), what="cylinder")
         if not 0 <= self.noise_percent <= 10:
             raise ParameterError(f"cylinder noise {self.noise_percent}: must be within 0..10 percent")
         if self.holes < 0 or self.scanners < 0:

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from slicetrack.datasets.sequence import staged_folder
-from slicetrack.errors import ParameterError
+from slicetrack.errors import ParameterError, require_positive
 from slicetrack.geometry.orientation import ORIENTATION_LIMIT_DEG
 from slicetrack.slicing.contact_sheet import contact_sheet
 from slicetrack.slicing.params import RenderSpec, axis_basis
@@ -69,10 +69,7 @@ class PatchParams:
     render: RenderSpec = field(default_factory=RenderSpec)
 
     def __post_init__(self) -> None:
-        for name in ("angle_step", "plane_step", "axis_step", "pixel", "half_width"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ParameterError(f"{name.replace('_', '-')} {v!r}: must be a positive number")
+        require_positive(self, ("angle_step", "plane_step", "axis_step", "pixel", "half_width"))
         if self.angle_step > 90:
             raise ParameterError(f"angle-step {self.angle_step}: must be at most 90 degrees")
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slicetrack.datasets.mot import MotTable, write_mot
+from slicetrack.datasets.mot import MotTable
 from slicetrack.datasets.ply import PlyReader
 from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.datasets import sidecars

@@ -122,7 +122,6 @@ def _calibrate(detector: CascadeDetector, held: list, recalls: tuple[float, floa
     """Stage thresholds that keep the held-back ingredients: for each counting gt box the windows
     overlapping it by IoU >= 0.5; each stage's threshold is the quantile of the best score over
     those windows that leaves the wanted share."""
-    best = {"root": [], "parts": [], "ferns": []}
     per_gt = []
     for image, truth in held:
         boxes, flags, _ = truth
