@@ -54,8 +54,8 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     for img, tr in train:
         boxes = _mine(det, img, tr, 20)
         if len(boxes):
-            r, f, fe = window_crop_features(img, boxes, layout)
-            hard.append(Examples(r, f, fe, boxes, np.zeros(len(boxes), int), np.zeros(len(boxes), int)))
+            r, f, fe, oc = window_crop_features(img, boxes, layout)
+            hard.append(Examples(r, f, fe, boxes, np.zeros(len(boxes), int), np.zeros(len(boxes), int), oc))
     assert hard
     mined = _fit(Examples.join([ex] + hard), layout, params, WINDOWS)
     mined.thresholds = provisional                    # the same thresholds: only the mining differs
@@ -65,8 +65,9 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     calibrated = validate(mined, held)
     assert calibrated["recall"] >= 0.8 and calibrated["false_per_frame"] <= 2, calibrated
     after = calibrated
-    assert set(after["stages"]) == {"windows", "root", "parts", "ferns", "nms"}
-    assert after["stages"]["windows"] > after["stages"]["root"] >= after["stages"]["ferns"] >= after["stages"]["nms"]
+    assert set(after["stages"]) == {"windows", "occupancy", "root", "parts", "ferns", "nms"}
+    st = after["stages"]
+    assert st["windows"] > st["occupancy"] >= st["root"] >= st["parts"] >= st["ferns"] >= st["nms"]
     # a saved model loads and gives identical scores
     save_detector(tmp_path / "model", mined, pixel=0.01, render={"mode": "log", "saturate": 16, "floor_level": 64},
                   provenance={"test": True})

@@ -90,10 +90,14 @@ def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
         orient = np.r_[lr.coef_[0], lr.intercept_[0]]
     else:   # one class only: a constant answer
         orient = np.r_[np.zeros(feats.shape[1]), 20.0 if (y == 1).all() else -20.0]
-    # provisional thresholds until calibration: the root filter keeps 98 % of the training positives
+    # provisional thresholds until calibration: the root filter keeps 98 % of the training positives;
+    # the occupancy range is the training ingredients' (widened a little), and it stays
     root_t = float(np.quantile(parts.root_scores(ex.root[pos]), 0.02))
-    return CascadeDetector(parts, ferns, orient, thresholds=Thresholds(root=root_t, parts=0.0, ferns=0.5),
-                           windows=windows)
+    occ = ex.occupancy[pos]
+    occ_min, occ_max = float(np.quantile(occ, 0.005)) * 0.8, min(1.0, float(np.quantile(occ, 0.995)) * 1.25)
+    return CascadeDetector(parts, ferns, orient, windows=windows,
+                           thresholds=Thresholds(occupancy_min=occ_min, occupancy_max=occ_max, root=root_t,
+                                                 parts=0.0, ferns=0.5))
 
 
 def _frames(folders: list[SequenceFolder], every: int):
@@ -249,8 +253,8 @@ def train_detector(
             img = folder.read_image(f)
             hard = _mine(detector, img, truth, params.mined_per_frame)
             if len(hard):
-                r, fi, fe = window_crop_features(img, hard, layout)
-                mined.append(Examples(r, fi, fe, hard, np.zeros(len(hard), int), np.zeros(len(hard), int)))
+                r, fi, fe, oc = window_crop_features(img, hard, layout)
+                mined.append(Examples(r, fi, fe, hard, np.zeros(len(hard), int), np.zeros(len(hard), int), oc))
             if progress:
                 progress(f"mining {round_ + 1}", k + 1, len(train_frames))
         if not mined:

@@ -19,7 +19,7 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.detection.ferns import image_integral, patch_grid
 from slicetrack.detection.hog import CHANNELS, channel_integrals
 from slicetrack.detection.parts import PartLayout, window_features
-from slicetrack.detection.windows import WindowParams, region_windows
+from slicetrack.detection.windows import WindowParams, occupancy_integral, region_windows, window_counts
 from slicetrack.errors import ModelError, SequenceError
 from slicetrack.geometry.boxes import iou_matrix
 
@@ -36,6 +36,7 @@ class Examples:
     windows: np.ndarray
     label: np.ndarray       # 1 ingredient, 0 not
     variant: np.ndarray     # 1 variant, 0 invariant (positives only; 0 for negatives)
+    occupancy: np.ndarray   # share of the window's pixels that are occupied
 
     def __len__(self) -> int:
         return len(self.label)
@@ -46,21 +47,22 @@ class Examples:
         if not parts:
             raise ModelError("no training example")
         return Examples(*(np.concatenate([getattr(p, k) for p in parts]) for k in
-                          ("root", "fine", "fern", "windows", "label", "variant")))
+                          ("root", "fine", "fern", "windows", "label", "variant", "occupancy")))
 
     def subset(self, idx) -> "Examples":
         return Examples(self.root[idx], self.fine[idx], self.fern[idx], self.windows[idx], self.label[idx],
-                        self.variant[idx])
+                        self.variant[idx], self.occupancy[idx])
 
 
 def _features(img: np.ndarray, windows: np.ndarray, layout: PartLayout, fern_size: int,
-              offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     root, fine = window_features(channel_integrals(img), windows, layout, offset=offset)
     local = np.asarray(windows, float).copy()
     local[:, 0] -= offset[0]
     local[:, 1] -= offset[1]
     fern = patch_grid(image_integral(img), local, fern_size)
-    return root, fine, fern
+    occupancy = window_counts(occupancy_integral(img), local) / (local[:, 2] * local[:, 3])
+    return root, fine, fern, occupancy
 
 
 def _empty(layout: PartLayout, fern_size: int) -> Examples:
@@ -69,11 +71,11 @@ def _empty(layout: PartLayout, fern_size: int) -> Examples:
     return Examples(np.zeros((0, *layout.root, CHANNELS), np.float32),
                     np.zeros((0, fr + 2 * s, fc + 2 * s, CHANNELS), np.float32),
                     np.zeros((0, fern_size, fern_size), np.float32), np.zeros((0, 4)), np.zeros(0, int),
-                    np.zeros(0, int))
+                    np.zeros(0, int), np.zeros(0))
 
 
 def window_crop_features(image: np.ndarray, windows: np.ndarray, layout: PartLayout, fern_size: int = 15
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Features of a few windows of a large slice, each from a crop around it (a third of its size
     on every side for the parts' padding), never from integrals of the whole slice."""
     img = np.asarray(image)
@@ -84,7 +86,7 @@ def window_crop_features(image: np.ndarray, windows: np.ndarray, layout: PartLay
         x0, y0 = max(0, int(win[0]) - 1 - px), max(0, int(win[1]) - 1 - py)
         x1, y1 = min(w, int(win[0] + win[2]) + px), min(h, int(win[1] + win[3]) + py)
         out.append(_features(img[y0:y1, x0:x1], win[None], layout, fern_size, offset=(x0, y0)))
-    return tuple(np.concatenate([o[k] for o in out]) for k in range(3))
+    return tuple(np.concatenate([o[k] for o in out]) for k in range(4))
 
 
 def read_patch_meta(patch_dir: str | Path) -> dict:
@@ -104,7 +106,7 @@ def patch_examples(patch_dir: str | Path, layout: PartLayout, *, fern_size: int 
     index = patch_dir / "index.csv"
     if not index.exists():
         raise ModelError(f"{index}: no such file (not a patch folder)")
-    roots, fines, ferns, wins, labels, variants = [], [], [], [], [], []
+    roots, fines, ferns, wins, labels, variants, occs = [], [], [], [], [], [], []
     with open(index, newline="", encoding="utf-8") as f:
         for row in csv.DictReader(f):
             img = cv2.imread(str(patch_dir / "img" / row["file"]), cv2.IMREAD_GRAYSCALE)
@@ -112,7 +114,8 @@ def patch_examples(patch_dir: str | Path, layout: PartLayout, *, fern_size: int 
                 raise ModelError(f"{patch_dir / 'img' / row['file']}: missing or unreadable patch")
             h, w = img.shape
             window = np.array([[1.0, 1.0, w, h]])
-            r, fi, fe = _features(img, window, layout, fern_size)
+            r, fi, fe, oc = _features(img, window, layout, fern_size)
+            occs.append(oc)
             roots.append(r)
             fines.append(fi)
             ferns.append(fe)
@@ -122,7 +125,7 @@ def patch_examples(patch_dir: str | Path, layout: PartLayout, *, fern_size: int 
     if not labels:
         raise ModelError(f"{index}: no patch")
     return Examples(np.concatenate(roots), np.concatenate(fines), np.concatenate(ferns), np.concatenate(wins),
-                    np.asarray(labels), np.asarray(variants))
+                    np.asarray(labels), np.asarray(variants), np.concatenate(occs))
 
 
 def frame_truth(folder: SequenceFolder) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -161,7 +164,7 @@ def frame_examples(image: np.ndarray, truth: tuple[np.ndarray, np.ndarray, np.nd
     all_w = np.concatenate([pos, neg]) if len(pos) or len(neg) else np.zeros((0, 4))
     if not len(all_w):
         return _empty(layout, fern_size)
-    r, fi, fe = window_crop_features(image, all_w, layout, fern_size)
+    r, fi, fe, oc = window_crop_features(image, all_w, layout, fern_size)
     labels = np.r_[np.ones(len(pos), int), np.zeros(len(neg), int)]
     var = np.r_[pos_var.astype(int), np.zeros(len(neg), int)]
-    return Examples(r, fi, fe, all_w, labels, var)
+    return Examples(r, fi, fe, all_w, labels, var, oc)
