@@ -65,9 +65,9 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     calibrated = validate(mined, held)
     assert calibrated["recall"] >= 0.8 and calibrated["false_per_frame"] <= 2, calibrated
     after = calibrated
-    assert set(after["stages"]) == {"windows", "occupancy", "root", "parts", "ferns", "nms"}
+    assert set(after["stages"]) == {"windows", "occupancy", "edges", "root", "parts", "ferns", "nms"}
     st = after["stages"]
-    assert st["windows"] > st["occupancy"] >= st["root"] >= st["parts"] >= st["ferns"] >= st["nms"]
+    assert st["windows"] > st["occupancy"] > st["edges"] >= st["root"] >= st["parts"] >= st["ferns"] >= st["nms"]
     # a saved model loads and gives identical scores
     save_detector(tmp_path / "model", mined, pixel=0.01, render={"mode": "log", "saturate": 16, "floor_level": 64},
                   provenance={"test": True})

@@ -61,3 +61,15 @@ def test_bad_window_parameters():
         WindowParams(shift=0)
     with pytest.raises(ParameterError):
         WindowParams(min_size=10, max_size=5)
+
+
+def test_edge_support_keeps_tight_windows_only():
+    from slicetrack.detection.windows import edge_support
+
+    img = np.zeros((100, 100), np.uint8)
+    box = ring(img, 50, 50, 10)
+    occ = occupancy_integral(img)
+    windows = np.array([box, (box[0] + 2, box[1] + 1, box[2], box[3]),      # tight, slightly off
+                        (box[0] - 15, box[1] - 15, box[2] + 30, box[3] + 30),  # loose: empty margins
+                        (45, 45, 8, 8)])                                      # inside the ring: empty
+    np.testing.assert_array_equal(edge_support(occ, windows), [True, True, False, False])

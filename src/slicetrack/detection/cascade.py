@@ -17,7 +17,8 @@ import numpy as np
 from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
 from slicetrack.detection.hog import channel_integrals, window_grids
 from slicetrack.detection.parts import PartModel
-from slicetrack.detection.windows import WindowParams, occupancy_integral, region_windows, window_counts
+from slicetrack.detection.windows import WindowParams, edge_support, occupancy_integral, region_windows, \
+    window_counts
 from slicetrack.geometry.boxes import iou_matrix, nms
 
 __all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features"]
@@ -27,12 +28,15 @@ __all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features"
 class Thresholds:
     """Stage thresholds (calibrated on held-back data by the trainer and stored in the model).
 
-    The first, cheapest stage (TLD's patch-variance test, for slices) keeps windows whose share of
-    occupied pixels lies in the range the training ingredients had: one look-up in an integral image.
+    The first, cheapest stages are look-ups in an integral image of the occupied pixels: the share
+    of occupied pixels within the range the training ingredients had (TLD's patch-variance test, for
+    slices), and, when ``edge_support`` is 1, an occupied pixel near each of the four sides (an
+    ingredient's box is the extent of its points; the faithful version sets it to 0).
     """
 
     occupancy_min: float = 0.0
     occupancy_max: float = 1.0
+    edge_support: float = 1.0
     root: float = -np.inf
     parts: float = 0.0
     ferns: float = 0.5
@@ -114,12 +118,16 @@ class CascadeDetector:
         L = self.parts.layout
         outs = {k: [] for k in ("windows", "root", "parts", "ferns", "variant")}
         occ = occupancy_integral(img)
-        scanned = 0
+        scanned = occupied = 0
         for (x0, y0, x1, y1), wins in region_windows(img, self.windows):
             scanned += len(wins)
             if not keep_all:
                 frac = window_counts(occ, wins) / (wins[:, 2] * wins[:, 3])
-                wins = wins[(frac >= t.occupancy_min) & (frac <= t.occupancy_max)]
+                keep = (frac >= t.occupancy_min) & (frac <= t.occupancy_max)
+                occupied += int(keep.sum())
+                if t.edge_support >= 0.5:
+                    keep &= edge_support(occ, wins)
+                wins = wins[keep]
                 if not len(wins):
                     continue
             if near is not None:
@@ -155,9 +163,9 @@ class CascadeDetector:
                 outs["ferns"].append(fs)
                 outs["variant"].append(1 / (1 + np.exp(-np.clip(z, -50, 50))))
         if not outs["windows"]:
-            return {"windows": np.zeros((0, 4)), "scanned": scanned,
+            return {"windows": np.zeros((0, 4)), "scanned": scanned, "occupied": occupied,
                     **{k: np.zeros(0) for k in ("root", "parts", "ferns", "variant")}}
-        return {**{k: np.concatenate(v) for k, v in outs.items()}, "scanned": scanned}
+        return {**{k: np.concatenate(v) for k, v in outs.items()}, "scanned": scanned, "occupied": occupied}
 
     def detect(self, image: np.ndarray) -> Detections:
         """Proposals of one slice image."""
@@ -173,6 +181,7 @@ class CascadeDetector:
         rank = ferns + 1e-3 * (1 / (1 + np.exp(-np.clip(parts, -50, 50))))
         keep = idx[nms(boxes, rank, threshold=t.nms_iou)] if len(idx) else idx
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
-        stages = {"windows": int(s["scanned"]), "occupancy": n, "root": int(pass_root.sum()), "parts": int(pass_parts.sum()),
+        stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": n,
+                  "root": int(pass_root.sum()), "parts": int(pass_parts.sum()),
                   "ferns": int(pass_ferns.sum()), "nms": len(keep)}
         return Detections(s["windows"][keep], s["ferns"][keep], orient, s["parts"][keep], stages)
