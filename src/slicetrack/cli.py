@@ -17,9 +17,8 @@ from slicetrack.errors import SlicetrackError
 
 __all__ = ["main", "build_parser"]
 
-_STAGE_NAMES = {"read": "reading", "bounds": "bounds", "count": "counting", "fill": "slicing",
-                "write": "writing frames", "scan": "scanning", "truth": "ground truth",
-                "cylinders": "cylinders", "negatives": "negatives"}
+# slicing's own stages come from slicetrack.slicing.files.STAGE_NAMES (imported lazily, with numba)
+_STAGE_NAMES = {"scan": "scanning", "truth": "ground truth", "cylinders": "cylinders", "negatives": "negatives"}
 _STAGE_UNITS = {"read": "file", "write": "frame", "scan": "ray", "truth": "step", "cylinders": "cyl",
                 "negatives": "patch"}
 
@@ -37,10 +36,13 @@ class _Progress:
             return
         from tqdm import tqdm
 
+        from slicetrack.slicing.files import STAGE_NAMES
+
         if stage != self._stage:
             self.close()
             unit = _STAGE_UNITS.get(stage, "pt")
-            self._bar = tqdm(total=total, desc=f"{_STAGE_NAMES.get(stage, stage):>14}", unit=unit,
+            name = STAGE_NAMES.get(stage, _STAGE_NAMES.get(stage, stage))
+            self._bar = tqdm(total=total, desc=f"{name:>14}", unit=unit,
                              unit_scale=unit in ("pt", "ray"), leave=False, dynamic_ncols=True, file=sys.stderr,
                              disable=None)  # None: no bar when stderr is not a terminal
             self._stage = stage

@@ -26,8 +26,18 @@ class Command:
         self._after: dict[int, Track | None] | None = None
         self._created: list[int] = []   # ids a command makes up on its first redo
 
-    def touched(self, doc: Document) -> list[int]:  # pragma: no cover - every subclass overrides
-        raise NotImplementedError
+    track_id: int | None = None
+
+    def touched(self, doc: Document) -> list[int]:
+        """Ids of the tracks the command changes (by default its one track)."""
+        return [self.track_id]
+
+    def _new_track_id(self, doc: Document) -> list[int]:
+        """For commands that may make a track: claim an id on the first redo when none was given."""
+        if self.track_id is None:
+            self.track_id = doc.next_id()
+            self._created = [self.track_id]
+        return [self.track_id]
 
     def apply(self, doc: Document) -> None:  # pragma: no cover - every subclass overrides
         raise NotImplementedError
@@ -59,6 +69,14 @@ class Command:
                 doc.tracks[tid] = track.copy()
 
 
+class _OnFrame(Command):
+    """A command on one track at one frame."""
+
+    def __init__(self, track: int, frame: int) -> None:
+        super().__init__()
+        self.track_id, self.frame = track, frame
+
+
 class AddBox(Command):
     """Draw a box at a frame: a keyframe of ``track`` or, when ``track`` is None, a new track."""
 
@@ -69,10 +87,7 @@ class AddBox(Command):
         self.frame, self.box, self.track_id, self.orientation = frame, box, track, orientation
 
     def touched(self, doc):
-        if self.track_id is None:
-            self.track_id = doc.next_id()
-            self._created = [self.track_id]
-        return [self.track_id]
+        return self._new_track_id(doc)
 
     def apply(self, doc):
         if self.track_id not in doc.tracks:
@@ -89,9 +104,6 @@ class SetBox(Command):
         super().__init__()
         self.track_id, self.frame, self.box = track, frame, box
 
-    def touched(self, doc):
-        return [self.track_id]
-
     def apply(self, doc):
         t = doc.track(self.track_id)
         old = t.keyframes.get(self.frame)
@@ -99,17 +111,10 @@ class SetBox(Command):
         t.keyframes[self.frame] = keyframe_of(self.box, flag=flag, visibility=vis)
 
 
-class DeleteOnFrame(Command):
+class DeleteOnFrame(_OnFrame):
     """Remove a track's box on one frame only: it leaves there and comes back on the next frame."""
 
     text = "delete box on frame"
-
-    def __init__(self, track: int, frame: int) -> None:
-        super().__init__()
-        self.track_id, self.frame = track, frame
-
-    def touched(self, doc):
-        return [self.track_id]
 
     def apply(self, doc):
         t = doc.track(self.track_id)
@@ -121,17 +126,10 @@ class DeleteOnFrame(Command):
             doc.tracks.pop(self.track_id)
 
 
-class EndTrackHere(Command):
+class EndTrackHere(_OnFrame):
     """End a track at a frame: no box after it."""
 
     text = "end track"
-
-    def __init__(self, track: int, frame: int) -> None:
-        super().__init__()
-        self.track_id, self.frame = track, frame
-
-    def touched(self, doc):
-        return [self.track_id]
 
     def apply(self, doc):
         t = doc.track(self.track_id)
@@ -150,9 +148,6 @@ class DeleteTrack(Command):
     def __init__(self, track: int) -> None:
         super().__init__()
         self.track_id = track
-
-    def touched(self, doc):
-        return [self.track_id]
 
     def apply(self, doc):
         doc.tracks.pop(self.track_id)
@@ -189,14 +184,13 @@ class MergeTracks(Command):
             keep.cylinder_id = gone.cylinder_id
 
 
-class SplitTrack(Command):
+class SplitTrack(_OnFrame):
     """Split a track at a frame: that frame and the later ones go to a new track."""
 
     text = "split track"
 
     def __init__(self, track: int, frame: int) -> None:
-        super().__init__()
-        self.track_id, self.frame = track, frame
+        super().__init__(track, frame)
         self.new_id: int | None = None
 
     def touched(self, doc):
@@ -227,24 +221,14 @@ class Relabel(Command):
         super().__init__()
         self.track_id, self.fields = track, fields
 
-    def touched(self, doc):
-        return [self.track_id]
-
     def apply(self, doc):
         doc.tracks[self.track_id] = doc.relabelled(self.track_id, **self.fields)
 
 
-class ToggleKeyframe(Command):
+class ToggleKeyframe(_OnFrame):
     """Make the interpolated box at a frame a keyframe, or a keyframe interpolated again."""
 
     text = "toggle keyframe"
-
-    def __init__(self, track: int, frame: int) -> None:
-        super().__init__()
-        self.track_id, self.frame = track, frame
-
-    def touched(self, doc):
-        return [self.track_id]
 
     def apply(self, doc):
         t = doc.track(self.track_id)
@@ -270,10 +254,7 @@ class AcceptProposals(Command):
         self.track_id, self.boxes, self.orientation = track, dict(boxes), orientation
 
     def touched(self, doc):
-        if self.track_id is None:
-            self.track_id = doc.next_id()
-            self._created = [self.track_id]
-        return [self.track_id]
+        return self._new_track_id(doc)
 
     def apply(self, doc):
         if self.track_id not in doc.tracks:

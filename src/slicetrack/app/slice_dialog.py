@@ -10,6 +10,7 @@ from PySide6.QtWidgets import (QDialog, QDialogButtonBox, QDoubleSpinBox, QFileD
 
 from slicetrack.app.workers import Job, run_job
 from slicetrack.errors import SlicetrackError
+from slicetrack.slicing.files import STAGE_NAMES
 from slicetrack.slicing.params import SliceParams
 
 __all__ = ["SliceDialog", "SlicingCancelled", "slicing_job", "start_slicing"]
@@ -101,10 +102,8 @@ def start_slicing(parent: QWidget, cloud: Path, out: Path, params: SliceParams, 
     dlg = QProgressDialog(f"Slicing {cloud.name}…", "Cancel", 0, 100, parent)
     dlg.setWindowModality(Qt.WindowModality.WindowModal)
     dlg.setMinimumDuration(0)
-    names = {"read": "reading", "bounds": "bounds", "count": "counting", "fill": "slicing", "write": "writing frames"}
-
     def progress(stage, done, total):
-        dlg.setLabelText(f"{names.get(stage, stage)} {cloud.name}…")
+        dlg.setLabelText(f"{STAGE_NAMES.get(stage, stage)} {cloud.name}…")
         dlg.setValue(int(100 * done / max(total, 1)))
 
     def finished(path):

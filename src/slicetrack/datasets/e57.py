@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from slicetrack.datasets.columns import to_uint8_colour
-from slicetrack.datasets.pointcloud import PointCloud
+from slicetrack.datasets.pointcloud import PointCloud, choose_origin
 from slicetrack.datasets.reader import CloudReader
 
 __all__ = ["E57Reader"]
@@ -62,13 +62,11 @@ class E57Reader(CloudReader):
             parts.append((xyz, intensity, rgb, fields, invalid))
         if not parts:
             raise self._fail("E57 file holds no scan")
-        allxyz = np.concatenate([p[0] for p in parts])
-        intensity = (np.concatenate([p[1] for p in parts])
-                     if all(p[1] is not None for p in parts) else None)
-        rgb = np.concatenate([p[2] for p in parts]) if all(p[2] is not None for p in parts) else None
-        common = set(parts[0][3])
-        for p in parts[1:]:
-            common &= set(p[3])
-        fields = {k: np.concatenate([p[3][k] for p in parts]) for k in sorted(common)}
-        return PointCloud.from_absolute(allxyz, intensity=intensity, rgb=rgb, fields=fields,
-                                        source=str(self.path), dropped=sum(p[4] for p in parts))
+        # one origin for every scan, from their common bounds; PointCloud.concatenate joins the rest
+        finite = [x[np.isfinite(x).all(axis=1)] for x, *_ in parts]
+        finite = [x for x in finite if len(x)]
+        origin = choose_origin(np.min([x.min(axis=0) for x in finite], axis=0),
+                               np.max([x.max(axis=0) for x in finite], axis=0)) if finite else np.zeros(3)
+        clouds = [PointCloud.from_absolute(x, origin=origin, intensity=i, rgb=c, fields=f, dropped=d,
+                                           source=str(self.path)) for x, i, c, f, d in parts]
+        return PointCloud.concatenate(clouds, source=str(self.path))

@@ -15,7 +15,11 @@ from slicetrack.slicing.output import check_target, write_sequence
 from slicetrack.slicing.params import SliceParams
 from slicetrack.slicing.slicer import SliceResult, slice_chunks
 
-__all__ = ["slice_file", "available_memory"]
+__all__ = ["slice_file", "available_memory", "STAGE_NAMES"]
+
+#: What each ``progress(stage, ...)`` stage of slicing is called where people read it.
+STAGE_NAMES = {"read": "reading", "bounds": "bounds", "count": "counting", "fill": "slicing",
+               "write": "writing frames"}
 
 
 def available_memory() -> int:
