@@ -10,7 +10,7 @@ from slicetrack.detection.cascade import Thresholds
 from slicetrack.detection.detector_files import load_detector, save_detector
 from slicetrack.detection.parts import PartLayout
 from slicetrack.detection.windows import WindowParams
-from slicetrack.trainer.detector import DetectorTrainingParams, _calibrate, _fit, _mine, validate
+from slicetrack.trainer.detector import DetectorTrainingParams, _calibrate, _fit, _mine, calibrate_ferns, validate
 from slicetrack.trainer.examples import Examples, frame_examples, window_crop_features
 
 WINDOWS = WindowParams(min_size=8, aspects=(1.0,), max_size=80)
@@ -54,7 +54,7 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     for img, tr in train:
         boxes = _mine(det, img, tr, 20)
         if len(boxes):
-            r, f, fe, oc = window_crop_features(img, boxes, layout)
+            r, f, fe, oc = window_crop_features(img, boxes, layout, context=WINDOWS.context)
             hard.append(Examples(r, f, fe, boxes, np.zeros(len(boxes), int), np.zeros(len(boxes), int), oc))
     assert hard
     mined = _fit(Examples.join([ex] + hard), layout, params, WINDOWS)
@@ -62,12 +62,17 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     after = validate(mined, held)
     assert before["false_per_frame"] > 0 and after["false_per_frame"] < before["false_per_frame"], (before, after)
     mined.thresholds = _calibrate(mined, held, (0.99, 0.99, 0.98))
+    t_ferns, figures = calibrate_ferns(mined, held, 1.0)
+    mined.thresholds = replace(mined.thresholds, ferns=t_ferns)
     calibrated = validate(mined, held)
-    assert calibrated["recall"] >= 0.8 and calibrated["false_per_frame"] <= 2, calibrated
+    assert calibrated["recall"] == figures["recall"] and calibrated["false_per_frame"] == figures["false_per_frame"]
+    assert calibrated["recall"] >= 0.8 and calibrated["false_per_frame"] <= 1.0, calibrated
     after = calibrated
-    assert set(after["stages"]) == {"windows", "occupancy", "edges", "root", "parts", "ferns", "nms"}
+    assert set(after["stages"]) == {"placed", "windows", "occupancy", "edges", "root", "parts", "ferns", "nms"}
     st = after["stages"]
-    assert st["windows"] > st["occupancy"] > st["edges"] >= st["root"] >= st["parts"] >= st["ferns"] >= st["nms"]
+    assert st["placed"] >= st["windows"] >= st["occupancy"] >= st["edges"] >= st["root"] >= st["parts"] \
+        >= st["ferns"] >= st["nms"]
+    assert st["placed"] > 5 * st["nms"]
     # a saved model loads and gives identical scores
     save_detector(tmp_path / "model", mined, pixel=0.01, render={"mode": "log", "saturate": 16, "floor_level": 64},
                   provenance={"test": True})

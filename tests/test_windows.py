@@ -73,3 +73,41 @@ def test_edge_support_keeps_tight_windows_only():
                         (box[0] - 15, box[1] - 15, box[2] + 30, box[3] + 30),  # loose: empty margins
                         (45, 45, 8, 8)])                                      # inside the ring: empty
     np.testing.assert_array_equal(edge_support(occ, windows), [True, True, False, False])
+
+
+def test_snapping_shrinks_windows_to_the_occupied_extent():
+    from slicetrack.detection.windows import snap_windows
+
+    img = np.zeros((60, 80), np.uint8)
+    img[10:14, 20:31] = 1
+    img[40, 70] = 1
+    integ = occupancy_integral(img)
+    wins = np.array([[15, 5, 30, 20],     # holds the block only
+                     [1, 1, 80, 60],      # holds both
+                     [50, 1, 10, 10]],    # empty
+                    float)
+    snapped, keep = snap_windows(integ, wins)
+    assert keep.tolist() == [True, True, False]
+    np.testing.assert_array_equal(snapped, [[21, 11, 11, 4], [21, 11, 51, 31]])
+    # the same on a crop given its offset
+    crop_int = occupancy_integral(img[5:50, 10:79])
+    again, _ = snap_windows(crop_int, wins[:1], offset=(10, 5))
+    np.testing.assert_array_equal(again, snapped[:1])
+
+
+def test_a_strip_broken_by_occlusion_and_strips_in_a_rack_are_each_covered():
+    rng = np.random.default_rng(1)
+    img = np.zeros((200, 900), np.uint8)
+    truths = []
+    for k, y in enumerate((40, 62, 84)):              # three pipes in a rack, 22 px apart
+        xs = rng.choice(np.arange(50, 850), 60, replace=False)   # 60 points over 800 px: gaps of 40 px
+        img[y, xs] = 150
+        img[y + 14, rng.choice(np.arange(50, 850), 30, replace=False)] = 150   # the far wall, sparser
+        img[y, [50, 849]] = img[y + 14, [50, 849]] = 150
+        truths.append((51, y + 1, 800, 15))
+    windows = scan_windows(img, WindowParams())
+    best = iou_matrix(np.asarray(truths, float), windows).max(axis=1)
+    assert (best >= 0.8).all(), best
+    # without the wide links and snapping (windows only inside groups of pixels 3 px apart) they are not
+    plain = scan_windows(img, WindowParams(link=3, links=(), snap=False))
+    assert not len(plain) or (iou_matrix(np.asarray(truths, float), plain).max(axis=1) < 0.5).all()

@@ -196,6 +196,112 @@ def _cmd_annotate(args: argparse.Namespace) -> int:
     return run_annotate(args.path)
 
 
+def _cmd_train_detector(args: argparse.Namespace) -> int:
+    from slicetrack.trainer.detector import DetectorTrainingParams, train_detector
+
+    if not args.patches and not args.sequences:
+        raise SlicetrackError("train detector: give --patches, --sequences or both")
+    params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
+                                    negatives_per_frame=args.negatives_per_frame,
+                                    max_false_per_frame=args.max_false_per_frame)
+    progress = _Progress(not args.quiet)
+    try:
+        prov = train_detector(args.output, patches=args.patches, sequences=args.sequences, params=params,
+                              progress=progress)
+    finally:
+        progress.close()
+    v = prov.get("validation") or {}
+    print(f"{args.output}: detector trained in {prov['trained_seconds']:.0f} s on "
+          f"{prov['examples']['positives']:,} positives, {prov['examples']['negatives']:,} negatives "
+          f"and {prov['mined_negatives']:,} mined")
+    if v:
+        print(f"held back {prov['held_out_frames']} frames: recall {v['recall']} (invariant "
+              f"{v['recall_invariant']}, variant {v['recall_variant']}) at {v['false_per_frame']} false/frame")
+    return 0
+
+
+def _stage_table(stages: dict, frames: int) -> str:
+    names = {"placed": "windows placed", "windows": "after snapping", "occupancy": "occupancy share",
+             "edges": "edge support", "root": "root filter", "parts": "part-based score",
+             "ferns": "fern ensemble", "nms": "after NMS"}
+    lines = [f"{'stage':<18}{'windows':>14}{'per frame':>12}{'rejected':>10}"]
+    prev = None
+    for key, name in names.items():
+        if key not in stages:
+            continue
+        n = stages[key]
+        rej = f"{100 * (1 - n / prev):.1f} %" if prev else ""
+        lines.append(f"{name:<18}{n:>14,}{n / max(frames, 1):>12,.1f}{rej:>10}")
+        prev = n
+    return "\n".join(lines)
+
+
+def _cmd_proposals(args: argparse.Namespace) -> int:
+    from slicetrack.detection.proposals import write_proposals
+
+    progress = _Progress(not args.quiet)
+    t0 = time.perf_counter()
+    try:
+        props, stages = write_proposals(args.sequence, model=args.model, progress=progress)
+    finally:
+        progress.close()
+    frames = len(set(props.frame.tolist())) if len(props) else 0
+    n_frames = max(1, sum(1 for _ in Path(args.sequence, "img1").glob("*.png")))
+    print(f"{Path(args.sequence) / 'det'}: {len(props):,} proposals on {frames} of {n_frames} frames "
+          f"({len(props) / n_frames:.1f} per frame), {time.perf_counter() - t0:.1f} s")
+    print(_stage_table(stages, n_frames))
+    return 0
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _cmd_evaluate_proposals(args: argparse.Namespace) -> int:
+    from slicetrack.datasets.sequence import SequenceFolder
+    from slicetrack.evaluation.proposals import evaluate_sequence, plot_curve, sequence_truth
+
+    folder = SequenceFolder(args.sequence)
+    truth = sequence_truth(folder, scene=args.scene)
+    stages, threshold = None, None
+    if args.model is not None:
+        from slicetrack.detection.proposals import propose_sequence, sequence_detector
+
+        detector, _ = sequence_detector(folder, args.model)
+        threshold = detector.thresholds.ferns
+        progress = _Progress(not args.quiet)
+        try:   # down to a zero fern score, for the whole curve
+            props, stages = propose_sequence(folder, detector, ferns_floor=0.0, progress=progress)
+        finally:
+            progress.close()
+    else:
+        if not (folder.path / "det" / "proposals.csv").exists():
+            raise SlicetrackError(f"{folder.path / 'det' / 'proposals.csv'}: no proposals "
+                                  "(run slicetrack proposals first, or give --model)")
+        props = folder.read_proposals()
+    ev = evaluate_sequence(truth, props, frames=list(range(1, folder.frames + 1)))
+    at = ev.at(-float("inf") if threshold is None else threshold)
+    big = ev.at(-float("inf") if threshold is None else threshold, min_radius=args.min_radius)
+    print(f"{folder.path}: {at['frames']} frames, {at['gt']:,} counting gt boxes, "
+          f"{at['false_per_frame']} false proposals per frame, precision {_fmt(at['precision'])}")
+    print(f"{'recall (IoU >= 0.5)':<24}{'all':>8}{'invariant':>11}{'variant':>9}")
+    print(f"{'every radius':<24}{_fmt(at['recall']):>8}{_fmt(at['recall_invariant']):>11}"
+          f"{_fmt(at['recall_variant']):>9}")
+    print(f"{'radius >= %g m' % args.min_radius:<24}{_fmt(big['recall']):>8}{_fmt(big['recall_invariant']):>11}"
+          f"{_fmt(big['recall_variant']):>9}")
+    print(f"{'radius band, m':<24}{'gt':>8}{'recall':>11}")
+    for band, v in at["radius_bands"].items():
+        if v["gt"]:
+            print(f"{band:<24}{v['gt']:>8}{_fmt(v['recall']):>11}")
+    if stages is not None:
+        print(_stage_table(stages, folder.frames))
+    plot = Path(args.plot) if args.plot else folder.path / "eval" / "proposals-pr.png"
+    plot.parent.mkdir(parents=True, exist_ok=True)
+    plot_curve(ev, plot, threshold=threshold, title=f"proposals on {folder.path.name}", min_radius=args.min_radius)
+    print(f"precision-recall curve  {plot}")
+    return 0
+
+
 # ---------------------------------------------------------------------- parser
 def _add_slicing_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("slicing (paper 4.1; defaults of 7.1)")
@@ -263,6 +369,38 @@ def build_parser() -> argparse.ArgumentParser:
     _add_slicing_options(p)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_synth_sequence)
+
+    train = sub.add_parser("train", help="train the detector (and, later, the tracker)")
+    tsub = train.add_subparsers(dest="train_command", metavar="WHAT", required=True)
+    p = tsub.add_parser("detector", help="fit the cascade of 5.2.2 on patches and labelled sequences")
+    p.add_argument("--patches", nargs="+", default=[], metavar="DIR", help="patch folders (slicetrack synth patches)")
+    p.add_argument("--sequences", nargs="+", default=[], metavar="SEQ", help="sequence folders with gt/")
+    p.add_argument("-o", "--output", required=True, help="model folder to write (MODEL/detector/)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mining-rounds", type=int, default=1, help="rounds of hard-negative mining (default 1)")
+    p.add_argument("--negatives-per-frame", type=int, default=40, help="random negatives per slice (default 40)")
+    p.add_argument("--max-false-per-frame", type=float, default=1.6,
+                   help="the fern threshold leaves at most this many false proposals per held-back frame")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_train_detector)
+
+    p = sub.add_parser("proposals", help="detect ingredients on every slice: SEQ/det/det.txt and proposals.csv")
+    p.add_argument("sequence", help="sequence folder")
+    p.add_argument("--model", default=None, help="model folder (default: the shipped model)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_proposals)
+
+    evaluate = sub.add_parser("evaluate", help="score proposals (and, later, tracks and cylinders) against gt")
+    esub = evaluate.add_subparsers(dest="evaluate_command", metavar="WHAT", required=True)
+    p = esub.add_parser("proposals", help="recall at IoU >= 0.5, false proposals per frame, stages, PR curve")
+    p.add_argument("sequence", help="sequence folder with gt/ (and det/ unless --model is given)")
+    p.add_argument("--model", default=None,
+                   help="run this model (the whole curve and the stage table) instead of reading det/")
+    p.add_argument("--scene", default=None, help="scene folder for radii (default: beside the sliced cloud)")
+    p.add_argument("--min-radius", type=float, default=0.03, help="the target's radius floor, m (default 0.03)")
+    p.add_argument("--plot", default=None, help="curve PNG (default SEQ/eval/proposals-pr.png)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_evaluate_proposals)
 
     p = sub.add_parser("annotate", help="the annotation window on a sequence folder (or a cloud it slices)")
     p.add_argument("path", nargs="?", help="sequence folder, or a point cloud (a slicing dialog comes first)")

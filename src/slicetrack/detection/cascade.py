@@ -17,8 +17,8 @@ import numpy as np
 from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
 from slicetrack.detection.hog import channel_integrals, window_grids
 from slicetrack.detection.parts import PartModel
-from slicetrack.detection.windows import WindowParams, edge_support, occupancy_integral, region_windows, \
-    window_counts
+from slicetrack.detection.windows import WindowParams, edge_support, grow_windows, occupancy_integral, \
+    region_windows, window_counts
 from slicetrack.geometry.boxes import iou_matrix, nms
 
 __all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features"]
@@ -119,13 +119,14 @@ class CascadeDetector:
         outs = {k: [] for k in ("windows", "root", "parts", "ferns", "variant")}
         occ = occupancy_integral(img)
         scanned = occupied = 0
-        for (x0, y0, x1, y1), wins in region_windows(img, self.windows):
+        stats: dict = {}
+        for (x0, y0, x1, y1), wins in region_windows(img, self.windows, stats=stats):
             scanned += len(wins)
             if not keep_all:
                 frac = window_counts(occ, wins) / (wins[:, 2] * wins[:, 3])
                 keep = (frac >= t.occupancy_min) & (frac <= t.occupancy_max)
                 occupied += int(keep.sum())
-                if t.edge_support >= 0.5:
+                if t.edge_support >= 0.5 and not self.windows.snap:    # snapped windows touch all sides
                     keep &= edge_support(occ, wins)
                 wins = wins[keep]
                 if not len(wins):
@@ -141,18 +142,19 @@ class CascadeDetector:
             grey = None
             for c in range(0, len(wins), self.CHUNK):
                 w = wins[c:c + self.CHUNK]
-                root = window_grids(integ, w, L.root, offset=(x0, y0))
+                fw = grow_windows(w, self.windows.context)      # what the features see
+                root = window_grids(integ, fw, L.root, offset=(x0, y0))
                 rs = self.parts.root_scores(root)
                 ps = np.full(len(w), np.nan)
                 fs = np.full(len(w), np.nan)
                 stage = np.ones(len(w), bool) if keep_all else rs >= t.root
                 if stage.any():
-                    fine = window_grids(integ, w[stage], L.fine, pad=L.max_shift, offset=(x0, y0))
+                    fine = window_grids(integ, fw[stage], L.fine, pad=L.max_shift, offset=(x0, y0))
                     ps[stage] = rs[stage] + self.parts.part_responses(fine).max(axis=2).sum(axis=1)
                     stage2 = stage & ((ps >= t.parts) | keep_all)
                     if stage2.any():
                         grey = image_integral(crop) if grey is None else grey
-                        local = w[stage2].copy()
+                        local = fw[stage2].copy()
                         local[:, 0] -= x0
                         local[:, 1] -= y0
                         fs[stage2] = self.ferns.predict_proba(patch_grid(grey, local, self.ferns.patch_size))
@@ -163,25 +165,36 @@ class CascadeDetector:
                 outs["ferns"].append(fs)
                 outs["variant"].append(1 / (1 + np.exp(-np.clip(z, -50, 50))))
         if not outs["windows"]:
-            return {"windows": np.zeros((0, 4)), "scanned": scanned, "occupied": occupied,
+            return {"windows": np.zeros((0, 4)), "scanned": scanned, "occupied": occupied, "placed": stats.get("placed", 0),
                     **{k: np.zeros(0) for k in ("root", "parts", "ferns", "variant")}}
-        return {**{k: np.concatenate(v) for k, v in outs.items()}, "scanned": scanned, "occupied": occupied}
+        return {**{k: np.concatenate(v) for k, v in outs.items()}, "scanned": scanned, "occupied": occupied,
+                "placed": stats.get("placed", scanned)}
 
-    def detect(self, image: np.ndarray) -> Detections:
-        """Proposals of one slice image."""
+    def detect(self, image: np.ndarray, *, ferns_floor: float | None = None) -> Detections:
+        """Proposals of one slice image.
+
+        ``ferns_floor`` lowers the fern threshold (never raises it): an evaluation that sweeps the
+        threshold runs once at the floor and cuts the result (NMS is greedy in score order, so the
+        proposals at a higher threshold are those at the floor with a score above it).
+        """
+        return self.decide(self.score_windows(image), ferns_floor=ferns_floor)
+
+    def decide(self, s: dict, *, ferns_floor: float | None = None) -> Detections:
+        """Proposals from the stage scores of :meth:`score_windows`."""
         t = self.thresholds
-        s = self.score_windows(image)
+        cut = t.ferns if ferns_floor is None else min(t.ferns, ferns_floor)
         n = len(s["windows"])
         pass_root = s["root"] >= t.root
         pass_parts = pass_root & (np.nan_to_num(s["parts"], nan=-np.inf) >= t.parts)
-        pass_ferns = pass_parts & (np.nan_to_num(s["ferns"], nan=-np.inf) >= t.ferns)
+        # the score: the fern posterior, ties broken by the part score
+        score = np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 / (1 + np.exp(-np.clip(np.nan_to_num(s["parts"]),
+                                                                                       -50, 50)))
+        pass_ferns = pass_parts & (score >= cut)
         idx = np.flatnonzero(pass_ferns)
-        boxes, ferns, parts = s["windows"][idx], s["ferns"][idx], s["parts"][idx]
-        # rank by the fern posterior, ties broken by the part score
-        rank = ferns + 1e-3 * (1 / (1 + np.exp(-np.clip(parts, -50, 50))))
-        keep = idx[nms(boxes, rank, threshold=t.nms_iou)] if len(idx) else idx
+        keep = idx[nms(s["windows"][idx], score[idx], threshold=t.nms_iou)] if len(idx) else idx
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": n,
                   "root": int(pass_root.sum()), "parts": int(pass_parts.sum()),
                   "ferns": int(pass_ferns.sum()), "nms": len(keep)}
-        return Detections(s["windows"][keep], s["ferns"][keep], orient, s["parts"][keep], stages)
+        stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
+        return Detections(s["windows"][keep], score[keep], orient, s["parts"][keep], stages)

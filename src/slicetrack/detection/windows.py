@@ -7,8 +7,12 @@ Two ways to place them:
 * ``"regions"``, ours: slices are mostly empty, so windows are placed only inside candidate regions
   (the boxes of connected occupied pixels, grown by a margin), from a minimum size set in metres
   (a 0.03 m radius pipe leaves a 6 px ring at 1 cm pixels) up to the region, square and elongated
-  (strips are long), and a window with fewer than ``min_occupied`` occupied pixels (an integral
-  image tells in O(1)) is never produced.
+  (strips run to aspect 1:200 and more), and a window with fewer than ``min_occupied`` occupied
+  pixels (an integral image tells in O(1)) is never produced. Isolated noise pixels are cleaned
+  away first, and each window is then *snapped* to the extent of the occupied pixels inside it: a
+  ground-truth box is the extent of its cylinder's points, so a window that holds one ingredient
+  and nothing else becomes exactly its box, and the many windows that snap to the same box are
+  scored once.
 
 Windows are (n, 4) arrays ``left, top, width, height`` in the MOT convention (``left = x0 + 1``).
 """
@@ -24,7 +28,14 @@ import numpy as np
 from slicetrack.errors import ParameterError
 
 __all__ = ["WindowParams", "scan_windows", "region_windows", "candidate_regions", "occupancy_integral",
-           "window_counts", "edge_support", "FAITHFUL_WINDOWS"]
+           "window_counts", "edge_support", "clean_occupancy", "snap_windows", "grow_windows", "feature_crop",
+           "dedupe_windows", "FAITHFUL_WINDOWS", "STRIP_ASPECTS"]
+
+#: the narrowest window side, pixels (an ingredient under 3 px across does not count)
+MIN_SIDE = 3.0
+
+#: width / height ratios of the region mode: square, and elongated both ways up to 1:256 (strips)
+STRIP_ASPECTS = tuple(float(2.0 ** k) for k in range(0, 9)) + tuple(float(2.0 ** -k) for k in range(1, 9))
 
 
 @dataclass(frozen=True)
@@ -35,9 +46,11 @@ class WindowParams:
     ----------
     mode : {"regions", "exhaustive"}
     scale_step : float
-        Ratio between consecutive window sizes (1.2).
+        Ratio between consecutive window sizes (7.1: 1.2; the region mode 1.5).
     shift : float
-        Step between windows, as a fraction of the window's width (height) (0.05).
+        Step between windows, as a fraction of the window's width (height) (7.1: 0.05; the region
+        mode 0.25). Snapped windows need no finer steps: on medium synthetic plants 1.5 and 0.25
+        cover as many ingredients (IoU >= 0.5) as 1.2 and 0.05 with a sixth of the windows.
     min_size : float
         Smallest window side, pixels (``"exhaustive"``: 40 as in 7.1).
     max_size : float
@@ -49,18 +62,35 @@ class WindowParams:
     min_occupied : int
         A window covers at least this many occupied pixels.
     link : int
-        Occupied pixels closer than this join one candidate region (a dilation, pixels).
+        Occupied pixels closer than this join one candidate region (a dilation, pixels); windows
+        are scanned inside each.
+    links : tuple of (int, int)
+        Wider links, isotropic and along rows or columns (``(kx, ky)`` pixels): the box of each group
+        they join is a window too (a strip broken by occlusion), and the union of the groups is the
+        crop features are computed on.
+    clean : int
+        An occupied pixel needs this many occupied neighbours within 2 px to count for regions and
+        snapping (0: every pixel counts).
+    snap : bool
+        Shrink every window to the extent of the occupied pixels inside it (region mode).
+    context : float
+        Features see the window grown by this fraction of its size on every side (whether a shape
+        goes on beyond the window tells a whole strip from a piece of one; 0 in the faithful version).
     """
 
     mode: str = "regions"
-    scale_step: float = 1.2
-    shift: float = 0.05
+    scale_step: float = 1.5
+    shift: float = 0.25
     min_size: float = 5.0
     max_size: float = 600.0
-    aspects: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 0.5, 0.25, 0.125)
+    aspects: tuple[float, ...] = STRIP_ASPECTS
     margin: int = 2
     min_occupied: int = 3
-    link: int = 3
+    link: int = 41
+    links: tuple[tuple[int, int], ...] = ((7, 7), (15, 15), (31, 31), (61, 61), (31, 3), (3, 31), (61, 3), (3, 61), (121, 5), (5, 121))
+    clean: int = 0
+    snap: bool = True
+    context: float = 0.25
 
     def __post_init__(self) -> None:
         if self.mode not in ("regions", "exhaustive"):
@@ -73,17 +103,108 @@ class WindowParams:
             raise ParameterError(f"window sizes {self.min_size}..{self.max_size}: need 1 <= min <= max")
         if not self.aspects or min(self.aspects) <= 0:
             raise ParameterError("aspects must be positive")
+        if self.clean < 0 or not 0 <= self.context <= 2:
+            raise ParameterError("clean >= 0 and context within [0, 2]")
 
     @classmethod
     def for_pixel(cls, pixel: float, *, min_radius: float = 0.03, max_extent: float = 6.0, **kw) -> "WindowParams":
         """Window sizes in metres: the smallest fits a pipe of ``min_radius`` (its ring is 2 r across),
-        the largest ``max_extent`` metres."""
+        the largest ``max_extent`` metres; the links are scaled from their 1 cm values."""
+        kw.setdefault("link", max(1, round(cls.link * 0.01 / pixel)))
+        if "links" not in kw:
+            kw["links"] = tuple((max(1, round(kx * 0.01 / pixel)), max(1, round(ky * 0.01 / pixel)))
+                                for kx, ky in cls.links)
         return cls(min_size=max(3.0, 2 * min_radius / pixel * 0.8), max_size=max(8.0, max_extent / pixel), **kw)
 
 
 #: The faithful configuration of the paper's 7.1.
 FAITHFUL_WINDOWS = WindowParams(mode="exhaustive", min_size=40.0, max_size=4000.0, aspects=(1.0,), margin=0,
-                                min_occupied=0)
+                                min_occupied=0, clean=0, snap=False, context=0.0, scale_step=1.2, shift=0.05)
+
+
+def clean_occupancy(image: np.ndarray, *, neighbours: int = 1) -> np.ndarray:
+    """(h, w) uint8 mask of the occupied pixels that have at least ``neighbours`` occupied pixels
+    within 2 px (isolated noise points go; a ring or strip of 20 points keeps every point)."""
+    occ = (np.asarray(image) > 0).astype(np.uint8)
+    if neighbours <= 0:
+        return occ
+    count = cv2.boxFilter(occ, cv2.CV_16U, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    return ((occ > 0) & (count >= 1 + neighbours)).astype(np.uint8)
+
+
+def _block(integral: np.ndarray, ya, yb, xa, xb) -> np.ndarray:
+    return integral[yb, xb] - integral[ya, xb] - integral[yb, xa] + integral[ya, xa]
+
+
+def snap_windows(integral: np.ndarray, windows: np.ndarray, *, offset: tuple[int, int] = (0, 0)
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Shrink windows to the extent of the occupied pixels inside them.
+
+    Four vectorised binary searches on an integral image (about 4 log2(size) look-ups a window).
+
+    Parameters
+    ----------
+    integral : (h + 1, w + 1)
+        :func:`occupancy_integral` of the (cleaned) occupancy of the slice or of a crop.
+    windows : (n, 4)
+        MOT boxes in the slice.
+    offset : (x, y)
+        Where the crop of ``integral`` starts in the slice.
+
+    Returns
+    -------
+    snapped : (m, 4) float64
+        MOT boxes of the windows that hold an occupied pixel.
+    keep : (n,) bool
+        Which windows those were.
+    """
+    w = np.asarray(windows, float).reshape(-1, 4)
+    H, W = integral.shape[0] - 1, integral.shape[1] - 1
+    x0 = np.clip(np.round(w[:, 0] - 1 - offset[0]).astype(np.int64), 0, W)
+    y0 = np.clip(np.round(w[:, 1] - 1 - offset[1]).astype(np.int64), 0, H)
+    x1 = np.clip(x0 + np.round(w[:, 2]).astype(np.int64), 0, W)
+    y1 = np.clip(y0 + np.round(w[:, 3]).astype(np.int64), 0, H)
+    keep = _block(integral, y0, y1, x0, x1) > 0
+    x0, y0, x1, y1 = x0[keep], y0[keep], x1[keep], y1[keep]
+    steps = int(np.ceil(np.log2(max(W, H, 2)))) + 1
+
+    def first(lo, hi, test):    # smallest c in [lo, hi) with test(c) true (test is monotone)
+        lo, hi = lo.copy(), hi - 1
+        for _ in range(steps):
+            mid = (lo + hi) // 2
+            ok = test(mid)
+            hi = np.where(ok, mid, hi)
+            lo = np.where(ok, lo, np.minimum(mid + 1, hi))
+        return lo
+
+    left = first(x0, x1, lambda c: _block(integral, y0, y1, x0, c + 1) > 0)
+    right = first(x0, x1, lambda c: _block(integral, y0, y1, c + 1, x1) == 0)      # last occupied column
+    top = first(y0, y1, lambda r: _block(integral, y0, r + 1, left, right + 1) > 0)
+    bottom = first(y0, y1, lambda r: _block(integral, r + 1, y1, left, right + 1) == 0)
+    out = np.stack([left + 1 + offset[0], top + 1 + offset[1], right - left + 1, bottom - top + 1], axis=1)
+    return out.astype(np.float64), keep
+
+
+def grow_windows(windows: np.ndarray, context: float) -> np.ndarray:
+    """(n, 4) the windows grown by ``context`` of their width (height) on every side."""
+    w = np.asarray(windows, float).reshape(-1, 4)
+    if context <= 0:
+        return w
+    dx, dy = context * w[:, 2], context * w[:, 3]
+    return np.stack([w[:, 0] - dx, w[:, 1] - dy, w[:, 2] + 2 * dx, w[:, 3] + 2 * dy], axis=1)
+
+
+def feature_crop(windows: np.ndarray, shape: tuple[int, int], *, pad: float) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) 0-based crop of a slice of ``shape`` holding every window plus ``pad`` of its
+    size on every side."""
+    w = np.asarray(windows, float)
+    h, wd = shape
+    px = int(np.ceil((w[:, 2] * pad).max())) + 2
+    py = int(np.ceil((w[:, 3] * pad).max())) + 2
+    x0, y0 = max(0, int(np.floor(w[:, 0].min())) - 1 - px), max(0, int(np.floor(w[:, 1].min())) - 1 - py)
+    x1 = min(wd, int(np.ceil((w[:, 0] + w[:, 2]).max())) + px)
+    y1 = min(h, int(np.ceil((w[:, 1] + w[:, 3]).max())) + py)
+    return x0, y0, x1, y1
 
 
 def occupancy_integral(image: np.ndarray) -> np.ndarray:
@@ -120,13 +241,18 @@ def edge_support(integral: np.ndarray, windows: np.ndarray, *, band: float = 0.2
     return ok
 
 
-def candidate_regions(image: np.ndarray, *, link: int = 3, min_pixels: int = 3) -> np.ndarray:
+def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min_pixels: int = 3) -> np.ndarray:
     """Tight boxes (x0, y0, x1, y1; 0-based, exclusive ends) of the occupied pixels of each group of
-    connected pixels, pixels closer than ``link`` joining one group."""
+    connected pixels, pixels closer than ``link`` joining one group.
+
+    ``link`` may be a ``(kx, ky)`` pair: a wide, flat link joins the broken pieces of a strip along
+    its length without joining it to its neighbours in a rack.
+    """
     raw = np.asarray(image) > 0
     occ = raw.astype(np.uint8)
-    if link > 1:
-        occ = cv2.dilate(occ, np.ones((link, link), np.uint8))
+    kx, ky = (link, link) if np.isscalar(link) else (int(link[0]), int(link[1]))
+    if kx > 1 or ky > 1:
+        occ = cv2.dilate(occ, np.ones((max(ky, 1), max(kx, 1)), np.uint8))
     n, labels, _, _ = cv2.connectedComponentsWithStats(occ, connectivity=8)
     ys, xs = np.nonzero(raw)
     if not len(xs):
@@ -159,8 +285,11 @@ def _place(x0: int, y0: int, x1: int, y1: int, ww: float, wh: float, shift: floa
     return np.stack([gx.ravel() + 1, gy.ravel() + 1, np.full(n, round(ww)), np.full(n, round(wh))], axis=1)
 
 
-def region_windows(image: np.ndarray, params: WindowParams) -> list[tuple[tuple[int, int, int, int], np.ndarray]]:
+def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None
+                   ) -> list[tuple[tuple[int, int, int, int], np.ndarray]]:
     """Windows grouped by the crop their features are computed on: ``[((x0, y0, x1, y1), windows)]``.
+
+    ``stats["placed"]`` (when given) adds up the windows placed before snapping and deduplication.
 
     The exhaustive mode gives one crop, the whole slice; the region mode one crop per candidate
     region, grown so every window and its part padding fit.
@@ -174,38 +303,70 @@ def region_windows(image: np.ndarray, params: WindowParams) -> list[tuple[tuple[
                 ww, wh = s * math.sqrt(a), s / math.sqrt(a)
                 if ww <= w and wh <= h:
                     parts.append(_place(0, 0, w, h, ww, wh, params.shift))
-        wins = _dedupe(np.concatenate(parts)) if parts else np.zeros((0, 4))
+        wins = dedupe_windows(np.concatenate(parts)) if parts else np.zeros((0, 4))
+        if stats is not None:
+            stats["placed"] = stats.get("placed", 0) + len(wins)
         return [((0, 0, w, h), wins)] if len(wins) else []
     out = []
     m = params.margin
-    occ = occupancy_integral(img)
-    for x0, y0, x1, y1 in candidate_regions(img, link=params.link, min_pixels=params.min_occupied):
-        rw, rh = x1 - x0, y1 - y0
-        own = min(max(rw / max(rh, 1), 1 / 400), 400)
-        bx0, by0, bx1, by1 = max(0, x0 - m), max(0, y0 - m), min(w, x1 + m), min(h, y1 + m)
+    mask = clean_occupancy(img, neighbours=params.clean)
+    occ = occupancy_integral(mask)
+    inner = candidate_regions(mask, link=params.link, min_pixels=params.min_occupied)
+    # groups of joined boxes at every link; the widest links give the crops features are computed on
+    joined = [candidate_regions(mask, link=k, min_pixels=params.min_occupied) for k in params.links]
+    outer = _merge_boxes(np.concatenate(joined + [inner])) if len(inner) else inner
+    lo, hi = min(params.aspects), max(params.aspects)
+    comps = np.concatenate(joined) if joined else np.zeros((0, 4), np.int64)
+    for ox0, oy0, ox1, oy1 in outer:
+        within = lambda b: (b[:, 0] >= ox0) & (b[:, 1] >= oy0) & (b[:, 2] <= ox1) & (b[:, 3] <= oy1)  # noqa: E731
         parts = []
-        for a in tuple(params.aspects) + ((own,) if not 1 / 8 <= own <= 8 else ()):
-            top = min(params.max_size, 1.25 * max(rw / math.sqrt(a), rh * math.sqrt(a)))
-            for s in _sizes(params.min_size, top, params.scale_step):
-                ww, wh = s * math.sqrt(a), s / math.sqrt(a)
-                if ww > 1.25 * rw + 2 or wh > 1.25 * rh + 2:
-                    continue
-                parts.append(_place(bx0, by0, bx1, by1, ww, wh, params.shift))
+        for x0, y0, x1, y1 in inner[within(inner)]:
+            rw, rh = x1 - x0, y1 - y0
+            own = min(max(rw / max(rh, 1), 1 / 400), 400)
+            bx0, by0, bx1, by1 = max(0, x0 - m), max(0, y0 - m), min(w, x1 + m), min(h, y1 + m)
+            for a in tuple(params.aspects) + ((own,) if not lo <= own <= hi else ()):
+                top = min(params.max_size, 1.25 * max(rw / math.sqrt(a), rh * math.sqrt(a)))
+                for s in _sizes(params.min_size, top, params.scale_step):
+                    ww, wh = s * math.sqrt(a), s / math.sqrt(a)
+                    if ww > 1.25 * rw + 2 or wh > 1.25 * rh + 2 or min(ww, wh) < MIN_SIDE:
+                        continue
+                    parts.append(_place(bx0, by0, bx1, by1, ww, wh, params.shift))
+        c = comps[within(comps)]
+        if len(c):   # the joined groups' own boxes are windows too
+            parts.append(np.stack([c[:, 0] + 1, c[:, 1] + 1, c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]], axis=1))
         if not parts:
             continue
-        wins = _dedupe(np.concatenate(parts))
+        wins = dedupe_windows(np.concatenate(parts))
+        if stats is not None:
+            stats["placed"] = stats.get("placed", 0) + len(wins)
         if params.min_occupied > 0:
             wins = wins[window_counts(occ, wins) >= params.min_occupied]
+        if params.snap and len(wins):
+            wins = dedupe_windows(snap_windows(occ, wins)[0])
+            if params.min_occupied > 0:
+                wins = wins[window_counts(occ, wins) >= params.min_occupied]
+        wins = wins[np.minimum(wins[:, 2], wins[:, 3]) >= min(MIN_SIDE, params.min_size)] if len(wins) else wins
         if not len(wins):
             continue
-        # the crop: every window plus a third of its size (the parts' padding) on each side
-        pad_x = int(np.ceil((wins[:, 2] / 3).max())) + 2
-        pad_y = int(np.ceil((wins[:, 3] / 3).max())) + 2
-        cx0, cy0 = max(0, int(wins[:, 0].min()) - 1 - pad_x), max(0, int(wins[:, 1].min()) - 1 - pad_y)
-        cx1 = min(w, int((wins[:, 0] + wins[:, 2]).max()) + pad_x)
-        cy1 = min(h, int((wins[:, 1] + wins[:, 3]).max()) + pad_y)
-        out.append(((cx0, cy0, cx1, cy1), wins))
+        # the crop: every window, its context and the parts' padding (a third of its size) on each side
+        out.append((feature_crop(wins, (h, w), pad=params.context + 1 / 3), wins))
     return out
+
+
+def _merge_boxes(boxes: np.ndarray) -> np.ndarray:
+    """Union boxes (x0, y0, x1, y1) until none overlaps another (the outer regions)."""
+    b = np.asarray(boxes, np.int64)
+    while True:
+        n = len(b)
+        canvas_w = int(b[:, 2].max()) + 1
+        canvas_h = int(b[:, 3].max()) + 1
+        mask = np.zeros((canvas_h, canvas_w), np.uint8)
+        for x0, y0, x1, y1 in b:
+            mask[y0:y1, x0:x1] = 1
+        merged = candidate_regions(mask, link=1, min_pixels=1)
+        if len(merged) == n:
+            return merged
+        b = merged
 
 
 def scan_windows(image: np.ndarray, params: WindowParams | None = None) -> np.ndarray:
@@ -222,10 +383,10 @@ def scan_windows(image: np.ndarray, params: WindowParams | None = None) -> np.nd
         MOT boxes, duplicates removed.
     """
     groups = region_windows(image, params or WindowParams())
-    return _dedupe(np.concatenate([wins for _, wins in groups])) if groups else np.zeros((0, 4))
+    return dedupe_windows(np.concatenate([wins for _, wins in groups])) if groups else np.zeros((0, 4))
 
 
-def _dedupe(windows: np.ndarray) -> np.ndarray:
+def dedupe_windows(windows: np.ndarray) -> np.ndarray:
     """Distinct windows in (left, top, width, height) order: one sort of a packed key (np.unique on
     rows is several times slower)."""
     if not len(windows):

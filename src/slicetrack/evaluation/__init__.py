@@ -1,1 +1,1 @@
-"""The paper's ratios (7.2), MOT metrics and proposal recall. Filled by the evaluation issues."""
+"""The paper's ratios (7.2), MOT metrics and proposal recall."""

@@ -29,6 +29,7 @@ from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.parts import PartLayout, PartModel
 from slicetrack.detection.windows import WindowParams
 from slicetrack.errors import ModelError, ParameterError
+from slicetrack.evaluation.proposals import FrameTruth, ProposalEvaluation, evaluate, match_frame
 from slicetrack.geometry.boxes import iou_matrix
 from slicetrack.slicing.mapping import SliceMapping
 from slicetrack.trainer.examples import Examples, frame_examples, frame_truth, patch_examples, read_patch_meta, \
@@ -53,7 +54,8 @@ class DetectorTrainingParams:
     stage_recall : (float, float, float)
         Share of held-back ingredients each stage (root, parts, ferns) must keep when calibrated.
     max_false_per_frame : float
-        If validation finds more false proposals per frame, the fern threshold rises until it does not.
+        The fern threshold is the lowest that leaves at most this many false proposals per held-back
+        frame (below the target of 2 for a margin on unseen scenes).
     C : float
         Regularisation of the part-based SVM.
     held_out_every : int
@@ -65,7 +67,7 @@ class DetectorTrainingParams:
     mining_rounds: int = 1
     mined_per_frame: int = 30
     stage_recall: tuple[float, float, float] = (0.995, 0.99, 0.985)
-    max_false_per_frame: float = 2.0
+    max_false_per_frame: float = 1.6
     C: float = 0.05
     held_out_every: int = 5
 
@@ -115,17 +117,18 @@ def _mine(detector: CascadeDetector, image: np.ndarray, truth, limit: int) -> np
     if not len(boxes):
         return np.zeros((0, 4))
     if len(truth[0]):
-        boxes = boxes[iou_matrix(boxes, truth[0]).max(axis=1) < 0.3]
-        scores = det.scores[iou_matrix(det.boxes, truth[0]).max(axis=1) < 0.3]
+        false = iou_matrix(boxes, truth[0]).max(axis=1) < 0.5     # false proposals by the evaluation's rule
+        boxes, scores = boxes[false], det.scores[false]
     else:
         scores = det.scores
     return boxes[np.argsort(-scores)][:limit]
 
 
 def _calibrate(detector: CascadeDetector, held: list, recalls: tuple[float, float, float]) -> Thresholds:
-    """Stage thresholds that keep the held-back ingredients: for each counting gt box the windows
-    overlapping it by IoU >= 0.5; each stage's threshold is the quantile of the best score over
-    those windows that leaves the wanted share."""
+    """Thresholds of the root and part stages that keep the held-back ingredients: for each counting
+    gt box the windows overlapping it by IoU >= 0.5; each stage's threshold is the quantile of the
+    best score over those windows that leaves the wanted share. (The fern threshold is set by
+    :func:`calibrate_ferns` on the final proposals.)"""
     per_gt = []
     for image, truth in held:
         boxes, flags, _ = truth
@@ -139,40 +142,47 @@ def _calibrate(detector: CascadeDetector, held: list, recalls: tuple[float, floa
         ov = iou_matrix(pos, s["windows"]) >= 0.5
         for g in range(len(pos)):
             idx = np.flatnonzero(ov[g])
-            per_gt.append((s["root"][idx], s["parts"][idx], s["ferns"][idx]) if len(idx) else None)
+            per_gt.append((s["root"][idx], s["parts"][idx]) if len(idx) else None)
     found = [p for p in per_gt if p is not None]
     if not found:
         raise ModelError("no held-back ingredient is covered by any scanning window: nothing to calibrate on")
-    t_root = float(np.quantile([r.max() for r, _, _ in found], 1 - recalls[0]))
-    kept = [(r, p, f) for r, p, f in found if (r >= t_root).any()]
-    t_parts = float(np.quantile([p[r >= t_root].max() for r, p, f in kept], 1 - recalls[1]))
-    kept2 = [(r, p, f) for r, p, f in kept if ((r >= t_root) & (p >= t_parts)).any()]
-    t_ferns = float(np.quantile([f[(r >= t_root) & (p >= t_parts)].max() for r, p, f in kept2], 1 - recalls[2]))
-    return replace(detector.thresholds, root=t_root, parts=t_parts, ferns=min(t_ferns, 0.999))
+    t_root = float(np.quantile([r.max() for r, _ in found], 1 - recalls[0]))
+    kept = [(r, p) for r, p in found if (r >= t_root).any()]
+    t_parts = float(np.quantile([p[r >= t_root].max() for r, p in kept], 1 - recalls[1]))
+    return replace(detector.thresholds, root=t_root, parts=t_parts, ferns=0.0)
+
+
+def held_evaluation(detector: CascadeDetector, held: list, *, floor: float = 0.0) -> tuple[ProposalEvaluation, dict]:
+    """Proposals on the held-back slices down to the fern score ``floor``, matched to their gt, and
+    the windows entering each stage summed over the slices."""
+    matches, stages = [], {}
+    for image, (boxes, flags, variant) in held:
+        det = detector.detect(image, ferns_floor=floor)
+        for k, v in det.stages.items():
+            stages[k] = stages.get(k, 0) + v
+        truth = FrameTruth(boxes, flags, variant)
+        matches.append((truth, match_frame(truth, det.boxes, det.scores)))
+    return evaluate(matches), stages
 
 
 def validate(detector: CascadeDetector, held: list) -> dict:
-    """Recall of counting gt boxes at IoU >= 0.5 (all, invariant, variant) and false proposals per frame."""
-    hit = {"invariant": [0, 0], "variant": [0, 0]}
-    false, frames, stages = 0, 0, {}
-    for image, (boxes, flags, variant) in held:
-        det = detector.detect(image)
-        frames += 1
-        for k, v in det.stages.items():
-            stages[k] = stages.get(k, 0) + v
-        ov = iou_matrix(boxes, det.boxes) if len(det.boxes) and len(boxes) else np.zeros((len(boxes), len(det.boxes)))
-        for g in np.flatnonzero(flags == 1):
-            key = "variant" if variant[g] else "invariant"
-            hit[key][1] += 1
-            hit[key][0] += bool(ov.shape[1] and ov[g].max() >= 0.5)
-        if len(det.boxes):
-            matched = ov.max(axis=0) >= 0.5 if len(boxes) else np.zeros(len(det.boxes), bool)
-            false += int((~matched).sum())
-    total = [hit["invariant"][0] + hit["variant"][0], hit["invariant"][1] + hit["variant"][1]]
-    rec = lambda h: round(h[0] / h[1], 4) if h[1] else None  # noqa: E731
-    return {"recall": rec(total), "recall_invariant": rec(hit["invariant"]), "recall_variant": rec(hit["variant"]),
-            "gt": total[1], "false_per_frame": round(false / max(frames, 1), 3), "frames": frames,
-            "stages": stages}
+    """Recall of counting gt boxes at IoU >= 0.5 (all, invariant, variant), false proposals per
+    frame and the stage counts, at the detector's thresholds."""
+    ev, stages = held_evaluation(detector, held, floor=detector.thresholds.ferns)
+    return {**ev.at(detector.thresholds.ferns), "stages": stages}
+
+
+def calibrate_ferns(detector: CascadeDetector, held: list, max_false_per_frame: float) -> tuple[float, dict]:
+    """The fern threshold with at most ``max_false_per_frame`` false proposals per held-back frame,
+    and the figures there (with a thinned precision-recall curve)."""
+    ev, stages = held_evaluation(detector, held, floor=0.0)
+    t = max(0.0, ev.threshold_for(max_false_per_frame))
+    figures = {**ev.at(t), "stages": stages}
+    c = ev.curve()
+    if len(c["threshold"]):
+        pick = np.unique(np.linspace(0, len(c["threshold"]) - 1, 60).round().astype(int))
+        figures["curve"] = {k: [round(float(x), 4) for x in v[pick]] for k, v in c.items()}
+    return t, figures
 
 
 def train_detector(
@@ -230,7 +240,7 @@ def train_detector(
 
     parts: list[Examples] = []
     for k, pdir in enumerate(patches):
-        parts.append(patch_examples(pdir, layout))
+        parts.append(patch_examples(pdir, layout, context=windows.context))
         if progress:
             progress("patches", k + 1, len(patches))
     frames = list(_frames(folders, params.held_out_every))
@@ -245,7 +255,8 @@ def train_detector(
     counts = {"positives": int(ex.label.sum()), "negatives": int((ex.label == 0).sum())}
     detector = _fit(ex, layout, params, windows)
     held = [(folder.read_image(f), truth) for folder, f, truth in held_frames]
-    before = validate(detector, held) if held else {}
+    before = calibrate_ferns(detector, held, params.max_false_per_frame)[1] if held else {}
+    before.pop("curve", None)
     mined_total = 0
     for round_ in range(params.mining_rounds):
         mined = []
@@ -253,7 +264,7 @@ def train_detector(
             img = folder.read_image(f)
             hard = _mine(detector, img, truth, params.mined_per_frame)
             if len(hard):
-                r, fi, fe, oc = window_crop_features(img, hard, layout)
+                r, fi, fe, oc = window_crop_features(img, hard, layout, context=windows.context)
                 mined.append(Examples(r, fi, fe, hard, np.zeros(len(hard), int), np.zeros(len(hard), int), oc))
             if progress:
                 progress(f"mining {round_ + 1}", k + 1, len(train_frames))
@@ -267,11 +278,8 @@ def train_detector(
         if progress:
             progress("calibrating", 0, 1)
         detector.thresholds = _calibrate(detector, held, params.stage_recall)
-        figures = validate(detector, held)
-        # too many false proposals: raise the fern threshold until there are few enough
-        while figures["false_per_frame"] > params.max_false_per_frame and detector.thresholds.ferns < 0.99:
-            detector.thresholds = replace(detector.thresholds, ferns=min(0.99, detector.thresholds.ferns + 0.05))
-            figures = validate(detector, held)
+        t_ferns, figures = calibrate_ferns(detector, held, params.max_false_per_frame)
+        detector.thresholds = replace(detector.thresholds, ferns=t_ferns)
         if progress:
             progress("calibrating", 1, 1)
     else:

@@ -19,7 +19,8 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.detection.ferns import image_integral, patch_grid
 from slicetrack.detection.hog import CHANNELS, channel_integrals
 from slicetrack.detection.parts import PartLayout, window_features
-from slicetrack.detection.windows import WindowParams, occupancy_integral, region_windows, window_counts
+from slicetrack.detection.windows import WindowParams, feature_crop, grow_windows, occupancy_integral, \
+    region_windows, window_counts
 from slicetrack.errors import ModelError, SequenceError
 from slicetrack.geometry.boxes import iou_matrix
 
@@ -54,14 +55,19 @@ class Examples:
                         self.variant[idx], self.occupancy[idx])
 
 
-def _features(img: np.ndarray, windows: np.ndarray, layout: PartLayout, fern_size: int,
+def _features(img: np.ndarray, windows: np.ndarray, layout: PartLayout, fern_size: int, context: float,
               offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    root, fine = window_features(channel_integrals(img), windows, layout, offset=offset)
-    local = np.asarray(windows, float).copy()
+    """Features of windows as the cascade computes them: on the windows grown by ``context``."""
+    seen = grow_windows(windows, context)
+    root, fine = window_features(channel_integrals(img), seen, layout, offset=offset)
+    local = seen.copy()
     local[:, 0] -= offset[0]
     local[:, 1] -= offset[1]
     fern = patch_grid(image_integral(img), local, fern_size)
-    occupancy = window_counts(occupancy_integral(img), local) / (local[:, 2] * local[:, 3])
+    own = np.asarray(windows, float).copy()
+    own[:, 0] -= offset[0]
+    own[:, 1] -= offset[1]
+    occupancy = window_counts(occupancy_integral(img), own) / (own[:, 2] * own[:, 3])
     return root, fine, fern, occupancy
 
 
@@ -74,18 +80,17 @@ def _empty(layout: PartLayout, fern_size: int) -> Examples:
                     np.zeros(0, int), np.zeros(0))
 
 
-def window_crop_features(image: np.ndarray, windows: np.ndarray, layout: PartLayout, fern_size: int = 15
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Features of a few windows of a large slice, each from a crop around it (a third of its size
-    on every side for the parts' padding), never from integrals of the whole slice."""
+def window_crop_features(image: np.ndarray, windows: np.ndarray, layout: PartLayout, fern_size: int = 15, *,
+                         context: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Features of a few windows of a large slice, each from a crop around it (its context and a
+    third of its size on every side for the parts' padding), never from integrals of the whole slice."""
     img = np.asarray(image)
-    h, w = img.shape
-    out = []
-    for win in np.asarray(windows, float):
-        px, py = int(np.ceil(win[2] / 3)) + 2, int(np.ceil(win[3] / 3)) + 2
-        x0, y0 = max(0, int(win[0]) - 1 - px), max(0, int(win[1]) - 1 - py)
-        x1, y1 = min(w, int(win[0] + win[2]) + px), min(h, int(win[1] + win[3]) + py)
-        out.append(_features(img[y0:y1, x0:x1], win[None], layout, fern_size, offset=(x0, y0)))
+    wins = np.asarray(windows, float).reshape(-1, 4)
+    crops = [feature_crop(win[None], img.shape, pad=context + 1 / 3) for win in wins]
+    if sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in crops) > img.size:   # large windows: one pass
+        return _features(img, wins, layout, fern_size, context)
+    out = [_features(img[y0:y1, x0:x1], win[None], layout, fern_size, context, offset=(x0, y0))
+           for win, (x0, y0, x1, y1) in zip(wins, crops)]
     return tuple(np.concatenate([o[k] for o in out]) for k in range(4))
 
 
@@ -100,7 +105,8 @@ def read_patch_meta(patch_dir: str | Path) -> dict:
         raise ModelError(f"{p}: corrupt ({exc})") from None
 
 
-def patch_examples(patch_dir: str | Path, layout: PartLayout, *, fern_size: int = 15) -> Examples:
+def patch_examples(patch_dir: str | Path, layout: PartLayout, *, fern_size: int = 15,
+                   context: float = 0.0) -> Examples:
     """Every patch of a folder as one window covering the whole patch image."""
     patch_dir = Path(patch_dir)
     index = patch_dir / "index.csv"
@@ -114,7 +120,7 @@ def patch_examples(patch_dir: str | Path, layout: PartLayout, *, fern_size: int 
                 raise ModelError(f"{patch_dir / 'img' / row['file']}: missing or unreadable patch")
             h, w = img.shape
             window = np.array([[1.0, 1.0, w, h]])
-            r, fi, fe, oc = _features(img, window, layout, fern_size)
+            r, fi, fe, oc = _features(img, window, layout, fern_size, context)
             occs.append(oc)
             roots.append(r)
             fines.append(fi)
@@ -153,7 +159,7 @@ def frame_examples(image: np.ndarray, truth: tuple[np.ndarray, np.ndarray, np.nd
     neg_parts = []
     for (x0, y0, x1, y1), wins in region_windows(image, windows):
         if len(boxes):
-            far = iou_matrix(wins, boxes).max(axis=1) < 0.3
+            far = iou_matrix(wins, boxes).max(axis=1) < 0.5
             wins = wins[far]
         neg_parts.append(wins)
     neg = np.concatenate(neg_parts) if neg_parts else np.zeros((0, 4))
@@ -164,7 +170,7 @@ def frame_examples(image: np.ndarray, truth: tuple[np.ndarray, np.ndarray, np.nd
     all_w = np.concatenate([pos, neg]) if len(pos) or len(neg) else np.zeros((0, 4))
     if not len(all_w):
         return _empty(layout, fern_size)
-    r, fi, fe, oc = window_crop_features(image, all_w, layout, fern_size)
+    r, fi, fe, oc = window_crop_features(image, all_w, layout, fern_size, context=windows.context)
     labels = np.r_[np.ones(len(pos), int), np.zeros(len(neg), int)]
     var = np.r_[pos_var.astype(int), np.zeros(len(neg), int)]
     return Examples(r, fi, fe, all_w, labels, var, oc)
