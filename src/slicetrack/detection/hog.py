@@ -11,6 +11,7 @@ energy (a window-level version of HOG's block normalisation).
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 
 __all__ = ["ORIENTATIONS", "CHANNELS", "channel_integrals", "window_grids"]
@@ -83,9 +84,34 @@ def window_grids(integrals: np.ndarray, windows: np.ndarray, cells: tuple[int, i
     ty = (np.arange(-pad, nr + pad + 1) / nr)
     xs = np.clip(np.round(x0[:, None] + tx[None, :] * w[:, 2:3]), 0, W).astype(np.int64)
     ys = np.clip(np.round(y0[:, None] + ty[None, :] * w[:, 3:4]), 0, H).astype(np.int64)
-    g = integrals[ys[:, :, None], xs[:, None, :]]                       # (n, R+1, C'+1, ch)
-    sums = g[:, 1:, 1:] - g[:, :-1, 1:] - g[:, 1:, :-1] + g[:, :-1, :-1]
-    area = (np.diff(ys, axis=1)[:, :, None] * np.diff(xs, axis=1)[:, None, :]).astype(np.float32)
-    feats = sums / np.maximum(area, 1.0)[..., None]
-    norm = np.sqrt((feats ** 2).sum(axis=(1, 2, 3), keepdims=True)) + 1e-6
-    return (feats / norm).astype(np.float32)
+    return _grids(np.ascontiguousarray(integrals), ys, xs)
+
+
+@numba.njit(cache=True, nogil=True)
+def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """The cell means of every window from its cell edges, normalised per window (one compiled
+    pass: the numpy gather of the same was 5x slower and held the whole (n, R, C, ch) corner array)."""
+    n, nr1 = ys.shape
+    nc1 = xs.shape[1]
+    ch = integ.shape[2]
+    out = np.empty((n, nr1 - 1, nc1 - 1, ch), np.float32)
+    cell = np.empty(ch)
+    for i in range(n):
+        total = 0.0
+        for r in range(nr1 - 1):
+            ya, yb = ys[i, r], ys[i, r + 1]
+            for c in range(nc1 - 1):
+                xa, xb = xs[i, c], xs[i, c + 1]
+                area = max((yb - ya) * (xb - xa), 1)
+                for k in range(ch):
+                    v = (integ[yb, xb, k] - integ[ya, xb, k] - integ[yb, xa, k] + integ[ya, xa, k]) / area
+                    cell[k] = v
+                    total += v * v
+                for k in range(ch):
+                    out[i, r, c, k] = cell[k]
+        norm = np.sqrt(total) + 1e-6
+        for r in range(nr1 - 1):
+            for c in range(nc1 - 1):
+                for k in range(ch):
+                    out[i, r, c, k] = out[i, r, c, k] / norm
+    return out

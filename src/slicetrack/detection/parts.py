@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from slicetrack.detection.hog import CHANNELS, window_grids
@@ -86,6 +87,28 @@ def _part_blocks(fine: np.ndarray, layout: PartLayout, m: int) -> np.ndarray:
     return view.reshape(n, (2 * s + 1) ** 2, ps, ps, fine.shape[-1])
 
 
+@numba.njit(cache=True, nogil=True)
+def _responses(fine: np.ndarray, filters: np.ndarray, anchors: np.ndarray, s: int, cost: np.ndarray) -> np.ndarray:
+    """(n, n_parts, D) filter response of every part at every displacement minus its cost; the
+    displacements in :attr:`PartLayout.shifts` order (dy major)."""
+    n = fine.shape[0]
+    P, ps, _, ch = filters.shape
+    side = 2 * s + 1
+    out = np.empty((n, P, side * side))
+    for i in range(n):
+        for m in range(P):
+            r0, c0 = anchors[m, 0], anchors[m, 1]
+            for dy in range(side):
+                for dx in range(side):
+                    acc = 0.0
+                    for a in range(ps):
+                        for b in range(ps):
+                            for k in range(ch):
+                                acc += fine[i, r0 + dy + a, c0 + dx + b, k] * filters[m, a, b, k]
+                    out[i, m, dy * side + dx] = acc - cost[m, dy * side + dx]
+    return out
+
+
 class PartModel:
     """Root filter, part filters and deformation costs (scikit-learn style).
 
@@ -123,12 +146,10 @@ class PartModel:
 
     def part_responses(self, fine: np.ndarray) -> np.ndarray:
         """(n, n_parts, D) part filter responses minus deformation costs."""
-        cost = self._deform()
-        out = np.empty((fine.shape[0], len(self.layout.parts), len(self.layout.shifts)))
-        for m in range(len(self.layout.parts)):
-            blocks = _part_blocks(fine, self.layout, m)
-            out[:, m] = np.tensordot(blocks, self.parts_[m], axes=([2, 3, 4], [0, 1, 2])) - cost[m]
-        return out
+        L = self.layout
+        anchors = np.asarray(L.parts, np.int64)
+        return _responses(np.ascontiguousarray(fine, np.float32), np.ascontiguousarray(self.parts_, np.float32),
+                          anchors, L.max_shift, self._deform())
 
     def root_scores(self, root: np.ndarray) -> np.ndarray:
         """(n,) root filter response plus bias (the cheap first test of the cascade)."""

@@ -95,11 +95,12 @@ def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
     # provisional thresholds until calibration: the root filter keeps 98 % of the training positives;
     # the occupancy range is the training ingredients' (widened a little), and it stays
     root_t = float(np.quantile(parts.root_scores(ex.root[pos]), 0.02))
+    parts_t = float(np.quantile(parts.decision_function(ex.root[pos], ex.fine[pos]), 0.02))
     occ = ex.occupancy[pos]
     occ_min, occ_max = float(np.quantile(occ, 0.005)) * 0.8, min(1.0, float(np.quantile(occ, 0.995)) * 1.25)
     return CascadeDetector(parts, ferns, orient, windows=windows,
                            thresholds=Thresholds(occupancy_min=occ_min, occupancy_max=occ_max, root=root_t,
-                                                 parts=0.0, ferns=0.5))
+                                                 parts=parts_t, ferns=0.5))
 
 
 def _frames(folders: list[SequenceFolder], every: int):
@@ -112,7 +113,7 @@ def _frames(folders: list[SequenceFolder], every: int):
 
 def _mine(detector: CascadeDetector, image: np.ndarray, truth, limit: int) -> np.ndarray:
     """The accepted windows of a slice that overlap no gt box (the hard negatives), best first."""
-    det = detector.detect(image)
+    det = detector.detect(image, ferns_floor=0.0)     # the best-scoring false windows, threshold or not
     boxes = det.boxes
     if not len(boxes):
         return np.zeros((0, 4))

@@ -1,0 +1,54 @@
+"""Reproduce the detector shipped in ``src/slicetrack/models/default`` from seeds (``make model``).
+
+Synthetic data only: medium plants of seeds 11 and 13 sliced along z, and 6,000 rotated-cut patches
+of seed 5; the trainer's own seed is 0. Data goes to ``datasets/generated/`` (kept between runs:
+every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
+and 777 are never used here: the benchmark (``benchmarks/bench_proposals.py``) tests on them.
+
+    python scripts/train_default_model.py [--data DIR] [--out MODEL]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAIN_SEEDS = (11, 13)
+PATCH_SEED = 5
+
+
+def run(*argv: str) -> None:
+    print("+ slicetrack", " ".join(argv), flush=True)
+    subprocess.run([sys.executable, "-m", "slicetrack.cli", *argv], check=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=str(ROOT / "datasets" / "generated"))
+    ap.add_argument("--out", default=str(ROOT / "src" / "slicetrack" / "models" / "default"))
+    args = ap.parse_args()
+    data = Path(args.data)
+    t0 = time.perf_counter()
+    seqs = []
+    for seed in TRAIN_SEEDS:
+        d = data / f"med{seed}"
+        if not (d / "seq-z" / "gt" / "gt.txt").exists():
+            run("synth", "scene", "--preset", "medium", "--seed", str(seed), "-o", str(d / "scene"), "-q")
+            run("synth", "sequence", str(d / "scene"), "-o", str(d / "seq-z"), "-q")
+            (d / "scene" / "cloud.ply").unlink()          # 10 M points: the sequence is all training needs
+        seqs.append(str(d / "seq-z"))
+    patches = data / "patches"
+    if not (patches / "index.csv").exists():
+        run("synth", "patches", "--cylinders", "150", "--per-cylinder", "20", "--seed", str(PATCH_SEED),
+            "-o", str(patches), "-q")
+    run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out)
+    print(f"default model reproduced in {time.perf_counter() - t0:.0f} s: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

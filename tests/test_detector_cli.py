@@ -1,0 +1,123 @@
+"""``slicetrack train detector``, ``proposals`` and ``evaluate proposals`` on a small synthetic plant,
+through the command line: determinism of training, the det/ files, and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from slicetrack.cli import main
+from slicetrack.datasets.sequence import SequenceFolder
+from slicetrack.evaluation.proposals import evaluate_sequence, sequence_truth
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "slicetrack.cli", *args], capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    d = tmp_path_factory.mktemp("det")
+    assert main(["synth", "scene", "--preset", "small", "--seed", "3", "-o", str(d / "scene"), "-q"]) == 0
+    assert main(["synth", "sequence", str(d / "scene"), "-o", str(d / "seq"), "--interval", "0.25", "-q"]) == 0
+    assert main(["synth", "patches", "--cylinders", "8", "--per-cylinder", "10", "--seed", "1",
+                 "-o", str(d / "patches"), "-q"]) == 0
+    assert main(["train", "detector", "--patches", str(d / "patches"), "--sequences", str(d / "seq"),
+                 "-o", str(d / "model"), "-q"]) == 0
+    return d
+
+
+def test_training_is_deterministic_and_records_its_provenance(data, tmp_path):
+    assert main(["train", "detector", "--patches", str(data / "patches"), "--sequences", str(data / "seq"),
+                 "-o", str(tmp_path / "again"), "-q"]) == 0
+    a = np.load(data / "model" / "detector" / "arrays.npz")
+    b = np.load(tmp_path / "again" / "detector" / "arrays.npz")
+    assert sorted(a.files) == sorted(b.files) and len(a.files) > 5
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    da = json.loads((data / "model" / "detector" / "model.json").read_text())
+    db = json.loads((tmp_path / "again" / "detector" / "model.json").read_text())
+    assert da["params"] == db["params"]
+    prov = da["provenance"]
+    assert prov["seed"] == 0 and prov["examples"]["positives"] > 50 and prov["held_out_frames"] > 0
+    v = prov["validation"]
+    assert 0 <= v["recall"] <= 1 and v["false_per_frame"] <= 1.6 and len(v["curve"]["recall"]) > 5
+    assert json.loads((data / "model" / "model.json").read_text())["parts"]["detector"] == "detector"
+
+
+def test_proposals_write_det_files_that_find_the_cylinders(data, tmp_path):
+    seq = tmp_path / "seq"
+    shutil.copytree(data / "seq", seq)
+    p = run("proposals", str(seq), "--model", str(data / "model"), "-q")
+    assert p.returncode == 0, p.stderr
+    assert "fern ensemble" in p.stdout and "after NMS" in p.stdout
+    folder = SequenceFolder(seq)
+    det, props = folder.read_det(), folder.read_proposals()
+    assert len(det) == len(props) > 0
+    np.testing.assert_array_equal(det.frame, props.frame)
+    np.testing.assert_allclose(det.boxes, props.boxes, atol=1e-6)
+    assert set(props.orientation) <= {"invariant", "variant"}
+    assert (props.boxes[:, 0] >= 1).all() and (props.boxes[:, 0] + props.boxes[:, 2] - 1 <= folder.info.width).all()
+    ev = evaluate_sequence(sequence_truth(folder), props, frames=list(range(1, folder.frames + 1)))
+    figures = ev.at()
+    # a model trained on this one small plant finds most of its large cylinders' ingredients
+    assert figures["radius_bands"]["0.3-inf"]["recall"] >= 0.6, figures
+    assert figures["recall"] >= 0.35, figures
+    # evaluating the written file and running the model agree at the model's threshold
+    e = run("evaluate", "proposals", str(seq), "-q")
+    assert e.returncode == 0, e.stderr
+    assert f"{figures['false_per_frame']} false proposals per frame" in e.stdout
+    assert (seq / "eval" / "proposals-pr.png").stat().st_size > 10_000
+    m = run("evaluate", "proposals", str(seq), "--model", str(data / "model"), "--plot", str(tmp_path / "pr.png"), "-q")
+    assert m.returncode == 0, m.stderr
+    assert "root filter" in m.stdout and (tmp_path / "pr.png").exists()
+
+
+def _expect_error(args, *words):
+    p = run(*args)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_bad_models_and_inputs_fail_in_one_line(data, tmp_path):
+    model = tmp_path / "model"
+    shutil.copytree(data / "model", model)
+    doc_path = model / "detector" / "model.json"
+    doc = json.loads(doc_path.read_text())
+    doc["format_version"] = 99
+    doc_path.write_text(json.dumps(doc))
+    _expect_error(["proposals", str(data / "seq"), "--model", str(model)], "format version 99")
+    shutil.copytree(data / "model", tmp_path / "m2")
+    (tmp_path / "m2" / "detector" / "arrays.npz").unlink()
+    _expect_error(["proposals", str(data / "seq"), "--model", str(tmp_path / "m2")], "arrays.npz", "no such file")
+    shutil.copytree(data / "model", tmp_path / "m3")
+    (tmp_path / "m3" / "detector" / "arrays.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    _expect_error(["proposals", str(data / "seq"), "--model", str(tmp_path / "m3")], "arrays.npz", "corrupt")
+    # a sequence without its images
+    seq = tmp_path / "seq"
+    shutil.copytree(data / "seq", seq)
+    for p in list((seq / "img1").glob("*.png"))[:3]:
+        p.unlink()
+    _expect_error(["proposals", str(seq), "--model", str(data / "model")], "images missing")
+    # a sequence rendered at another pixel size than the model's
+    coarse = tmp_path / "coarse"
+    assert main(["synth", "sequence", str(data / "scene"), "-o", str(coarse), "--interval", "1.0", "--pixel", "0.02",
+                 "-q"]) == 0
+    _expect_error(["proposals", str(coarse), "--model", str(data / "model")], "0.02 m pixels")
+    # patches rendered at another pixel size than the sequences
+    patches = tmp_path / "patches2"
+    assert main(["synth", "patches", "--cylinders", "2", "--per-cylinder", "2", "--pixel", "0.02",
+                 "-o", str(patches), "-q"]) == 0
+    _expect_error(["train", "detector", "--patches", str(patches), "--sequences", str(data / "seq"),
+                   "-o", str(tmp_path / "never")], "different pixel sizes")
+    assert not (tmp_path / "never").exists()
+    _expect_error(["evaluate", "proposals", str(coarse)], "no gt/gt.txt" if not (coarse / "gt").exists() else "no proposals")
