@@ -10,7 +10,7 @@ from slicetrack.detection.cascade import Thresholds
 from slicetrack.detection.detector_files import load_detector, save_detector
 from slicetrack.detection.parts import PartLayout
 from slicetrack.detection.windows import WindowParams
-from slicetrack.trainer.detector import DetectorTrainingParams, _calibrate, _fit, _mine, calibrate_ferns, validate
+from slicetrack.trainer.detector import DetectorTrainingParams, _calibrate, _fit, _mine, calibrate_final, validate
 from slicetrack.trainer.examples import Examples, frame_examples, window_crop_features
 
 WINDOWS = WindowParams(min_size=8, aspects=(1.0,), max_size=80)
@@ -62,7 +62,7 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     after = validate(mined, held)
     assert before["false_per_frame"] > 0 and after["false_per_frame"] < before["false_per_frame"], (before, after)
     mined.thresholds = _calibrate(mined, held, (0.99, 0.99, 0.98))
-    t_ferns, figures = calibrate_ferns(mined, held, 1.0)
+    t_ferns, figures = calibrate_final(mined, held, 1.0)
     mined.thresholds = replace(mined.thresholds, ferns=t_ferns)
     calibrated = validate(mined, held)
     assert calibrated["recall"] == figures["recall"] and calibrated["false_per_frame"] == figures["false_per_frame"]

@@ -44,6 +44,7 @@ def test_training_is_deterministic_and_records_its_provenance(data, tmp_path):
     da = json.loads((data / "model" / "detector" / "model.json").read_text())
     db = json.loads((tmp_path / "again" / "detector" / "model.json").read_text())
     assert da["params"] == db["params"]
+    assert da["params"]["verifier"]["n_features"] > 100 and any(k.startswith("verifier.") for k in a.files)
     prov = da["provenance"]
     assert prov["seed"] == 0 and prov["examples"]["positives"] > 50 and prov["held_out_frames"] > 0
     v = prov["validation"]
@@ -56,7 +57,7 @@ def test_proposals_write_det_files_that_find_the_cylinders(data, tmp_path):
     shutil.copytree(data / "seq", seq)
     p = run("proposals", str(seq), "--model", str(data / "model"), "-q")
     assert p.returncode == 0, p.stderr
-    assert "fern ensemble" in p.stdout and "after NMS" in p.stdout
+    assert "fern ensemble" in p.stdout and "verifier" in p.stdout and "after NMS" in p.stdout
     folder = SequenceFolder(seq)
     det, props = folder.read_det(), folder.read_proposals()
     assert len(det) == len(props) > 0

@@ -223,15 +223,19 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
 def _stage_table(stages: dict, frames: int) -> str:
     names = {"placed": "windows placed", "windows": "after snapping", "occupancy": "occupancy share",
              "edges": "edge support", "root": "root filter", "parts": "part-based score",
-             "ferns": "fern ensemble", "nms": "after NMS"}
-    lines = [f"{'stage':<18}{'windows':>14}{'per frame':>12}{'rejected':>10}"]
+             "ferns": "fern ensemble", "verifier": "verifier", "nms": "after NMS"}
+    gt = stages.get("gt")
+    lines = [f"{'stage':<18}{'windows':>14}{'per frame':>12}{'rejected':>10}"
+             + (f"{'gt still covered':>18}" if gt else "")]
     prev = None
     for key, name in names.items():
         if key not in stages:
             continue
         n = stages[key]
         rej = f"{100 * (1 - n / prev):.1f} %" if prev else ""
-        lines.append(f"{name:<18}{n:>14,}{n / max(frames, 1):>12,.1f}{rej:>10}")
+        cov = stages.get(f"covered_{key}")
+        lines.append(f"{name:<18}{n:>14,}{n / max(frames, 1):>12,.1f}{rej:>10}"
+                     + (f"{cov / gt:>18.3f}" if gt and cov is not None else ""))
         prev = n
     return "\n".join(lines)
 
@@ -268,10 +272,11 @@ def _cmd_evaluate_proposals(args: argparse.Namespace) -> int:
         from slicetrack.detection.proposals import propose_sequence, sequence_detector
 
         detector, _ = sequence_detector(folder, args.model)
-        threshold = detector.thresholds.ferns
+        threshold = detector.final_threshold
         progress = _Progress(not args.quiet)
         try:   # down to a zero fern score, for the whole curve
-            props, stages = propose_sequence(folder, detector, ferns_floor=0.0, progress=progress)
+            counting = {f: t.boxes[t.flags == 1] for f, t in truth.items()}
+            props, stages = propose_sequence(folder, detector, ferns_floor=0.0, truth=counting, progress=progress)
         finally:
             progress.close()
     else:

@@ -14,14 +14,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from slicetrack.detection.context import N_CONTEXT, context_features
 from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
-from slicetrack.detection.hog import channel_integrals, window_grids
+from slicetrack.detection.hog import CHANNELS, channel_integrals, window_grids
 from slicetrack.detection.parts import PartModel
+from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import WindowParams, edge_support, grow_windows, occupancy_integral, \
     region_windows, window_counts
 from slicetrack.geometry.boxes import iou_matrix, nms
 
-__all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features"]
+__all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features", "verifier_features"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,7 @@ class Thresholds:
     ferns: float = 0.5
     nms_iou: float = 0.4
     orientation: float = 0.5
+    verifier: float = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,6 +69,14 @@ class Detections:
     stages: dict = field(default_factory=dict)
 
 
+def verifier_features(context: np.ndarray, parts: np.ndarray, ferns: np.ndarray, root: np.ndarray,
+                      patches: np.ndarray) -> np.ndarray:
+    """(n, d) rows of the verifier: context features, part score, fern posterior, root grid, fern patch."""
+    n = len(parts)
+    return np.concatenate([context, np.asarray(parts, float)[:, None], np.asarray(ferns, float)[:, None],
+                           np.asarray(root).reshape(n, -1), np.asarray(patches).reshape(n, -1)], axis=1)
+
+
 def orientation_features(root: np.ndarray, windows: np.ndarray) -> np.ndarray:
     """Features of the orientation classifier: the root grid, log aspect and log size."""
     w = np.asarray(windows, float)
@@ -84,12 +95,18 @@ class CascadeDetector:
         Logistic weights (last: bias) of P(variant | features).
     thresholds : Thresholds
     windows : WindowParams
+    verifier : BoostedTrees, optional
+        Ours, after the paper's stages: boosted trees on what lies around the window (context
+        features), the part and fern scores, the root grid and the fern patch. Its probability is
+        the proposal's score. None in the faithful version, whose score is the fern posterior.
     """
 
     def __init__(self, parts: PartModel, ferns: FernEnsemble, orientation: np.ndarray, *,
-                 thresholds: Thresholds | None = None, windows: WindowParams | None = None) -> None:
+                 thresholds: Thresholds | None = None, windows: WindowParams | None = None,
+                 verifier: BoostedTrees | None = None) -> None:
         self.parts = parts
         self.ferns = ferns
+        self.verifier = verifier
         self.orientation = np.asarray(orientation, float)
         self.thresholds = thresholds or Thresholds()
         self.windows = windows or WindowParams()
@@ -97,7 +114,8 @@ class CascadeDetector:
     #: windows whose features are computed at once (bounds the memory of a large region)
     CHUNK = 4096
 
-    def score_windows(self, image: np.ndarray, *, keep_all: bool = False, near: np.ndarray | None = None) -> dict:
+    def score_windows(self, image: np.ndarray, *, keep_all: bool = False, near: np.ndarray | None = None,
+                      features: bool = False) -> dict:
         """Every window's stage scores (for calibration and for the stage table).
 
         Parameters
@@ -108,15 +126,21 @@ class CascadeDetector:
         near : (k, 4), optional
             Only windows overlapping one of these boxes by IoU >= 0.5 (calibration around the gt).
 
+        features : bool
+            Also return ``features``: the verifier's feature rows of the windows that reach it (those
+            passing the fern threshold), and ``reached`` (n,) bool, which those are.
+
         Returns
         -------
-        dict with ``windows`` (n, 4), ``root``, ``parts``, ``ferns`` (n,) scores (NaN where a stage
-        did not run because an earlier one rejected), ``variant`` (n,) P(variant).
+        dict with ``windows`` (n, 4), ``root``, ``parts``, ``ferns``, ``verifier`` (n,) scores (NaN
+        where a stage did not run because an earlier one rejected), ``variant`` (n,) P(variant).
         """
         img = np.asarray(image)
         t = self.thresholds
         L = self.parts.layout
-        outs = {k: [] for k in ("windows", "root", "parts", "ferns", "variant")}
+        outs = {k: [] for k in ("windows", "root", "parts", "ferns", "verifier", "variant", "reached")}
+        feats_out = []
+        verify = self.verifier is not None or features
         occ = occupancy_integral(img)
         scanned = occupied = 0
         stats: dict = {}
@@ -147,6 +171,8 @@ class CascadeDetector:
                 rs = self.parts.root_scores(root)
                 ps = np.full(len(w), np.nan)
                 fs = np.full(len(w), np.nan)
+                vs = np.full(len(w), np.nan)
+                reached = np.zeros(len(w), bool)
                 stage = np.ones(len(w), bool) if keep_all else rs >= t.root
                 if stage.any():
                     fine = window_grids(integ, fw[stage], L.fine, pad=L.max_shift, offset=(x0, y0))
@@ -157,18 +183,44 @@ class CascadeDetector:
                         local = fw[stage2].copy()
                         local[:, 0] -= x0
                         local[:, 1] -= y0
-                        fs[stage2] = self.ferns.predict_proba(patch_grid(grey, local, self.ferns.patch_size))
+                        patches = patch_grid(grey, local, self.ferns.patch_size)
+                        fs[stage2] = self.ferns.predict_proba(patches)
+                        stage3 = stage2.copy()
+                        if not keep_all:
+                            stage3[stage2] = fs[stage2] >= t.ferns
+                        if verify and stage3.any():
+                            X = verifier_features(context_features(occ, w[stage3]), ps[stage3], fs[stage3],
+                                                  root[stage3], patches[stage3[stage2]])
+                            if features:
+                                feats_out.append(X)
+                            if self.verifier is not None:
+                                vs[stage3] = self.verifier.predict_proba(X)
+                            reached |= stage3
                 z = orientation_features(root, w) @ self.orientation[:-1] + self.orientation[-1]
                 outs["windows"].append(w)
                 outs["root"].append(rs)
                 outs["parts"].append(ps)
                 outs["ferns"].append(fs)
+                outs["verifier"].append(vs)
+                outs["reached"].append(reached)
                 outs["variant"].append(1 / (1 + np.exp(-np.clip(z, -50, 50))))
+        extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned)}
+        if features:
+            extra["features"] = np.concatenate(feats_out) if feats_out else np.zeros((0, self.n_verifier_features))
         if not outs["windows"]:
-            return {"windows": np.zeros((0, 4)), "scanned": scanned, "occupied": occupied, "placed": stats.get("placed", 0),
-                    **{k: np.zeros(0) for k in ("root", "parts", "ferns", "variant")}}
-        return {**{k: np.concatenate(v) for k, v in outs.items()}, "scanned": scanned, "occupied": occupied,
-                "placed": stats.get("placed", scanned)}
+            return {"windows": np.zeros((0, 4)), "reached": np.zeros(0, bool), **extra,
+                    **{k: np.zeros(0) for k in ("root", "parts", "ferns", "verifier", "variant")}}
+        return {**{k: np.concatenate(v) for k, v in outs.items()}, **extra}
+
+    @property
+    def final_threshold(self) -> float:
+        """The threshold on the proposal score: the verifier's, or the ferns' without one."""
+        return self.thresholds.verifier if self.verifier is not None else self.thresholds.ferns
+
+    @property
+    def n_verifier_features(self) -> int:
+        L = self.parts.layout
+        return N_CONTEXT + 2 + L.root[0] * L.root[1] * CHANNELS + self.ferns.patch_size ** 2
 
     def detect(self, image: np.ndarray, *, ferns_floor: float | None = None) -> Detections:
         """Proposals of one slice image.
@@ -179,22 +231,51 @@ class CascadeDetector:
         """
         return self.decide(self.score_windows(image), ferns_floor=ferns_floor)
 
+    def detect_with_scores(self, image: np.ndarray, *, ferns_floor: float | None = None) -> tuple[Detections, dict]:
+        """:meth:`detect` and the stage scores it decided on (for stage-by-stage evaluation)."""
+        s = self.score_windows(image)
+        return self.decide(s, ferns_floor=ferns_floor), s
+
+    def survivors(self, s: dict, *, ferns_floor: float | None = None) -> dict[str, np.ndarray]:
+        """(n,) bool per stage: which of the scored windows pass every stage up to it."""
+        t = self.thresholds
+        cut = t.ferns if ferns_floor is None else min(t.ferns, ferns_floor)
+        root = s["root"] >= t.root
+        parts = root & (np.nan_to_num(s["parts"], nan=-np.inf) >= t.parts)
+        if self.verifier is None:
+            ferns = parts & (np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 >= cut)
+            return {"edges": np.ones(len(s["windows"]), bool), "root": root, "parts": parts, "ferns": ferns}
+        ferns = parts & (np.nan_to_num(s["ferns"], nan=-np.inf) >= t.ferns)
+        vcut = t.verifier if ferns_floor is None else min(t.verifier, ferns_floor)
+        verifier = ferns & (np.nan_to_num(s["verifier"], nan=-np.inf) >= vcut)
+        return {"edges": np.ones(len(s["windows"]), bool), "root": root, "parts": parts, "ferns": ferns,
+                "verifier": verifier}
+
     def decide(self, s: dict, *, ferns_floor: float | None = None) -> Detections:
         """Proposals from the stage scores of :meth:`score_windows`."""
         t = self.thresholds
-        cut = t.ferns if ferns_floor is None else min(t.ferns, ferns_floor)
         n = len(s["windows"])
         pass_root = s["root"] >= t.root
         pass_parts = pass_root & (np.nan_to_num(s["parts"], nan=-np.inf) >= t.parts)
-        # the score: the fern posterior, ties broken by the part score
-        score = np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 / (1 + np.exp(-np.clip(np.nan_to_num(s["parts"]),
-                                                                                       -50, 50)))
-        pass_ferns = pass_parts & (score >= cut)
-        idx = np.flatnonzero(pass_ferns)
+        if self.verifier is None:
+            # the score: the fern posterior, ties broken by the part score
+            cut = t.ferns if ferns_floor is None else min(t.ferns, ferns_floor)
+            score = np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 / (1 + np.exp(-np.clip(np.nan_to_num(s["parts"]),
+                                                                                           -50, 50)))
+            pass_ferns = pass_parts & (score >= cut)
+            final = pass_ferns
+        else:
+            # the score: the verifier's probability
+            cut = t.verifier if ferns_floor is None else min(t.verifier, ferns_floor)
+            pass_ferns = pass_parts & (np.nan_to_num(s["ferns"], nan=-np.inf) >= t.ferns)
+            score = np.nan_to_num(s["verifier"], nan=-np.inf)
+            final = pass_ferns & (score >= cut)
+        idx = np.flatnonzero(final)
         keep = idx[nms(s["windows"][idx], score[idx], threshold=t.nms_iou)] if len(idx) else idx
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": n,
                   "root": int(pass_root.sum()), "parts": int(pass_parts.sum()),
-                  "ferns": int(pass_ferns.sum()), "nms": len(keep)}
+                  "ferns": int(pass_ferns.sum()), **({"verifier": int(final.sum())} if self.verifier is not None
+                                                      else {}), "nms": len(keep)}
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
         return Detections(s["windows"][keep], score[keep], orient, s["parts"][keep], stages)

@@ -13,7 +13,8 @@ from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.model_files import read_index, read_part, write_index, write_part
 from slicetrack.detection.parts import PartModel
 from slicetrack.detection.windows import WindowParams
-from slicetrack.errors import ModelError
+from slicetrack.detection.trees import BoostedTrees
+from slicetrack.errors import ModelError, ParameterError
 
 __all__ = ["save_detector", "load_detector", "DETECTOR_VERSION", "check_rendering"]
 
@@ -31,11 +32,14 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
     arrays = {f"parts.{k}": v for k, v in detector.parts.get_arrays().items()}
     arrays.update({f"ferns.{k}": v for k, v in detector.ferns.get_arrays().items()})
     arrays["orientation"] = detector.orientation
+    if detector.verifier is not None:
+        arrays.update({f"verifier.{k}": v for k, v in detector.verifier.get_arrays().items()})
     w = asdict(detector.windows)
     w["aspects"] = list(w["aspects"])
     params = {"parts": detector.parts.get_params(), "ferns": detector.ferns.get_params(), "windows": w,
               "thresholds": {k: _finite(v) for k, v in asdict(detector.thresholds).items()},
-              "pixel": pixel, "render": render}
+              "pixel": pixel, "render": render,
+              "verifier": detector.verifier.get_params() if detector.verifier is not None else None}
     write_part(model_dir / "detector", kind="detector", version=DETECTOR_VERSION, params=params, arrays=arrays,
                provenance=provenance)
     parts = {"detector": "detector"}
@@ -59,10 +63,18 @@ def load_detector(model_dir: str | Path) -> tuple[CascadeDetector, dict]:
         ferns = FernEnsemble.from_arrays(p["ferns"], {k[6:]: v for k, v in arrays.items() if k.startswith("ferns.")})
         w = dict(p["windows"])
         w["aspects"] = tuple(w["aspects"])
+        w["links"] = tuple(tuple(int(v) for v in k) for k in w.get("links", ()))
         thresholds = Thresholds(**{k: float(v) for k, v in p["thresholds"].items()})
+        verifier = None
+        if p.get("verifier") is not None:
+            verifier = BoostedTrees.from_arrays(p["verifier"], {k[9:]: v for k, v in arrays.items()
+                                                                if k.startswith("verifier.")})
         detector = CascadeDetector(parts, ferns, arrays["orientation"], thresholds=thresholds,
-                                   windows=WindowParams(**w))
-    except (KeyError, TypeError, ValueError) as exc:
+                                   windows=WindowParams(**w), verifier=verifier)
+        if verifier is not None and verifier.n_features_ != detector.n_verifier_features:
+            raise ValueError(f"the verifier reads {verifier.n_features_} features, the stages give "
+                             f"{detector.n_verifier_features}")
+    except (KeyError, TypeError, ValueError, ParameterError) as exc:
         raise ModelError(f"{part / 'model.json'}: incomplete or inconsistent ({exc})") from None
     return detector, doc
 

@@ -15,9 +15,10 @@ import numpy as np
 
 from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.datasets.sidecars import Proposals
-from slicetrack.detection.cascade import CascadeDetector, Detections
+from slicetrack.detection.cascade import CascadeDetector
 from slicetrack.detection.detector_files import check_rendering, load_detector
 from slicetrack.errors import ModelError, SequenceError
+from slicetrack.geometry.boxes import iou_matrix
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["default_model_dir", "sequence_detector", "propose_sequence", "write_proposals"]
@@ -41,9 +42,15 @@ def sequence_detector(folder: SequenceFolder, model: str | Path | None = None) -
 
 
 def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns_floor: float | None = None,
-                     frames: list[int] | None = None,
+                     frames: list[int] | None = None, truth: dict[int, np.ndarray] | None = None,
                      progress: Callable[[str, int, int], None] | None = None) -> tuple[Proposals, dict]:
     """Run the detector on every frame.
+
+    Parameters
+    ----------
+    truth : dict of int to (k, 4) arrays, optional
+        Counting gt boxes per frame: ``stages`` then also counts, per stage, the gt boxes that a
+        window surviving it still covers at IoU >= 0.5 (keys ``covered_<stage>``).
 
     Returns
     -------
@@ -55,13 +62,24 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
     frames = list(range(1, folder.frames + 1)) if frames is None else frames
     fr, bx, sc, orient, stages = [], [], [], [], {}
     for k, f in enumerate(frames):
-        det: Detections = detector.detect(folder.read_image(f), ferns_floor=ferns_floor)
+        det, s = detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor)
+        # the stage table is the detector's at its own thresholds, whatever the floor
+        at_t = det if ferns_floor is None else detector.decide(s)
+        gt = None if truth is None else truth.get(f)
+        if gt is not None and len(gt):
+            stages["gt"] = stages.get("gt", 0) + len(gt)
+            alive = detector.survivors(s)
+            alive["nms"] = None
+            for name, mask in alive.items():
+                w = at_t.boxes if mask is None else s["windows"][mask]
+                n = int((iou_matrix(gt, w).max(axis=1) >= 0.5).sum()) if len(w) else 0
+                stages[f"covered_{name}"] = stages.get(f"covered_{name}", 0) + n
         order = np.argsort(-det.scores, kind="stable")
         fr.append(np.full(len(order), f, np.int64))
         bx.append(det.boxes[order])
         sc.append(det.scores[order])
         orient += [det.orientation[i] for i in order]
-        for key, v in det.stages.items():
+        for key, v in at_t.stages.items():
             stages[key] = stages.get(key, 0) + v
         if progress:
             progress("proposals", k + 1, len(frames))

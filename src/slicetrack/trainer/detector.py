@@ -27,6 +27,7 @@ from slicetrack.detection.cascade import CascadeDetector, Thresholds, orientatio
 from slicetrack.detection.detector_files import save_detector
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.parts import PartLayout, PartModel
+from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import WindowParams
 from slicetrack.errors import ModelError, ParameterError
 from slicetrack.evaluation.proposals import FrameTruth, ProposalEvaluation, evaluate, match_frame
@@ -35,7 +36,7 @@ from slicetrack.slicing.mapping import SliceMapping
 from slicetrack.trainer.examples import Examples, frame_examples, frame_truth, patch_examples, read_patch_meta, \
     window_crop_features
 
-__all__ = ["DetectorTrainingParams", "train_detector", "validate"]
+__all__ = ["DetectorTrainingParams", "train_detector", "validate", "calibrate_final", "held_evaluation"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,14 @@ class DetectorTrainingParams:
         Regularisation of the part-based SVM.
     held_out_every : int
         Every n-th frame of a sequence is held back.
+    verifier : bool
+        Fit our verifier stage after the ferns (False: the faithful cascade, scored by the ferns).
+    verifier_trees, verifier_negatives : int
+        Boosting rounds of the verifier; most negative windows it takes from one training slice.
+    n_ferns, n_comparisons : int
+        Base classifiers E and pixel comparisons Q of the ensemble (TLD: 10 and 13, for a tracker
+        that learns online from thousands of patches; a detector trained once on ~10^4 windows fills
+        2^13-code tables too sparsely, see the note in the README).
     """
 
     seed: int = 0
@@ -70,6 +79,11 @@ class DetectorTrainingParams:
     max_false_per_frame: float = 1.6
     C: float = 0.05
     held_out_every: int = 5
+    n_ferns: int = 10
+    n_comparisons: int = 13
+    verifier: bool = True
+    verifier_trees: int = 200
+    verifier_negatives: int = 400
 
     def __post_init__(self) -> None:
         if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:
@@ -83,7 +97,8 @@ def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
     from sklearn.linear_model import LogisticRegression
 
     parts = PartModel(layout=layout, C=params.C, random_state=params.seed).fit(ex.root, ex.fine, ex.label)
-    ferns = FernEnsemble(random_state=params.seed).fit(ex.fern, ex.label)
+    ferns = FernEnsemble(n_ferns=params.n_ferns, n_comparisons=params.n_comparisons,
+                         random_state=params.seed).fit(ex.fern, ex.label)
     pos = ex.label == 1
     feats = orientation_features(ex.root[pos], ex.windows[pos])
     y = ex.variant[pos]
@@ -125,35 +140,72 @@ def _mine(detector: CascadeDetector, image: np.ndarray, truth, limit: int) -> np
     return boxes[np.argsort(-scores)][:limit]
 
 
-def _calibrate(detector: CascadeDetector, held: list, recalls: tuple[float, float, float]) -> Thresholds:
-    """Thresholds of the root and part stages that keep the held-back ingredients: for each counting
-    gt box the windows overlapping it by IoU >= 0.5; each stage's threshold is the quantile of the
-    best score over those windows that leaves the wanted share. (The fern threshold is set by
-    :func:`calibrate_ferns` on the final proposals.)"""
+def _calibrate(detector: CascadeDetector, held: list, recalls: tuple[float, float, float], *,
+               ferns: bool = False) -> Thresholds:
+    """Thresholds of the root, part and fern stages that keep the held-back ingredients: for each
+    counting gt box the windows overlapping it by IoU >= 0.5; each stage's threshold is the quantile
+    of the best score over those windows that leaves the wanted share, of the invariant and of the
+    variant ingredients alike (the lower of the two). The fern threshold is set so too when
+    ``ferns`` (a verifier follows); the last stage's threshold is set by :func:`calibrate_final` on
+    the final proposals."""
     per_gt = []
     for image, truth in held:
-        boxes, flags, _ = truth
-        pos = boxes[flags == 1]
+        boxes, flags, variant = truth
+        pos, var = boxes[flags == 1], variant[flags == 1]
         if not len(pos):
             continue
         s = detector.score_windows(image, keep_all=True, near=pos)
         if not len(s["windows"]):
-            per_gt += [None] * len(pos)
             continue
         ov = iou_matrix(pos, s["windows"]) >= 0.5
         for g in range(len(pos)):
             idx = np.flatnonzero(ov[g])
-            per_gt.append((s["root"][idx], s["parts"][idx]) if len(idx) else None)
-    found = [p for p in per_gt if p is not None]
-    if not found:
+            if len(idx):
+                per_gt.append((s["root"][idx], s["parts"][idx], s["ferns"][idx], bool(var[g])))
+    if not per_gt:
         raise ModelError("no held-back ingredient is covered by any scanning window: nothing to calibrate on")
-    t_root = float(np.quantile([r.max() for r, _ in found], 1 - recalls[0]))
-    kept = [(r, p) for r, p in found if (r >= t_root).any()]
-    t_parts = float(np.quantile([p[r >= t_root].max() for r, p in kept], 1 - recalls[1]))
-    return replace(detector.thresholds, root=t_root, parts=t_parts, ferns=0.0)
+
+    def quantile(values: list[tuple[float, bool]], keep: float) -> float:
+        qs = [float(np.quantile([v for v, c in values if c == cls], 1 - keep))
+              for cls in (False, True) if any(c == cls for _, c in values)]
+        return min(qs)
+
+    t_root = quantile([(r.max(), v) for r, _, _, v in per_gt], recalls[0])
+    kept = [(r, p, f, v) for r, p, f, v in per_gt if (r >= t_root).any()]
+    t_parts = quantile([(p[r >= t_root].max(), v) for r, p, f, v in kept], recalls[1])
+    if not ferns:
+        return replace(detector.thresholds, root=t_root, parts=t_parts, ferns=0.0)
+    kept2 = [(r, p, f, v) for r, p, f, v in kept if ((r >= t_root) & (p >= t_parts)).any()]
+    t_ferns = quantile([(f[(r >= t_root) & (p >= t_parts)].max(), v) for r, p, f, v in kept2], recalls[2])
+    return replace(detector.thresholds, root=t_root, parts=t_parts, ferns=t_ferns)
 
 
-def held_evaluation(detector: CascadeDetector, held: list, *, floor: float = 0.0) -> tuple[ProposalEvaluation, dict]:
+def _verifier_examples(detector: CascadeDetector, image: np.ndarray, truth, rng: np.random.Generator,
+                       max_negatives: int) -> tuple[np.ndarray, np.ndarray]:
+    """Feature rows and labels of the windows of a training slice that reach the verifier: 1 when a
+    window overlaps a counting gt box by IoU >= 0.6, 0 when it overlaps every gt box by < 0.4."""
+    s = detector.score_windows(image, features=True)
+    w = s["windows"][s["reached"]]
+    X = s["features"]
+    if not len(w):
+        return X, np.zeros(0, int)
+    boxes, flags, _ = truth
+    if len(boxes):
+        ov = iou_matrix(w, boxes)
+        best_count = ov[:, flags == 1].max(axis=1) if (flags == 1).any() else np.zeros(len(w))
+        best_any = ov.max(axis=1)
+    else:
+        best_count = best_any = np.zeros(len(w))
+    pos = best_count >= 0.6
+    neg = np.flatnonzero(best_any < 0.4)
+    if len(neg) > max_negatives:
+        neg = np.sort(rng.choice(neg, max_negatives, replace=False))
+    idx = np.r_[np.flatnonzero(pos), neg]
+    return X[idx], np.r_[np.ones(int(pos.sum()), int), np.zeros(len(neg), int)]
+
+
+def held_evaluation(detector: CascadeDetector, held: list, *, floor: float | None = 0.0
+                    ) -> tuple[ProposalEvaluation, dict]:
     """Proposals on the held-back slices down to the fern score ``floor``, matched to their gt, and
     the windows entering each stage summed over the slices."""
     matches, stages = [], {}
@@ -169,13 +221,14 @@ def held_evaluation(detector: CascadeDetector, held: list, *, floor: float = 0.0
 def validate(detector: CascadeDetector, held: list) -> dict:
     """Recall of counting gt boxes at IoU >= 0.5 (all, invariant, variant), false proposals per
     frame and the stage counts, at the detector's thresholds."""
-    ev, stages = held_evaluation(detector, held, floor=detector.thresholds.ferns)
-    return {**ev.at(detector.thresholds.ferns), "stages": stages}
+    ev, stages = held_evaluation(detector, held, floor=None)
+    return {**ev.at(detector.final_threshold), "stages": stages}
 
 
-def calibrate_ferns(detector: CascadeDetector, held: list, max_false_per_frame: float) -> tuple[float, dict]:
-    """The fern threshold with at most ``max_false_per_frame`` false proposals per held-back frame,
-    and the figures there (with a thinned precision-recall curve)."""
+def calibrate_final(detector: CascadeDetector, held: list, max_false_per_frame: float) -> tuple[float, dict]:
+    """The threshold of the last stage (the verifier's, or the ferns' without one) with at most
+    ``max_false_per_frame`` false proposals per held-back frame, and the figures there (with a
+    thinned precision-recall curve)."""
     ev, stages = held_evaluation(detector, held, floor=0.0)
     t = max(0.0, ev.threshold_for(max_false_per_frame))
     figures = {**ev.at(t), "stages": stages}
@@ -256,7 +309,7 @@ def train_detector(
     counts = {"positives": int(ex.label.sum()), "negatives": int((ex.label == 0).sum())}
     detector = _fit(ex, layout, params, windows)
     held = [(folder.read_image(f), truth) for folder, f, truth in held_frames]
-    before = calibrate_ferns(detector, held, params.max_false_per_frame)[1] if held else {}
+    before = calibrate_final(detector, held, params.max_false_per_frame)[1] if held else {}
     before.pop("curve", None)
     mined_total = 0
     for round_ in range(params.mining_rounds):
@@ -278,11 +331,22 @@ def train_detector(
     if held:
         if progress:
             progress("calibrating", 0, 1)
-        detector.thresholds = _calibrate(detector, held, params.stage_recall)
-        t_ferns, figures = calibrate_ferns(detector, held, params.max_false_per_frame)
-        detector.thresholds = replace(detector.thresholds, ferns=t_ferns)
+        detector.thresholds = _calibrate(detector, held, params.stage_recall, ferns=params.verifier)
         if progress:
             progress("calibrating", 1, 1)
+        if params.verifier:
+            Xs, ys = [], []
+            for k, (folder, f, truth) in enumerate(train_frames):
+                X, y = _verifier_examples(detector, folder.read_image(f), truth, rng, params.verifier_negatives)
+                Xs.append(X)
+                ys.append(y)
+                if progress:
+                    progress("verifier", k + 1, len(train_frames))
+            X, y = np.concatenate(Xs), np.concatenate(ys)
+            counts["verifier_positives"], counts["verifier_negatives"] = int(y.sum()), int((y == 0).sum())
+            detector.verifier = BoostedTrees(max_iter=params.verifier_trees, random_state=params.seed).fit(X, y)
+        t_final, figures = calibrate_final(detector, held, params.max_false_per_frame)
+        detector.thresholds = replace(detector.thresholds, **{"verifier" if params.verifier else "ferns": t_final})
     else:
         figures = {}
     provenance = {
