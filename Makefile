@@ -11,7 +11,7 @@ DEB_PACKAGES := xvfb xauth libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-re
 	libxcb-xinerama0 libxcb-xkb1 libxkbcommon-x11-0 libxcb-cursor0 libxcb-randr0 libxcb-shape0 \
 	libxcb-xfixes0 libgl1 libegl1 libfontconfig1 libglib2.0-0 libdbus-1-3 libxrender1
 
-.PHONY: run test demo bench deps system-deps venv clean
+.PHONY: run test demo bench model deps system-deps venv clean
 
 run: deps
 	$(BIN)/slicetrack demo -q
@@ -26,6 +26,10 @@ test: deps
 
 bench: deps
 	$(BIN)/python benchmarks/bench_slicing.py
+
+# Reproduces the shipped detector (src/slicetrack/models/default) from seeds; about 20 minutes.
+model: deps
+	$(BIN)/python scripts/train_default_model.py
 
 deps: system-deps venv
 

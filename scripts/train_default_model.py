@@ -1,7 +1,8 @@
 """Reproduce the detector shipped in ``src/slicetrack/models/default`` from seeds (``make model``).
 
-Synthetic data only: medium plants of seeds 11 and 13 sliced along z, and 6,000 rotated-cut patches
-of seed 5; the trainer's own seed is 0. Data goes to ``datasets/generated/`` (kept between runs:
+Synthetic data only: medium plants of seeds 11 and 13 sliced along z (every frame) and along x
+(every third frame: x slices hold most of the strips, the variant ingredients), and 6,000
+rotated-cut patches of seed 5; the trainer's own seed is 0. Data goes to ``datasets/generated/`` (kept between runs:
 every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
 and 777 are never used here: the benchmark (``benchmarks/bench_proposals.py``) tests on them.
 
@@ -29,23 +30,30 @@ def run(*argv: str) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(ROOT / "datasets" / "generated"))
-    ap.add_argument("--out", default=str(ROOT / "src" / "slicetrack" / "models" / "default"))
+    ap.add_argument("--out", default=None, help="model folder (default: the shipped model's, or with "
+                    "--faithful datasets/generated/faithful-model)")
+    ap.add_argument("--faithful", action="store_true", help="train the faithful cascade (7.1 windows, no verifier) "
+                    "on the same data, for the benchmark's side-by-side comparison")
     args = ap.parse_args()
     data = Path(args.data)
+    if args.out is None:
+        args.out = str(data / "faithful-model") if args.faithful else str(ROOT / "src" / "slicetrack" / "models" / "default")
     t0 = time.perf_counter()
     seqs = []
     for seed in TRAIN_SEEDS:
         d = data / f"med{seed}"
-        if not (d / "seq-z" / "gt" / "gt.txt").exists():
+        if not (d / "seq-x" / "gt" / "gt.txt").exists():
             run("synth", "scene", "--preset", "medium", "--seed", str(seed), "-o", str(d / "scene"), "-q")
             run("synth", "sequence", str(d / "scene"), "-o", str(d / "seq-z"), "-q")
-            (d / "scene" / "cloud.ply").unlink()          # 10 M points: the sequence is all training needs
-        seqs.append(str(d / "seq-z"))
+            run("synth", "sequence", str(d / "scene"), "--axis", "x", "-o", str(d / "seq-x"), "-q")
+            (d / "scene" / "cloud.ply").unlink()          # 10 M points: the sequences are all training needs
+        seqs += [str(d / "seq-z"), f"{d / 'seq-x'}:3"]
     patches = data / "patches"
     if not (patches / "index.csv").exists():
         run("synth", "patches", "--cylinders", "150", "--per-cylinder", "20", "--seed", str(PATCH_SEED),
             "-o", str(patches), "-q")
-    run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out)
+    run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out,
+        *(["--faithful"] if args.faithful else []))
     print(f"default model reproduced in {time.perf_counter() - t0:.0f} s: {args.out}")
     return 0
 

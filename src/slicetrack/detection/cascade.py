@@ -1,11 +1,13 @@
 """The ingredient detector: scanning windows through the cascade of paper 5.2.2, then NMS.
 
-Stages, cheapest first: the root filter of the part-based model (DPM's own cascade rejects on it
-before placing parts), the full part-based score ``s_d`` (eq. 1-2) against its threshold, then the
-fern ensemble's mean posterior ``s_e`` (eq. 3) against its threshold. Survivors are suppressed by
-NMS and labelled invariant or variant by a logistic classifier on their root features and shape.
-Features are computed per candidate region on a crop of the slice, so memory follows the regions,
-not the slice.
+Stages, cheapest first: the share of occupied pixels (TLD's variance test, for slices), the root
+filter of the part-based model (DPM's own cascade rejects on it before placing parts), the full
+part-based score ``s_d`` (eq. 1-2), the fern ensemble's mean posterior ``s_e`` (eq. 3), and ours,
+the verifier: boosted trees on what lies around the window and the earlier stages' evidence, whose
+probability is the proposal's score (the faithful version has no verifier and is scored by the
+ferns). Survivors are suppressed by NMS and labelled invariant or variant by a logistic classifier
+on their root features and shape. Features are computed per candidate region on a crop of the
+slice, so memory follows the regions, not the slice.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slicetrack.detection.context import N_CONTEXT, context_features
+from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
 from slicetrack.detection.hog import CHANNELS, channel_integrals, window_grids
 from slicetrack.detection.parts import PartModel
@@ -99,14 +101,18 @@ class CascadeDetector:
         Ours, after the paper's stages: boosted trees on what lies around the window (context
         features), the part and fern scores, the root grid and the fern patch. Its probability is
         the proposal's score. None in the faithful version, whose score is the fern posterior.
+    profiles : bool
+        Whether the verifier's context features include the occupancy profiles along and across
+        the window (models trained before they existed do not).
     """
 
     def __init__(self, parts: PartModel, ferns: FernEnsemble, orientation: np.ndarray, *,
                  thresholds: Thresholds | None = None, windows: WindowParams | None = None,
-                 verifier: BoostedTrees | None = None) -> None:
+                 verifier: BoostedTrees | None = None, profiles: bool = True) -> None:
         self.parts = parts
         self.ferns = ferns
         self.verifier = verifier
+        self.profiles = profiles
         self.orientation = np.asarray(orientation, float)
         self.thresholds = thresholds or Thresholds()
         self.windows = windows or WindowParams()
@@ -189,7 +195,8 @@ class CascadeDetector:
                         if not keep_all:
                             stage3[stage2] = fs[stage2] >= t.ferns
                         if verify and stage3.any():
-                            X = verifier_features(context_features(occ, w[stage3]), ps[stage3], fs[stage3],
+                            X = verifier_features(context_features(occ, w[stage3], profiles=self.profiles),
+                                                  ps[stage3], fs[stage3],
                                                   root[stage3], patches[stage3[stage2]])
                             if features:
                                 feats_out.append(X)
@@ -220,7 +227,7 @@ class CascadeDetector:
     @property
     def n_verifier_features(self) -> int:
         L = self.parts.layout
-        return N_CONTEXT + 2 + L.root[0] * L.root[1] * CHANNELS + self.ferns.patch_size ** 2
+        return n_context(self.profiles) + 2 + L.root[0] * L.root[1] * CHANNELS + self.ferns.patch_size ** 2
 
     def detect(self, image: np.ndarray, *, ferns_floor: float | None = None) -> Detections:
         """Proposals of one slice image.

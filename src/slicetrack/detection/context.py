@@ -10,17 +10,26 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["context_features", "N_CONTEXT"]
+__all__ = ["context_features", "n_context"]
 
 #: bands outside each side: 2 px, 10 % and 30 % of the window's size
 _BANDS = (2.0, 0.1, 0.3)
-N_CONTEXT = 5 + 4 * len(_BANDS) + 4
+#: bins of the profiles along the window's long side and across it
+_ALONG, _ACROSS = 8, 6
 
 
-def context_features(integral: np.ndarray, windows: np.ndarray, *, offset: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """(n, N_CONTEXT) float64: log width, log height, log aspect, occupied share, log occupied count;
-    per band and side (left, right, top, bottom) the density outside relative to the window's; and
-    the density of the 2 px inside each side, relative too.
+def n_context(profiles: bool = True) -> int:
+    """Number of context features."""
+    return 5 + 4 * len(_BANDS) + 4 + ((_ALONG + _ACROSS) if profiles else 0)
+
+
+def context_features(integral: np.ndarray, windows: np.ndarray, *, offset: tuple[int, int] = (0, 0),
+                     profiles: bool = True) -> np.ndarray:
+    """(n, n_context(profiles)) float64: log width, log height, log aspect, occupied share, log
+    occupied count; per band and side (left, right, top, bottom) the density outside relative to the
+    window's; the density of the 2 px inside each side, relative too; and with ``profiles`` the
+    relative density of 8 bins along the window's long side and of 6 across it (is a strip whole
+    along its box, or two half strips side by side?).
 
     Parameters
     ----------
@@ -52,4 +61,15 @@ def context_features(integral: np.ndarray, windows: np.ndarray, *, offset: tuple
     e = 2.0
     feats += [count(x0, y0, x0 + e, y1) / (e * hh) / rel, count(x1 - e, y0, x1, y1) / (e * hh) / rel,
               count(x0, y0, x1, y0 + e) / (e * ww) / rel, count(x0, y1 - e, x1, y1) / (e * ww) / rel]
+    if profiles:
+        wide = ww >= hh
+        for bins, across in ((_ALONG, False), (_ACROSS, True)):
+            split_x = wide ^ across           # bins cut the window's width
+            for k in range(bins):
+                a, b = k / bins, (k + 1) / bins
+                xa = np.where(split_x, x0 + np.floor(a * ww), x0)
+                xb = np.where(split_x, x0 + np.floor(b * ww), x1)
+                ya = np.where(split_x, y0, y0 + np.floor(a * hh))
+                yb = np.where(split_x, y1, y0 + np.floor(b * hh))
+                feats.append(count(xa, ya, xb, yb) / np.maximum((xb - xa) * (yb - ya), 1) / rel)
     return np.stack(feats, axis=1)

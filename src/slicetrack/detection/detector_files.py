@@ -39,7 +39,8 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
     params = {"parts": detector.parts.get_params(), "ferns": detector.ferns.get_params(), "windows": w,
               "thresholds": {k: _finite(v) for k, v in asdict(detector.thresholds).items()},
               "pixel": pixel, "render": render,
-              "verifier": detector.verifier.get_params() if detector.verifier is not None else None}
+              "verifier": detector.verifier.get_params() if detector.verifier is not None else None,
+              "profiles": detector.profiles}
     write_part(model_dir / "detector", kind="detector", version=DETECTOR_VERSION, params=params, arrays=arrays,
                provenance=provenance)
     parts = {"detector": "detector"}
@@ -70,7 +71,8 @@ def load_detector(model_dir: str | Path) -> tuple[CascadeDetector, dict]:
             verifier = BoostedTrees.from_arrays(p["verifier"], {k[9:]: v for k, v in arrays.items()
                                                                 if k.startswith("verifier.")})
         detector = CascadeDetector(parts, ferns, arrays["orientation"], thresholds=thresholds,
-                                   windows=WindowParams(**w), verifier=verifier)
+                                   windows=WindowParams(**w), verifier=verifier,
+                                   profiles=bool(p.get("profiles", False)))
         if verifier is not None and verifier.n_features_ != detector.n_verifier_features:
             raise ValueError(f"the verifier reads {verifier.n_features_} features, the stages give "
                              f"{detector.n_verifier_features}")

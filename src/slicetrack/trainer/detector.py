@@ -118,12 +118,25 @@ def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
                                                  parts=parts_t, ferns=0.5))
 
 
-def _frames(folders: list[SequenceFolder], every: int):
-    """(folder, frame, truth, held_out) of every frame with gt."""
-    for folder in folders:
+def _frames(folders: list[SequenceFolder], every: int, steps: list[int]):
+    """(folder, frame, truth, held_out) of every ``step``-th frame with gt of each sequence."""
+    for folder, step in zip(folders, steps):
         truth = frame_truth(folder)
-        for k, f in enumerate(sorted(truth)):
+        for k, f in enumerate(sorted(truth)[::step]):
             yield folder, f, truth[f], (k % every) == every - 1
+
+
+def _sequence_arg(s) -> tuple[str, int]:
+    """A sequence given as a path, or as ``PATH:N`` (every N-th frame), or as a (path, N) pair."""
+    if isinstance(s, tuple):
+        return str(s[0]), int(s[1])
+    text = str(s)
+    head, sep, tail = text.rpartition(":")
+    if sep and tail.isdigit() and head:
+        if int(tail) < 1:
+            raise ParameterError(f"{text}: the frame step must be at least 1")
+        return head, int(tail)
+    return text, 1
 
 
 def _mine(detector: CascadeDetector, image: np.ndarray, truth, limit: int) -> np.ndarray:
@@ -257,6 +270,7 @@ def train_detector(
         Model directory.
     patches : list of patch folders
     sequences : list of sequence folders with gt
+        Each a path, or ``PATH:N`` to take every N-th frame only.
     params : DetectorTrainingParams
     windows : WindowParams, optional
         By default set from the sequences' pixel size (a 0.03 m radius pipe must be found).
@@ -272,7 +286,8 @@ def train_detector(
     layout = layout or PartLayout()
     t0 = time.perf_counter()
     rng = np.random.default_rng(params.seed)
-    folders = [SequenceFolder(s) for s in sequences]
+    seq_args = [_sequence_arg(s) for s in sequences]
+    folders = [SequenceFolder(p) for p, _ in seq_args]
     if not folders and not patches:
         raise ParameterError("give patch folders, sequences or both")
     pixels, renders = set(), []
@@ -297,7 +312,7 @@ def train_detector(
         parts.append(patch_examples(pdir, layout, context=windows.context))
         if progress:
             progress("patches", k + 1, len(patches))
-    frames = list(_frames(folders, params.held_out_every))
+    frames = list(_frames(folders, params.held_out_every, [n for _, n in seq_args]))
     train_frames = [(fo, f, tr) for fo, f, tr, held in frames if not held]
     held_frames = [(fo, f, tr) for fo, f, tr, held in frames if held]
     for k, (folder, f, truth) in enumerate(train_frames):
@@ -352,7 +367,8 @@ def train_detector(
     provenance = {
         "slicetrack": __version__, "seed": params.seed, "trained_seconds": round(time.perf_counter() - t0, 1),
         "training": asdict(params), "patches": [str(Path(p).resolve()) for p in patches],
-        "sequences": [{"path": str(f.path.resolve()), "slices": file_hash(f.path / "slices.json")} for f in folders],
+        "sequences": [{"path": str(f.path.resolve()), "frame_step": n, "slices": file_hash(f.path / "slices.json")}
+                      for f, (_, n) in zip(folders, seq_args)],
         "examples": counts, "mined_negatives": mined_total, "held_out_frames": len(held),
         "validation_before_mining": before, "validation": figures,
         "thresholds": asdict(detector.thresholds),
