@@ -53,7 +53,7 @@ def exhaustive_count(params, width: int, height: int) -> int:
     for s in _sizes(params.min_size, min(params.max_size, max(width, height)), params.scale_step):
         for a in params.aspects:
             ww, wh = s * math.sqrt(a), s / math.sqrt(a)
-            if ww > width or wh > height or (params.mode == "regions" and min(ww, wh) < MIN_SIDE):
+            if ww > width or wh > height or min(ww, wh) < MIN_SIDE:
                 continue
             sx, sy = max(1.0, params.shift * ww), max(1.0, params.shift * wh)
             n += (int((width - ww) / sx) + 1) * (int((height - wh) / sy) + 1)

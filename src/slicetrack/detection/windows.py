@@ -301,7 +301,7 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
         for s in _sizes(params.min_size, min(params.max_size, min(w, h)), params.scale_step):
             for a in params.aspects:
                 ww, wh = s * math.sqrt(a), s / math.sqrt(a)
-                if ww <= w and wh <= h:
+                if ww <= w and wh <= h and min(ww, wh) >= MIN_SIDE:
                     parts.append(_place(0, 0, w, h, ww, wh, params.shift))
         wins = dedupe_windows(np.concatenate(parts)) if parts else np.zeros((0, 4))
         if stats is not None:

@@ -115,7 +115,9 @@ def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
     occ_min, occ_max = float(np.quantile(occ, 0.005)) * 0.8, min(1.0, float(np.quantile(occ, 0.995)) * 1.25)
     return CascadeDetector(parts, ferns, orient, windows=windows,
                            thresholds=Thresholds(occupancy_min=occ_min, occupancy_max=occ_max, root=root_t,
-                                                 parts=parts_t, ferns=0.5))
+                                                 parts=parts_t, ferns=0.5,
+                                                 # ours: the faithful exhaustive scan has no edge-support test
+                                                 edge_support=1.0 if windows.mode == "regions" else 0.0))
 
 
 def _frames(folders: list[SequenceFolder], every: int, steps: list[int]):
