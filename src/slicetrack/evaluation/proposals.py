@@ -244,6 +244,7 @@ def plot_curve(evaluation: ProposalEvaluation, path: str | Path, *, threshold: f
     axes[0].axhline(0.97, color="grey", lw=0.8, ls="--")
     axes[0].axvline(2.0, color="grey", lw=0.8, ls="--")
     axes[0].set_xscale("symlog", linthresh=1)
+    axes[0].set_xlim(left=0)
     axes[0].set_xlabel("false proposals per frame")
     axes[0].set_ylabel("recall (IoU >= 0.5)")
     axes[1].set_xlabel("recall")
