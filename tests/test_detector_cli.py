@@ -122,3 +122,17 @@ def test_bad_models_and_inputs_fail_in_one_line(data, tmp_path):
                    "-o", str(tmp_path / "never")], "different pixel sizes")
     assert not (tmp_path / "never").exists()
     _expect_error(["evaluate", "proposals", str(coarse)], "no gt/gt.txt" if not (coarse / "gt").exists() else "no proposals")
+
+
+def test_the_shipped_model_is_used_when_none_is_named(data, tmp_path):
+    from slicetrack.detection.detector_files import load_detector
+    from slicetrack.detection.proposals import default_model_dir
+
+    detector, doc = load_detector(default_model_dir())
+    assert detector.verifier is not None and doc["provenance"]["seed"] == 0
+    assert doc["params"]["pixel"] == 0.01
+    seq = tmp_path / "seq"
+    shutil.copytree(data / "seq", seq)
+    p = run("proposals", str(seq), "-q")
+    assert p.returncode == 0, p.stderr
+    assert len(SequenceFolder(seq).read_proposals()) > 0
