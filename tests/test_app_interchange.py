@@ -43,8 +43,10 @@ def test_open_cloud_slices_on_a_worker_thread(qtbot, synthetic, tmp_path):
     w = _window(qtbot, None, tmp_path)
     out = tmp_path / "sliced"
     job = w.open_cloud(synthetic / "scene" / "cloud.ply", out, SliceParams(pixel=0.02))
-    qtbot.waitUntil(lambda: w.folder is not None, timeout=60_000)
-    assert job.done.is_set() and w.folder.path == out and w.doc.frames == SequenceFolder(out).frames
+    # the window gets the result through a queued signal, which may arrive before the worker
+    # thread has returned from run() and set done: wait for both
+    qtbot.waitUntil(lambda: w.folder is not None and job.done.is_set(), timeout=60_000)
+    assert w.folder.path == out and w.doc.frames == SequenceFolder(out).frames
 
 
 def test_slicing_can_be_cancelled(qtbot, synthetic, tmp_path):
