@@ -1,8 +1,9 @@
 """Reproduce the detector shipped in ``src/slicetrack/models/default`` from seeds (``make model``).
 
-Synthetic data only: medium plants of seeds 11 and 13 sliced along z (every frame) and along x
-(every third frame: x slices hold most of the strips, the variant ingredients), and 6,000
-rotated-cut patches of seed 5; the trainer's own seed is 0. Data goes to ``datasets/generated/`` (kept between runs:
+Synthetic data only: medium plants of seeds 11 and 13 sliced along z, and 6,000 rotated-cut
+patches of seed 5; the trainer's own seed is 0. (Adding every third x slice of the same plants, with
+the verifier's profiles, lowered the unseen plants' variant recall from 0.23-0.32 to 0.03-0.06: see
+the README.) Data goes to ``datasets/generated/`` (kept between runs:
 every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
 and 777 are never used here: the benchmark (``benchmarks/bench_proposals.py``) tests on them.
 
@@ -42,12 +43,11 @@ def main() -> int:
     seqs = []
     for seed in TRAIN_SEEDS:
         d = data / f"med{seed}"
-        if not (d / "seq-x" / "gt" / "gt.txt").exists():
+        if not (d / "seq-z" / "gt" / "gt.txt").exists():
             run("synth", "scene", "--preset", "medium", "--seed", str(seed), "-o", str(d / "scene"), "-q")
             run("synth", "sequence", str(d / "scene"), "-o", str(d / "seq-z"), "-q")
-            run("synth", "sequence", str(d / "scene"), "--axis", "x", "-o", str(d / "seq-x"), "-q")
-            (d / "scene" / "cloud.ply").unlink()          # 10 M points: the sequences are all training needs
-        seqs += [str(d / "seq-z"), f"{d / 'seq-x'}:3"]
+            (d / "scene" / "cloud.ply").unlink()          # 10 M points: the sequence is all training needs
+        seqs.append(str(d / "seq-z"))
     patches = data / "patches"
     if not (patches / "index.csv").exists():
         run("synth", "patches", "--cylinders", "150", "--per-cylinder", "20", "--seed", str(PATCH_SEED),

@@ -203,7 +203,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         raise SlicetrackError("train detector: give --patches, --sequences or both")
     params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
                                     negatives_per_frame=args.negatives_per_frame,
-                                    max_false_per_frame=args.max_false_per_frame, verifier=not args.faithful)
+                                    max_false_per_frame=args.max_false_per_frame, verifier=not args.faithful,
+                                    profiles=args.profiles)
     windows = None
     if args.faithful:
         from slicetrack.detection.windows import FAITHFUL_WINDOWS
@@ -391,6 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--negatives-per-frame", type=int, default=40, help="random negatives per slice (default 40)")
     p.add_argument("--faithful", action="store_true",
                    help="the paper's cascade as it is: 7.1 windows (square, >= 40 px, exhaustive), no verifier")
+    p.add_argument("--profiles", action="store_true",
+                   help="give the verifier occupancy profiles along and across each window too")
     p.add_argument("--max-false-per-frame", type=float, default=1.6,
                    help="the fern threshold leaves at most this many false proposals per held-back frame")
     p.add_argument("-q", "--quiet", action="store_true")

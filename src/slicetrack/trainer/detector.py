@@ -63,6 +63,10 @@ class DetectorTrainingParams:
         Every n-th frame of a sequence is held back.
     verifier : bool
         Fit our verifier stage after the ferns (False: the faithful cascade, scored by the ferns).
+    profiles : bool
+        Give the verifier the occupancy profiles along and across the window too (on cached windows
+        of medium plants +3 points of recall at 2 false proposals per frame; not yet in the shipped
+        model, whose full training with them has not been compared on its own).
     verifier_trees, verifier_negatives : int
         Boosting rounds of the verifier; most negative windows it takes from one training slice.
     n_ferns, n_comparisons : int
@@ -82,6 +86,7 @@ class DetectorTrainingParams:
     n_ferns: int = 10
     n_comparisons: int = 13
     verifier: bool = True
+    profiles: bool = False
     verifier_trees: int = 200
     verifier_negatives: int = 400
 
@@ -113,7 +118,7 @@ def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
     parts_t = float(np.quantile(parts.decision_function(ex.root[pos], ex.fine[pos]), 0.02))
     occ = ex.occupancy[pos]
     occ_min, occ_max = float(np.quantile(occ, 0.005)) * 0.8, min(1.0, float(np.quantile(occ, 0.995)) * 1.25)
-    return CascadeDetector(parts, ferns, orient, windows=windows,
+    return CascadeDetector(parts, ferns, orient, windows=windows, profiles=params.profiles,
                            thresholds=Thresholds(occupancy_min=occ_min, occupancy_max=occ_max, root=root_t,
                                                  parts=parts_t, ferns=0.5,
                                                  # ours: the faithful exhaustive scan has no edge-support test
