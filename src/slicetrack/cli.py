@@ -255,8 +255,10 @@ def _cmd_proposals(args: argparse.Namespace) -> int:
         props, stages = write_proposals(args.sequence, model=args.model, progress=progress)
     finally:
         progress.close()
+    from slicetrack.datasets.sequence import SequenceFolder
+
     frames = len(set(props.frame.tolist())) if len(props) else 0
-    n_frames = max(1, sum(1 for _ in Path(args.sequence, "img1").glob("*.png")))
+    n_frames = max(1, SequenceFolder(args.sequence).frames)
     print(f"{Path(args.sequence) / 'det'}: {len(props):,} proposals on {frames} of {n_frames} frames "
           f"({len(props) / n_frames:.1f} per frame), {time.perf_counter() - t0:.1f} s")
     print(_stage_table(stages, n_frames))
