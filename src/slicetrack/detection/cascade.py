@@ -243,40 +243,38 @@ class CascadeDetector:
         s = self.score_windows(image)
         return self.decide(s, ferns_floor=ferns_floor), s
 
+    def score(self, s: dict) -> np.ndarray:
+        """(n,) the proposal score of each scored window: the verifier's probability, or without a
+        verifier the fern posterior with ties broken by the part score (-inf where not scored)."""
+        if self.verifier is not None:
+            return np.nan_to_num(s["verifier"], nan=-np.inf)
+        return np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 / (1 + np.exp(-np.clip(np.nan_to_num(s["parts"]),
+                                                                                     -50, 50)))
+
     def survivors(self, s: dict, *, ferns_floor: float | None = None) -> dict[str, np.ndarray]:
-        """(n,) bool per stage: which of the scored windows pass every stage up to it."""
+        """(n,) bool per stage: which of the scored windows pass every stage up to it. The last
+        stage (the verifier, or the ferns without one) cuts the proposal score at its threshold,
+        lowered to ``ferns_floor`` when that is given."""
         t = self.thresholds
-        cut = t.ferns if ferns_floor is None else min(t.ferns, ferns_floor)
         root = s["root"] >= t.root
         parts = root & (np.nan_to_num(s["parts"], nan=-np.inf) >= t.parts)
+        cut = self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor)
+        alive = {"edges": np.ones(len(s["windows"]), bool), "root": root, "parts": parts}
         if self.verifier is None:
-            ferns = parts & (np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 >= cut)
-            return {"edges": np.ones(len(s["windows"]), bool), "root": root, "parts": parts, "ferns": ferns}
-        ferns = parts & (np.nan_to_num(s["ferns"], nan=-np.inf) >= t.ferns)
-        vcut = t.verifier if ferns_floor is None else min(t.verifier, ferns_floor)
-        verifier = ferns & (np.nan_to_num(s["verifier"], nan=-np.inf) >= vcut)
-        return {"edges": np.ones(len(s["windows"]), bool), "root": root, "parts": parts, "ferns": ferns,
-                "verifier": verifier}
+            alive["ferns"] = parts & (self.score(s) >= cut)
+        else:
+            alive["ferns"] = parts & (np.nan_to_num(s["ferns"], nan=-np.inf) >= t.ferns)
+            alive["verifier"] = alive["ferns"] & (self.score(s) >= cut)
+        return alive
 
     def decide(self, s: dict, *, ferns_floor: float | None = None) -> Detections:
         """Proposals from the stage scores of :meth:`score_windows`."""
         t = self.thresholds
         n = len(s["windows"])
-        pass_root = s["root"] >= t.root
-        pass_parts = pass_root & (np.nan_to_num(s["parts"], nan=-np.inf) >= t.parts)
-        if self.verifier is None:
-            # the score: the fern posterior, ties broken by the part score
-            cut = t.ferns if ferns_floor is None else min(t.ferns, ferns_floor)
-            score = np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 / (1 + np.exp(-np.clip(np.nan_to_num(s["parts"]),
-                                                                                           -50, 50)))
-            pass_ferns = pass_parts & (score >= cut)
-            final = pass_ferns
-        else:
-            # the score: the verifier's probability
-            cut = t.verifier if ferns_floor is None else min(t.verifier, ferns_floor)
-            pass_ferns = pass_parts & (np.nan_to_num(s["ferns"], nan=-np.inf) >= t.ferns)
-            score = np.nan_to_num(s["verifier"], nan=-np.inf)
-            final = pass_ferns & (score >= cut)
+        alive = self.survivors(s, ferns_floor=ferns_floor)
+        score = self.score(s)
+        pass_root, pass_parts, pass_ferns = alive["root"], alive["parts"], alive["ferns"]
+        final = alive.get("verifier", pass_ferns)
         idx = np.flatnonzero(final)
         keep = idx[nms(s["windows"][idx], score[idx], threshold=t.nms_iou)] if len(idx) else idx
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
