@@ -226,6 +226,37 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train_tracker(args: argparse.Namespace) -> int:
+    from slicetrack.trainer.tracker import TrackerTrainingParams, train_tracker_model
+
+    params = TrackerTrainingParams(max_pass=args.max_pass, seed=args.seed)
+    progress = _Progress(not args.quiet)
+    try:
+        rep = train_tracker_model(args.output, sequences=args.sequences, detector=args.detector,
+                                  reuse_proposals=args.reuse_proposals, params=params, progress=progress)
+    finally:
+        progress.close()
+    th, pos, off = rep["thresholds"], rep["positive_examples"], rep["offline_examples"]
+    print(f"{Path(args.output) / 'tracker'}: trained in {rep['seconds']:.0f} s on {len(rep['sequences'])} sequences")
+    print(f"thresholds  e0 {th['e0']:.2f} px   e1 {th['e1']:.3f}   e2 {th['e2']:.3f}   T {th['T']}   K {th['K']}")
+    print(f"Positive SVM  {pos['positive']:,} positive / {pos['negative']:,} negative proposals, "
+          f"training accuracy {pos['training_accuracy']}")
+    print(f"Offline SVM   {off['total']:,} pairs ({off['bootstrap']:,} from gt tracks), "
+          f"training accuracy {off['training_accuracy']}")
+    for k, made in enumerate(rep["passes"], 1):
+        print(f"pass {k}: {made['events']:,} associations decided, {made['wrong']} wrong, {made['missed']} missed")
+    return 0
+
+
+def _cmd_evaluate_tracks(args: argparse.Namespace) -> int:
+    from slicetrack.evaluation.tracks import evaluate_sequence_tracks, format_metrics
+
+    m = evaluate_sequence_tracks(args.sequence, iou=args.iou)
+    print(f"{args.sequence}: tracker results against gt")
+    print(format_metrics(m))
+    return 0
+
+
 def _stage_table(stages: dict, frames: int) -> str:
     names = {"placed": "windows placed", "windows": "after snapping", "occupancy": "occupancy share",
              "edges": "edge support", "root": "root filter", "parts": "part-based score",
@@ -383,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_synth_sequence)
 
-    train = sub.add_parser("train", help="train the detector (and, later, the tracker)")
+    train = sub.add_parser("train", help="train the detector or the tracker")
     tsub = train.add_subparsers(dest="train_command", metavar="WHAT", required=True)
     p = tsub.add_parser("detector", help="fit the cascade of 5.2.2 on patches and labelled sequences")
     p.add_argument("--patches", nargs="+", default=[], metavar="DIR", help="patch folders (slicetrack synth patches)")
@@ -400,6 +431,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the fern threshold leaves at most this many false proposals per held-back frame")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_train_detector)
+
+    p = tsub.add_parser("tracker", help="fit the MDP's Positive and Offline SVMs and thresholds (5.2.3-5.4.4)")
+    p.add_argument("--detector", default=None, help="model whose detector makes the proposals (default: shipped)")
+    p.add_argument("--sequences", nargs="+", required=True, metavar="SEQ", help="sequence folders with gt/")
+    p.add_argument("-o", "--output", required=True, help="model folder to write (MODEL/tracker/, MODEL/detector/)")
+    p.add_argument("--reuse-proposals", action="store_true",
+                   help="use each sequence's det/ files when present instead of running the detector")
+    p.add_argument("--max-pass", type=int, default=2, help="passes of the mistake-driven loop (default 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_train_tracker)
 
     p = sub.add_parser("proposals", help="detect ingredients on every slice: SEQ/det/det.txt and proposals.csv")
     p.add_argument("sequence", help="sequence folder")
@@ -418,6 +460,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", default=None, help="curve PNG (default SEQ/eval/proposals-pr.png)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_evaluate_proposals)
+
+    p = esub.add_parser("tracks", help="MOT metrics (MOTA, IDF1, HOTA) of SEQ/results against SEQ/gt")
+    p.add_argument("sequence", help="sequence folder with gt/ and results/")
+    p.add_argument("--iou", type=float, default=0.5, help="match threshold (default 0.5)")
+    p.set_defaults(func=_cmd_evaluate_tracks)
 
     p = sub.add_parser("annotate", help="the annotation window on a sequence folder (or a cloud it slices)")
     p.add_argument("path", nargs="?", help="sequence folder, or a point cloud (a slicing dialog comes first)")

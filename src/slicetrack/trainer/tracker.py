@@ -401,3 +401,53 @@ def proposals_for(folder: SequenceFolder, *, detector_model: str | Path | None, 
     props, _ = propose_sequence(folder, detector, progress=progress)
     folder.write_det(props)
     return props
+
+
+def train_tracker_model(output: str | Path, *, sequences: list[str | Path], detector: str | Path | None = None,
+                        reuse_proposals: bool = False, params: TrackerTrainingParams | None = None,
+                        progress: Callable[[str, int, int], None] | None = None) -> dict:
+    """``slicetrack train tracker``: proposals of each sequence by ``detector``, then
+    :func:`train_tracker`; writes ``OUTPUT/tracker/`` and a model index naming the detector part
+    (copied into ``OUTPUT/detector/`` when the detector is another model).
+
+    Returns
+    -------
+    dict
+        The provenance written into ``tracker/model.json``.
+    """
+    import shutil
+
+    from slicetrack.detection.detector_files import load_detector
+    from slicetrack.detection.model_files import read_index, write_index
+    from slicetrack.detection.proposals import default_model_dir
+    from slicetrack.detection.tracker_files import save_tracker
+
+    output = Path(output)
+    det_model = Path(detector) if detector is not None else default_model_dir()
+    load_detector(det_model)                       # a clear error before hours of work
+    folders = []
+    for s in sequences:
+        folder = SequenceFolder(s)
+        missing = folder.check_images()
+        if missing:
+            raise SequenceError(f"{folder.path}: {len(missing)} of {folder.frames} images missing "
+                                f"(first: frame {missing[0]})")
+        folders.append(folder)
+    seqs = [TrainingSequence(f, proposals_for(f, detector_model=det_model, reuse=reuse_proposals,
+                                              progress=progress)) for f in folders]
+    model, report = train_tracker(seqs, params=params, progress=progress)
+    report["detector"] = str(det_model)
+    output.mkdir(parents=True, exist_ok=True)
+    det_index = read_index(det_model) if (det_model / "model.json").exists() else {}
+    det_part = det_index.get("parts", {}).get("detector") if det_index.get("kind") == "slicetrack-model" else None
+    if output.resolve() != det_model.resolve():
+        src = det_model / det_part if det_part else det_model
+        if (output / "detector").exists():
+            shutil.rmtree(output / "detector")
+        shutil.copytree(src, output / "detector")
+    save_tracker(output / "tracker", model, provenance=report)
+    pos = report["positive_examples"]
+    write_index(output, {"detector": "detector", "tracker": "tracker"},
+                provenance={"tracker": f"trained on {len(seqs)} sequences, Positive SVM accuracy "
+                                       f"{pos['training_accuracy']}"})
+    return report
