@@ -289,6 +289,19 @@ class _Target:
             self.variant_votes.append(bool(variant))
         self.templates.append((frame, self.boxes[-1]))
 
+    def drop_last(self) -> None:
+        """Take back the last box (it was a duplicate of another ingredient's)."""
+        self.frames.pop()
+        self.boxes.pop()
+        self.scores.pop()
+        self.online.pop()
+        self.templates.pop()
+        while not self.online[-1]:        # and the interpolated frames before it
+            self.frames.pop()
+            self.boxes.pop()
+            self.scores.pop()
+            self.online.pop()
+
     def areas(self) -> list[float]:
         """Box areas of the past K Online frames, oldest first."""
         return [float(b[2] * b[3]) for _, b in self.templates]
@@ -378,6 +391,7 @@ class MDPTracker:
                                 covered |= iou_matrix(box[None], P)[0] >= p.cover_iou
                 if not ok:
                     t.state, t.offline_since = "Offline", f
+            self._suppress_duplicates(targets, f)
             # ---- Offline ingredients: association with the proposals no Online ingredient covers
             offline = [t for t in targets if t.state == "Offline"]
             free = np.flatnonzero(~covered)
@@ -441,6 +455,21 @@ class MDPTracker:
                 progress("tracking", f, n_frames)
         done += targets
         return self._result(done, counts)
+
+    def _suppress_duplicates(self, targets: list[_Target], frame: int) -> None:
+        """Two Online ingredients on one cylinder (IoU >= ``cover_iou``): the one tracked for fewer
+        frames goes Offline (MDP_Tracking does the same with trackers that overlap), and its box of
+        this frame is taken back."""
+        p = self.model.params
+        online = [t for t in targets if t.state == "Online" and t.last_frame == frame]
+        online.sort(key=lambda t: (-sum(t.online), t.key))
+        kept: list[np.ndarray] = []
+        for t in online:
+            if kept and iou_matrix(t.box[None], np.array(kept))[0].max() >= p.cover_iou:
+                t.drop_last()
+                t.state, t.offline_since = "Offline", frame
+            else:
+                kept.append(t.box)
 
     def _snap(self, box: np.ndarray, P: np.ndarray) -> int | None:
         """The proposal a tracked box takes its extent from: the best IoU >= ``snap_iou`` among those

@@ -17,7 +17,7 @@ again as one.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,7 +27,8 @@ from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, fit
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
-__all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_tracks"]
+__all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
+           "recover_tracks", "fuse", "assemble", "flange_breaks"]
 
 
 @dataclass(frozen=True)
@@ -44,12 +45,21 @@ class RecoveryParams:
         Fits with a larger radius are failures, m.
     min_length_over_radius : float
         A fitted cylinder shorter than this many radii is a failure (a sphere's cap, a blob).
+    min_length : float
+        A fitted cylinder shorter than this is a failure, m (2.5 slices of the default interval:
+        shorter runs are mostly caps, fittings and pieces of equipment).
     max_rms_fraction : float
         A fit whose inlier RMS exceeds this fraction of its radius (plus 5 mm) is a failure.
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
         Largest gap along the axis between two fragments that are fused, m.
+    split_at_flanges : bool
+        Cut a run where a wider ring surrounds it (a flange: the truth's cylinders end there).
+    min_piece : float
+        Shortest piece a cut leaves, m.
+    max_flange_pipe_radius : float
+        Only runs of a smaller radius are cut at flanges (pipes; a vessel's nozzles are not flanges).
     fit : CylinderFitParams
     """
 
@@ -57,9 +67,13 @@ class RecoveryParams:
     min_points: int = 30
     max_radius: float = 3.0
     min_length_over_radius: float = 0.5
+    min_length: float = 0.25
     max_rms_fraction: float = 0.25
     fuse: bool = True
     max_gap: float = 0.5
+    split_at_flanges: bool = True
+    min_piece: float = 0.1
+    max_flange_pipe_radius: float = 0.3
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -73,25 +87,36 @@ class Recovered:
 
     Attributes
     ----------
-    tracks : tuple of int
-        The track ids behind it.
-    fit : CylinderFit
+    tracks : tuple of (str, int)
+        ``(sequence, track id)`` of the tracks behind it.
+    fit : CylinderFit or None
     points : (n,) int64
-        Indices into the cloud of the points gathered from the boxes.
+        Indices into the cloud of the points the fit saw (its inliers are ``points[fit.inliers]``).
     reason : str
         Why there is no cylinder ("" when there is one).
+    orientation : str
+    score : float
+        Mean proposal score of its boxes.
+    breaks : (k, 3) float64
+        Positions on the axis where a wider ring (a flange) cut the run: fragments are not fused
+        across them.
     """
 
-    tracks: tuple[int, ...]
+    tracks: tuple[tuple[str, int], ...]
     fit: CylinderFit | None
     points: np.ndarray
     reason: str = ""
     orientation: str = ""
     score: float = 0.0
+    breaks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def ok(self) -> bool:
         return not self.reason
+
+    @property
+    def sequence(self) -> str:
+        return self.tracks[0][0] if self.tracks else ""
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,13 +163,23 @@ class _FramePoints:
         return hit
 
 
-def track_points(track: Track, frame_points: _FramePoints, *, margin: int = 1) -> np.ndarray:
-    """Indices of the cloud's points inside a track's boxes (each in its own frame)."""
+def track_points(track: Track, frame_points: _FramePoints, *, margin: int = 1, grow: float = 0.0) -> np.ndarray:
+    """Indices of the cloud's points inside a track's boxes (each in its own frame).
+
+    Parameters
+    ----------
+    margin : int
+        Pixels added on every side.
+    grow : float
+        Each side grown by this fraction of the box's size too (the ring of a flange is wider than
+        its pipe's box).
+    """
     out = []
     for f, (left, top, w, h) in zip(track.frames.tolist(), track.boxes):
         idx, col, row = frame_points.get(int(f))
-        c0, r0 = left - 1 - margin, top - 1 - margin
-        inside = (col >= c0) & (col < left - 1 + w + margin) & (row >= r0) & (row < top - 1 + h + margin)
+        mx, my = margin + grow * w, margin + grow * h
+        c0, r0 = left - 1 - mx, top - 1 - my
+        inside = (col >= c0) & (col < left - 1 + w + mx) & (row >= r0) & (row < top - 1 + h + my)
         out.append(idx[inside])
     return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
 
@@ -171,85 +206,172 @@ def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping) -> tuple[np.n
                 axis = mapping.axis
             return axis, c, radius
         return mapping.axis.copy(), centres[0], radius
-    # a strip: the long side of the boxes lies along the axis, in the slice plane
+    # a strip: the axis lies along the strip, in the slice plane: the points' principal direction there
     b = track.boxes
-    wide = np.median(b[:, 2]) >= np.median(b[:, 3])
-    axis = mapping.u.copy() if wide else mapping.v.copy()
-    # refine the in-plane direction by the points' own principal direction in the plane
     q = pts - pts.mean(axis=0)
-    a, bb = q @ mapping.u, q @ mapping.v
-    cov = np.cov(np.stack([a, bb])) if len(q) > 2 else np.eye(2)
-    w, v = np.linalg.eigh(cov)
+    cov = np.cov(np.stack([q @ mapping.u, q @ mapping.v])) if len(q) > 2 else np.eye(2)
+    _, v = np.linalg.eigh(cov)
     d2 = v[:, -1]
     axis = d2[0] * mapping.u + d2[1] * mapping.v
-    across = np.minimum(b[:, 2], b[:, 3]) * px
-    radius = float(across.max()) / 2
+    radius = float((np.minimum(b[:, 2], b[:, 3]) * px).max()) / 2
     return axis, pts.mean(axis=0), max(radius, px)
 
 
-def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryParams | None = None) -> Recovered:
-    """Gather a track's points and fit its cylinder (a failure is returned with its reason)."""
+def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryParams | None = None,
+                  sequence: str = "") -> list[Recovered]:
+    """Gather a track's points and fit its cylinder; split it where a flange cuts the run.
+
+    Returns
+    -------
+    list of Recovered
+        One item, or several when the run is cut (each piece fitted on its own); an item with a
+        ``reason`` is a failure.
+    """
     rp = params or RecoveryParams()
     idx = track_points(track, frame_points, margin=rp.margin)
-    return _fit(idx, [track], frame_points, rp)
-
-
-def _fit(idx: np.ndarray, tracks: list[Track], frame_points: _FramePoints, rp: RecoveryParams) -> Recovered:
-    ids = tuple(t.id for t in tracks)
-    main = max(tracks, key=lambda t: len(t.frames))
-    orientation = main.orientation
-    score = float(np.mean(np.concatenate([t.scores for t in tracks])))
+    key = ((sequence, int(track.id)),)
+    score = float(np.mean(track.scores))
     if len(idx) < rp.min_points:
-        return Recovered(ids, None, idx, f"{len(idx)} points in its boxes (fewer than {rp.min_points})",
-                         orientation, score)
-    pts = np.asarray(frame_points.xyz[idx], dtype=np.float64)
-    mapping = frame_points.mapping
-    if len(tracks) == 1:
-        axis, centre, radius = _initial(main, pts, mapping)
-    else:
-        axis, centre, radius = None, None, None
+        return [Recovered(key, None, idx, f"{len(idx)} points in its boxes (fewer than {rp.min_points})",
+                          track.orientation, score)]
+    xyz = frame_points.xyz
+    pts = np.asarray(xyz[idx], dtype=np.float64)
+    axis, centre, radius = _initial(track, pts, frame_points.mapping)
+    rec = _fit(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
+    if not rec.ok or not rp.split_at_flanges:
+        return [rec]
+    wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
+    return _split(rec, wide, xyz, rp)
+
+
+def _fit(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, rp: RecoveryParams, *,
+         axis=None, centre=None, radius=None) -> Recovered:
+    if len(idx) < rp.min_points:
+        return Recovered(key, None, idx, f"{len(idx)} points (fewer than {rp.min_points})", orientation, score)
+    pts = np.asarray(xyz[idx], dtype=np.float64)
     fit = fit_cylinder(pts, axis=axis, centre=centre, radius=radius, params=rp.fit)
     if not fit.ok and axis is not None:        # a bad start: the fit's own initial guess
         fit = fit_cylinder(pts, params=rp.fit)
     if not fit.ok:
-        return Recovered(ids, fit, idx, f"fit failed: {fit.reason}", orientation, score)
+        return Recovered(key, fit, idx, f"fit failed: {fit.reason}", orientation, score)
     if fit.radius > rp.max_radius:
-        return Recovered(ids, fit, idx, f"radius {fit.radius:.3f} m above {rp.max_radius} m", orientation, score)
-    if fit.length < rp.min_length_over_radius * fit.radius:
-        return Recovered(ids, fit, idx, f"length {fit.length:.3f} m under {rp.min_length_over_radius} radii",
-                         orientation, score)
+        return Recovered(key, fit, idx, f"radius {fit.radius:.3f} m above {rp.max_radius} m", orientation, score)
+    if fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
+        return Recovered(key, fit, idx, f"length {fit.length:.3f} m under {rp.min_length} m or "
+                         f"{rp.min_length_over_radius} radii", orientation, score)
     if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
-        return Recovered(ids, fit, idx, f"rms {fit.rms:.4f} m: not a cylinder", orientation, score)
-    return Recovered(ids, fit, idx, "", orientation, score)
+        return Recovered(key, fit, idx, f"rms {fit.rms:.4f} m: not a cylinder", orientation, score)
+    return Recovered(key, fit, idx, "", orientation, score)
 
 
-def _fusable(a: CylinderFit, b: CylinderFit, max_gap: float) -> bool:
-    ax, bx = a.axis, b.axis
-    if abs(float(ax @ bx)) < np.cos(np.radians(5.0)):
-        return False
-    r = max(a.radius, b.radius)
-    if abs(a.radius - b.radius) > max(0.15 * r, 0.01):
-        return False
-    reach = max(r / 2, 0.03)
+def _axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Axial position from ``p0``, distance from the axis and angle around it of each point."""
+    a = fit.axis
+    q = pts - fit.p0
+    t = q @ a
+    perp = q - t[:, None] * a
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    return t, np.linalg.norm(perp, axis=1), np.arctan2(perp @ e2, perp @ e1)
 
-    def dist_to_line(p, q0, d):
-        v = p - q0
-        return float(np.linalg.norm(v - (v @ d) * d))
 
-    if max(dist_to_line(b.p0, a.p0, ax), dist_to_line(b.p1, a.p0, ax)) > reach:
-        return False
-    if max(dist_to_line(a.p0, b.p0, bx), dist_to_line(a.p1, b.p0, bx)) > reach:
-        return False
-    ta = sorted([0.0, float((a.p1 - a.p0) @ ax)])
-    tb = sorted([float((b.p0 - a.p0) @ ax), float((b.p1 - a.p0) @ ax)])
-    gap = max(tb[0] - ta[1], ta[0] - tb[1])
-    return gap <= max_gap
+def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, min_points: int = 8,
+                  min_sectors: int = 4) -> np.ndarray:
+    """Axial positions (from ``fit.p0``) where a ring wider than the pipe surrounds it: a flange.
+
+    A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
+    at 1.25-2.2 radii from the axis there and they spread around it (over ``min_sectors`` of 12
+    sectors: a neighbouring pipe covers one or two).
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+
+    Returns
+    -------
+    (k,) float64
+        Bin centres, increasing.
+    """
+    r = fit.radius
+    t, rho, ang = _axial_radial(np.asarray(pts, dtype=np.float64), fit)
+    length = fit.length
+    ring = (rho >= 1.25 * r) & (rho <= 2.2 * r + 0.01) & (t > -bin_size) & (t < length + bin_size)
+    if ring.sum() < min_points:
+        return np.zeros(0)
+    b = np.floor(t[ring] / bin_size).astype(np.int64)
+    s = np.floor((ang[ring] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    out = []
+    for k in np.unique(b):
+        m = b == k
+        if m.sum() >= min_points and len(np.unique(s[m])) >= min_sectors:
+            out.append((k + 0.5) * bin_size)
+    return np.array(out)
+
+
+def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams) -> list[Recovered]:
+    """Cut a fitted run at its flanges and fit each piece again."""
+    fit = rec.fit
+    if fit.radius > rp.max_flange_pipe_radius:
+        return [rec]
+    brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64))
+    inner = brk[(brk > 2 * rp.min_piece) & (brk < fit.length - 2 * rp.min_piece)] if len(brk) else brk
+    if not len(inner):
+        return [rec]
+    pts = np.asarray(xyz[rec.points], dtype=np.float64)
+    t, _, _ = _axial_radial(pts, fit)
+    edges = np.concatenate([[-np.inf], inner, [np.inf]])
+    pieces = []
+    break_points = fit.p0 + inner[:, None] * fit.axis
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (t >= lo + 0.03) & (t < hi - 0.03)
+        part = _fit(rec.points[sel], xyz, rec.tracks, rec.orientation, rec.score, rp, axis=fit.axis,
+                    centre=fit.p0, radius=fit.radius)
+        if part.ok and part.fit.length >= rp.min_piece:
+            pieces.append(replace(part, breaks=break_points))
+    return pieces or [rec]
+
+
+def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray,
+                     indices: np.ndarray, *, params: RecoveryParams | None = None, sequence: str = "",
+                     progress: Callable[[str, int, int], None] | None = None
+                     ) -> tuple[list[Recovered], list[Recovered]]:
+    """Fit every track of one sequence: ``(cylinders, failures)`` (not yet fused)."""
+    rp = params or RecoveryParams()
+    fp = _FramePoints(xyz, mapping, offsets, indices)
+    order = sorted(range(len(tracks)), key=lambda i: int(tracks[i].frames[0]))   # keeps the frame cache warm
+    good, bad = [], []
+    for k, i in enumerate(order):
+        for r in recover_track(tracks[i], fp, params=rp, sequence=sequence):
+            (good if r.ok else bad).append(r)
+        if progress is not None:
+            progress("recovery", k + 1, len(order))
+    return good, bad
+
+
+def assemble(recovered: list[Recovered], origin: np.ndarray, n_points: int
+             ) -> tuple[list[Cylinder], np.ndarray, dict[tuple[str, int], int]]:
+    """Cylinders (ids 1.. in order of their first track), per-point labels and track -> cylinder."""
+    good = sorted(recovered, key=lambda r: (r.sequence, min(t for _, t in r.tracks)))
+    labels = np.zeros(n_points, np.int32)
+    cylinders, cyl_of = [], {}
+    org = np.asarray(origin, dtype=np.float64)
+    for cid, r in enumerate(good, start=1):
+        fit = r.fit
+        cylinders.append(Cylinder(id=cid, p0=fit.p0 + org, p1=fit.p1 + org, radius=float(fit.radius),
+                                  orientation=r.orientation, n_points=int(fit.n_inliers), score=round(r.score, 6)))
+        inl = r.points[fit.inliers]
+        labels[inl[labels[inl] == 0]] = cid
+        for key in r.tracks:
+            cyl_of.setdefault(key, cid)
+    return cylinders, labels, cyl_of
 
 
 def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, mapping: SliceMapping,
                    offsets: np.ndarray, indices: np.ndarray, *, params: RecoveryParams | None = None,
                    progress: Callable[[str, int, int], None] | None = None) -> RecoveryResult:
-    """Cylinders of every track of a sequence.
+    """Cylinders of every track of one sequence, fused and labelled.
 
     Parameters
     ----------
@@ -263,57 +385,74 @@ def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, map
     params : RecoveryParams, optional
     progress : callable, optional
         ``progress("recovery", done, total)``.
-
-    Returns
-    -------
-    RecoveryResult
     """
     rp = params or RecoveryParams()
-    fp = _FramePoints(xyz, mapping, offsets, indices)
-    # frame order keeps the per-frame cache warm
-    order = sorted(range(len(tracks)), key=lambda i: int(tracks[i].frames[0]))
-    done: list[Recovered] = []
-    for k, i in enumerate(order):
-        done.append(recover_track(tracks[i], fp, params=rp))
-        if progress is not None:
-            progress("recovery", k + 1, len(order) + (1 if rp.fuse else 0))
-    by_id = {t.id: t for t in tracks}
-    good = [r for r in done if r.ok]
-    failures = [r for r in done if not r.ok]
-    if rp.fuse and len(good) > 1:
-        good = _fuse(good, by_id, fp, rp)
-        if progress is not None:
-            progress("recovery", len(order) + 1, len(order) + 1)
-    good.sort(key=lambda r: min(r.tracks))
-    labels = np.zeros(len(xyz), np.int32)
-    cylinders, cyl_of = [], {}
-    org = np.asarray(origin, dtype=np.float64)
-    for cid, r in enumerate(good, start=1):
-        fit = r.fit
-        cylinders.append(Cylinder(id=cid, p0=fit.p0 + org, p1=fit.p1 + org, radius=float(fit.radius),
-                                  orientation=r.orientation, n_points=int(fit.n_inliers), score=round(r.score, 6)))
-        inl = r.points[fit.inliers]
-        labels[inl[labels[inl] == 0]] = cid
-        for t in r.tracks:
-            cyl_of[t] = cid
-    return RecoveryResult(cylinders, cyl_of, labels, failures)
+    good, bad = recover_sequence(tracks, xyz, mapping, offsets, indices, params=rp, progress=progress)
+    if rp.fuse:
+        good = fuse(good, rp, xyz=xyz)
+    cylinders, labels, cyl_of = assemble(good, origin, len(xyz))
+    return RecoveryResult(cylinders, {t: c for (_, t), c in cyl_of.items()}, labels, bad)
 
 
-def _fuse(good: list[Recovered], by_id: dict[int, Track], fp: _FramePoints, rp: RecoveryParams) -> list[Recovered]:
-    """Merge fragments of one cylinder until no pair is fusable (each merge is fitted again)."""
-    items = list(good)
+def _fusable(a: Recovered, b: Recovered, max_gap: float) -> bool:
+    fa, fb = a.fit, b.fit
+    ax, bx = fa.axis, fb.axis
+    if abs(float(ax @ bx)) < np.cos(np.radians(5.0)):
+        return False
+    r = max(fa.radius, fb.radius)
+    if abs(fa.radius - fb.radius) > max(0.15 * r, 0.01):
+        return False
+    reach = max(r / 2, 0.03)
+
+    def dist_to_line(p, q0, d):
+        v = p - q0
+        return float(np.linalg.norm(v - (v @ d) * d))
+
+    if max(dist_to_line(fb.p0, fa.p0, ax), dist_to_line(fb.p1, fa.p0, ax)) > reach:
+        return False
+    if max(dist_to_line(fa.p0, fb.p0, bx), dist_to_line(fa.p1, fb.p0, bx)) > reach:
+        return False
+    ta = sorted([0.0, float((fa.p1 - fa.p0) @ ax)])
+    tb = sorted([float((fb.p0 - fa.p0) @ ax), float((fb.p1 - fa.p0) @ ax)])
+    gap = max(tb[0] - ta[1], ta[0] - tb[1])
+    if gap > max_gap:
+        return False
+    overlap = min(ta[1], tb[1]) - max(ta[0], tb[0])
+    if overlap >= 0.5 * min(ta[1] - ta[0], tb[1] - tb[0]):
+        return True                                    # one cylinder found twice
+    # fragments end to end: never across a flange either of them found
+    lo, hi = sorted((min(ta[1], tb[1]), max(ta[0], tb[0])))   # the gap between them, along a's axis
+    for brk in (a.breaks, b.breaks):
+        if len(brk):
+            tk = (brk - fa.p0) @ ax
+            if np.any((tk >= lo - 0.06) & (tk <= hi + 0.06)):
+                return False
+    return True
+
+
+def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xyz: np.ndarray | None = None
+         ) -> list[Recovered]:
+    """Merge fragments of one cylinder (and the same cylinder seen along several axes) until no
+    pair is fusable; each merge is fitted again on the union of their points."""
+    rp = params or RecoveryParams()
+    items = [r for r in recovered if r.ok]
+    if xyz is None or len(items) < 2:
+        return items
     changed = True
     while changed:
         changed = False
         for i in range(len(items)):
             for j in range(i + 1, len(items)):
                 a, b = items[i], items[j]
-                if not _fusable(a.fit, b.fit, rp.max_gap):
+                if not _fusable(a, b, rp.max_gap):
                     continue
                 idx = np.union1d(a.points, b.points)
-                merged = _fit(idx, [by_id[t] for t in a.tracks + b.tracks], fp, rp)
+                big = a if a.fit.n_inliers >= b.fit.n_inliers else b
+                merged = _fit(idx, xyz, a.tracks + b.tracks, big.orientation,
+                              (a.score + b.score) / 2, rp, axis=big.fit.axis, centre=big.fit.p0,
+                              radius=big.fit.radius)
                 if merged.ok and merged.fit.rms <= 1.5 * max(a.fit.rms, b.fit.rms) + 0.002:
-                    items[i] = merged
+                    items[i] = replace(merged, breaks=np.concatenate([a.breaks, b.breaks]))
                     del items[j]
                     changed = True
                     break
