@@ -1,4 +1,7 @@
-"""Reproduce the detector shipped in ``src/slicetrack/models/default`` from seeds (``make model``).
+"""Reproduce the model shipped in ``src/slicetrack/models/default`` from seeds (``make model``).
+
+The detector first, then the tracker (its SVMs and thresholds) on the detector's proposals of the
+same sequences.
 
 Synthetic data only: medium plants of seeds 11 and 13 sliced along z, and 6,000 rotated-cut
 patches of seed 5; the trainer's own seed is 0. (Adding every third x slice of the same plants, with
@@ -7,7 +10,7 @@ the README.) Data goes to ``datasets/generated/`` (kept between runs:
 every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
 and 777 are never used here: the benchmark (``benchmarks/bench_proposals.py``) tests on them.
 
-    python scripts/train_default_model.py [--data DIR] [--out MODEL]
+    python scripts/train_default_model.py [--data DIR] [--out MODEL] [--tracker-only]
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ def main() -> int:
                     "--faithful datasets/generated/faithful-model)")
     ap.add_argument("--faithful", action="store_true", help="train the faithful cascade (7.1 windows, no verifier) "
                     "on the same data, for the benchmark's side-by-side comparison")
+    ap.add_argument("--tracker-only", action="store_true",
+                    help="keep the model's detector and train the tracker only (about 10 minutes)")
     args = ap.parse_args()
     data = Path(args.data)
     if args.out is None:
@@ -52,8 +57,11 @@ def main() -> int:
     if not (patches / "index.csv").exists():
         run("synth", "patches", "--cylinders", "150", "--per-cylinder", "20", "--seed", str(PATCH_SEED),
             "-o", str(patches), "-q")
-    run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out,
-        *(["--faithful"] if args.faithful else []))
+    if not args.tracker_only:
+        run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out,
+            *(["--faithful"] if args.faithful else []))
+    if not args.faithful:
+        run("train", "tracker", "--detector", args.out, "--sequences", *seqs, "--seed", "0", "-o", args.out)
     print(f"default model reproduced in {time.perf_counter() - t0:.0f} s: {args.out}")
     return 0
 

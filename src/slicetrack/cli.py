@@ -248,6 +248,36 @@ def _cmd_train_tracker(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_detect(args: argparse.Namespace) -> int:
+    from slicetrack.detection.pipeline import DetectParams, detect_cloud
+
+    axes = tuple(a for a in args.axes.replace(" ", "").split("+") if a)
+    params = DetectParams(axes=axes, slicing=_slice_params(args))
+    progress = _Progress(not args.quiet)
+    try:
+        run = detect_cloud(args.cloud, args.output, model=args.model, params=params, progress=progress)
+    finally:
+        progress.close()
+    r = run.run
+    print(f"{args.output}: {len(run.cylinders)} cylinders from {r['input']['points']:,} points in "
+          f"{run.timings['total']:.1f} s ({r['seconds_per_1e5_points']:.3f} s per 1e5 points)")
+    print("  ".join(f"{k} {v:.1f} s" for k, v in run.timings.items() if k != "total"))
+    for name, c in r["sequences"].items():
+        print(f"seq-{name}: {c['frames']} frames, {c['proposals']:,} proposals, {c['tracks']} tracks, "
+              f"{c['fitted']} cylinders fitted, {c['not_fitted']} tracks without one")
+    print(f"cylinders  {Path(args.output) / 'cylinders.json'}   report  {Path(args.output) / 'report.png'}")
+    return 0
+
+
+def _cmd_evaluate_cylinders(args: argparse.Namespace) -> int:
+    from slicetrack.evaluation.cylinders import evaluate_files, format_report
+
+    axes = tuple(a for a in args.axes.split("+") if a)
+    ev = evaluate_files(args.cylinders, args.truth, slicing_axes=axes, interval=args.interval)
+    print(format_report(ev))
+    return 0
+
+
 def _cmd_evaluate_tracks(args: argparse.Namespace) -> int:
     from slicetrack.evaluation.tracks import evaluate_sequence_tracks, format_metrics
 
@@ -461,10 +491,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_evaluate_proposals)
 
+    p = esub.add_parser("cylinders", help="recall, error and precision of cylinders against truth (7.2)")
+    p.add_argument("cylinders", help="cylinders.json or .csv (or a detection output folder)")
+    p.add_argument("truth", help="a synthetic scene.json, or a reviewed cylinders.json/.csv")
+    p.add_argument("--axes", default="z", help="slicing axes for 'crosses 4 frames', joined by + (default z)")
+    p.add_argument("--interval", type=float, default=0.1, help="slice interval, m (default 0.1)")
+    p.set_defaults(func=_cmd_evaluate_cylinders)
+
     p = esub.add_parser("tracks", help="MOT metrics (MOTA, IDF1, HOTA) of SEQ/results against SEQ/gt")
     p.add_argument("sequence", help="sequence folder with gt/ and results/")
     p.add_argument("--iou", type=float, default=0.5, help="match threshold (default 0.5)")
     p.set_defaults(func=_cmd_evaluate_tracks)
+
+    p = sub.add_parser("detect", help="find the cylinders of a cloud: slice, propose, track, recover")
+    p.add_argument("cloud", help="PLY, PCD, LAS/LAZ, E57, XYZ/TXT/CSV or NPY file")
+    p.add_argument("-o", "--output", required=True, help="detection output folder")
+    p.add_argument("--model", default=None, help="model folder (default: the shipped model)")
+    p.add_argument("--axes", default="z", help="slicing axes joined by + (z, z+x+y, ...; default z)")
+    _add_slicing_options(p)
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=_cmd_detect)
 
     p = sub.add_parser("annotate", help="the annotation window on a sequence folder (or a cloud it slices)")
     p.add_argument("path", nargs="?", help="sequence folder, or a point cloud (a slicing dialog comes first)")

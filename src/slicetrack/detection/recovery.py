@@ -66,7 +66,7 @@ class RecoveryParams:
     margin: int = 1
     min_points: int = 30
     max_radius: float = 3.0
-    min_length_over_radius: float = 0.5
+    min_length_over_radius: float = 1.0
     min_length: float = 0.25
     max_rms_fraction: float = 0.25
     fuse: bool = True

@@ -143,8 +143,8 @@ def slice_chunks(
     L = mapping.frames
     if L < 1:
         raise ParameterError(
-            f"the cloud spans {hi[2] - lo[2]:.4g} m along the axis {tuple(round(x, 4) for x in d)}, "
-            f"less than one interval ({params.interval:g} m): no frame to cut")
+            f"{(source or {}).get('path', 'cloud')}: too small to slice: it spans {hi[2] - lo[2]:.4g} m along "
+            f"the axis ({', '.join(f'{float(x):g}' for x in d)}), less than one interval ({params.interval:g} m)")
 
     # pass 2: points per frame, per block of each chunk (kept: a few kB per chunk)
     block_counts = []

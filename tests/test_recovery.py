@@ -1,0 +1,120 @@
+"""3D recovery: a track's boxes back to its points, the cylinder fit, flange cuts and fusion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slicetrack.datasets.pointcloud import PointCloud
+from slicetrack.detection.mdp import Track
+from slicetrack.detection.recovery import RecoveryParams, flange_breaks, recover_tracks
+from slicetrack.geometry.cylinder_fit import fit_cylinder
+from slicetrack.geometry.sampling import cylinder_surface
+from slicetrack.slicing.params import SliceParams
+from slicetrack.slicing.slicer import slice_cloud
+
+
+def gt_track(result, xyz, owner, tid, *, variant=False):
+    """The track a perfect tracker would give: per frame the extent of the owner's points (MOT box)."""
+    m = result.mapping
+    frames, boxes = [], []
+    for f in range(1, m.frames + 1):
+        idx = result.indices[result.offsets[f - 1]:result.offsets[f]]
+        idx = idx[owner[idx] == tid]
+        if len(idx) < 5:
+            continue
+        p = xyz[idx].astype(np.float64)
+        col = np.floor((p @ m.u - m.a_min) / m.pixel)
+        row = np.floor((m.b_max - p @ m.v) / m.pixel)
+        frames.append(f)
+        boxes.append((col.min() + 1, row.min() + 1, col.max() - col.min() + 1, row.max() - row.min() + 1))
+    n = len(frames)
+    return Track(tid, variant, np.array(frames), np.array(boxes, float), np.full(n, 0.9), np.ones(n, bool), None)
+
+
+def angle_deg(a, b):
+    return np.degrees(np.arccos(min(1.0, abs(float(np.dot(a, b)) / np.linalg.norm(a) / np.linalg.norm(b)))))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(4)
+    origin = np.array([500_000.0, 4_000_000.0, 100.0])        # UTM-like offsets: outputs must come back
+    cyls = [((1.0, 1.0, 0.2), (1.0, 1.0, 2.8), 0.06),          # vertical
+            ((2.0, 1.0, 0.3), (2.6, 1.4, 2.6), 0.10),          # oblique, 16 degrees off z (invariant)
+            ((0.3, 2.5, 1.5), (3.5, 2.5, 1.5), 0.08)]          # horizontal (variant in z slices)
+    pts, owner = [], []
+    for k, (a, b, r) in enumerate(cyls, start=1):
+        p = cylinder_surface(a, b, r, 6000.0, rng)
+        p += rng.normal(0, 0.01 * r, p.shape)                  # 1 % noise
+        pts.append(p)
+        owner.append(np.full(len(p), k))
+    clutter = rng.uniform((0, 0, 0), (4, 3, 3), (3000, 3))     # scattered outliers
+    pts.append(clutter)
+    owner.append(np.zeros(len(clutter), int))
+    xyz = np.concatenate(pts).astype(np.float32)
+    cloud = PointCloud(xyz, origin=origin)
+    result = slice_cloud(cloud, params=SliceParams())
+    return cloud, result, np.concatenate(owner), cyls
+
+
+def test_recovery_gets_axis_within_a_degree_and_radius_within_5_percent(scene):
+    cloud, result, owner, cyls = scene
+    tracks = [gt_track(result, cloud.xyz, owner, k, variant=(k == 3)) for k in (1, 2, 3)]
+    assert all(len(t.frames) >= 2 for t in tracks)
+    rec = recover_tracks(tracks, cloud.xyz, cloud.origin, result.mapping, result.offsets, result.indices)
+    assert len(rec.cylinders) == 3 and not rec.failures
+    for c in rec.cylinders:
+        tid = [t for t, cid in rec.cylinder_of_track.items() if cid == c.id][0]
+        a, b, r = cyls[tid - 1]
+        axis = np.subtract(b, a)
+        assert angle_deg(c.p1 - c.p0, axis) < 1.0, (tid, c)
+        assert abs(c.radius - r) / r < 0.05, (tid, c.radius, r)
+        # in the input's coordinates, on the true axis
+        mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2 - cloud.origin
+        v = mid - np.asarray(a)
+        off = np.linalg.norm(v - (v @ axis) / (axis @ axis) * axis)
+        assert off < 0.5 * r
+        assert c.orientation == ("variant" if tid == 3 else "invariant")
+    # per-point labels: most of each cylinder's own points carry its label, clutter rarely does
+    for tid, cid in rec.cylinder_of_track.items():
+        own = owner == tid
+        assert (rec.labels[own] == cid).mean() > 0.5
+    assert (rec.labels[owner == 0] > 0).mean() < 0.05
+
+
+def test_a_degenerate_track_is_a_returned_failure(scene):
+    cloud, result, owner, _ = scene
+    t = gt_track(result, cloud.xyz, owner, 1)
+    one = Track(9, False, t.frames[:1], t.boxes[:1] * [1, 1, 0, 0] + [0, 0, 1, 1], t.scores[:1], t.online[:1], None)
+    rec = recover_tracks([one], cloud.xyz, cloud.origin, result.mapping, result.offsets, result.indices)
+    assert rec.cylinders == [] and len(rec.failures) == 1 and rec.failures[0].reason
+
+
+def test_fragments_of_one_pipe_are_fused_and_a_flange_cuts_a_run():
+    rng = np.random.default_rng(2)
+    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
+    flange = np.concatenate([cylinder_surface((1, 1, 1.98), (1, 1, 2.02), rr, 40000.0, rng)
+                             for rr in (0.065, 0.08)])            # a 4 cm flange ring at z = 2
+    xyz = np.concatenate([pipe, flange]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(flange), 2)]
+    cloud = PointCloud(xyz)
+    result = slice_cloud(cloud, params=SliceParams())
+    full = gt_track(result, xyz, owner, 1)
+    # the run split into two tracks by a gap of two frames: fused back into one
+    a = Track(1, False, full.frames[:8], full.boxes[:8], full.scores[:8], full.online[:8], None)
+    b = Track(2, False, full.frames[10:17], full.boxes[10:17], full.scores[10:17], full.online[10:17], None)
+    rec = recover_tracks([a, b], xyz, cloud.origin, result.mapping, result.offsets, result.indices,
+                         params=RecoveryParams(split_at_flanges=False))
+    assert len(rec.cylinders) == 1 and set(rec.cylinder_of_track) == {1, 2}
+    # the flange at z = 2 is found, and the whole run is cut there into two cylinders
+    fit = fit_cylinder(xyz[owner == 1].astype(float))
+    brk = flange_breaks(fit, xyz.astype(float))
+    assert len(brk) >= 1 and np.all(np.abs(fit.p0[2] + brk - 2.0) < 0.08)
+    rec = recover_tracks([full], xyz, cloud.origin, result.mapping, result.offsets, result.indices)
+    ends = sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
+    assert len(ends) == 2 and ends[0][1] < 2.05 and ends[1][0] > 1.95, ends
+    # and with cuts off, one cylinder over the whole run
+    rec = recover_tracks([full], xyz, cloud.origin, result.mapping, result.offsets, result.indices,
+                         params=RecoveryParams(split_at_flanges=False))
+    assert len(rec.cylinders) == 1 and rec.cylinders[0].length > 2.5
