@@ -112,7 +112,7 @@ def test_validation(doc):
 
 
 def test_save_and_load_round_trip(tmp_path):
-    assert main(["demo", "-o", str(tmp_path / "d"), "-q"]) == 0
+    assert main(["demo", "-o", str(tmp_path / "d"), "--slice-only", "-q"]) == 0
     seq = tmp_path / "d" / "seq-z"
     folder = SequenceFolder(seq)
     doc = load_document(folder)
@@ -133,7 +133,7 @@ def test_save_and_load_round_trip(tmp_path):
 
 def test_foreign_gt_loads_every_row(shared, tmp_path):
     # MOT rows of another tool, with a gap, and no keyframes.csv
-    assert main(["demo", "-o", str(tmp_path / "d"), "-q"]) == 0
+    assert main(["demo", "-o", str(tmp_path / "d"), "--slice-only", "-q"]) == 0
     seq = SequenceFolder(tmp_path / "d" / "seq-z")
     (seq.path / "gt").mkdir(exist_ok=True)
     (seq.path / "gt" / "gt.txt").write_text("1,7,10,10,5,5,1,1,1\n2,7,12,10,5,5,1,1,1\n5,7,20,10,5,5,1,1,0.5\n")
@@ -144,7 +144,7 @@ def test_foreign_gt_loads_every_row(shared, tmp_path):
 
 
 def test_autosave_survives_a_killed_process(tmp_path):
-    assert main(["demo", "-o", str(tmp_path / "d"), "-q"]) == 0
+    assert main(["demo", "-o", str(tmp_path / "d"), "--slice-only", "-q"]) == 0
     seq = tmp_path / "d" / "seq-z"
     code = textwrap.dedent(f"""
         import os, signal

@@ -118,3 +118,19 @@ def test_fragments_of_one_pipe_are_fused_and_a_flange_cuts_a_run():
     rec = recover_tracks([full], xyz, cloud.origin, result.mapping, result.offsets, result.indices,
                          params=RecoveryParams(split_at_flanges=False))
     assert len(rec.cylinders) == 1 and rec.cylinders[0].length > 2.5
+
+
+def test_a_sphere_is_not_recovered_as_a_cylinder():
+    from slicetrack.geometry.sampling import sphere_surface
+
+    rng = np.random.default_rng(5)
+    ball = sphere_surface((1.0, 1.0, 1.0), 0.3, 6000.0, rng)
+    pipe = cylinder_surface((2.0, 1.0, 0.2), (2.0, 1.0, 1.8), 0.3, 3000.0, rng)   # same radius, for contrast
+    xyz = np.concatenate([ball, pipe]).astype(np.float32)
+    owner = np.r_[np.ones(len(ball), int), np.full(len(pipe), 2)]
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    tracks = [gt_track(result, xyz, owner, 1), gt_track(result, xyz, owner, 2)]
+    rec = recover_tracks(tracks, xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+    assert len(rec.cylinders) == 1 and rec.cylinder_of_track == {2: 1}
+    assert len(rec.failures) == 1 and rec.failures[0].tracks[0][1] == 1
+    assert "radius changes" in rec.failures[0].reason     # the taper rule, not the length floor

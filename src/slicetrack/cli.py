@@ -101,7 +101,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from slicetrack.datasets.ply import write_ply
     from slicetrack.slicing.contact_sheet import contact_sheet
     from slicetrack.slicing.files import slice_file
-    from slicetrack.synth.demo import demo_cloud
+    from slicetrack.synth.demo import demo_cloud, demo_truth
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -123,6 +123,24 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"demo cloud     {cloud_path}  ({len(cloud):,} points)")
     print(f"slice sequence {seq}  ({m.frames} frames of {m.width} x {m.height} px)")
     print(f"contact sheet  {sheet_path}")
+    if args.slice_only:
+        return 0
+    from slicetrack.datasets.cylinders_file import write_cylinders_json
+    from slicetrack.detection.pipeline import DetectParams, detect_cloud
+    from slicetrack.evaluation.cylinders import evaluate_cylinders, format_report
+
+    truth = demo_truth()
+    write_cylinders_json(out / "truth.json", truth, meta={"units": "m", "source": "slicetrack demo"})
+    params = DetectParams(axes=tuple(a for a in args.axes.split("+") if a), slicing=_slice_params(args))
+    progress = _Progress(not args.quiet)
+    try:
+        run = detect_cloud(cloud_path, out, params=params, progress=progress)
+    finally:
+        progress.close()
+    print(f"detection      {out / 'cylinders.json'}  ({len(run.cylinders)} cylinders in "
+          f"{run.timings['total']:.1f} s; report {out / 'report.png'})")
+    ev = evaluate_cylinders(run.cylinders, truth, slicing_axes=params.axes, interval=params.slicing.interval)
+    print(format_report(ev))
     return 0
 
 
@@ -516,9 +534,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", nargs="?", help="sequence folder, or a point cloud (a slicing dialog comes first)")
     p.set_defaults(func=_cmd_annotate)
 
-    p = sub.add_parser("demo", help="make the demo cloud, slice it and write a contact sheet")
+    p = sub.add_parser("demo", help="make the demo cloud, slice it, detect its cylinders and score them")
     p.add_argument("-o", "--output", default="demo-output", help="folder to write (default ./demo-output)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--axes", default="z", help="slicing axes of the detection, joined by + (default z)")
+    p.add_argument("--slice-only", action="store_true", help="only the cloud, its z sequence and the contact sheet")
     _add_slicing_options(p)
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_demo)

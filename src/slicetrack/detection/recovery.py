@@ -28,7 +28,7 @@ from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
-           "recover_tracks", "fuse", "assemble", "flange_breaks"]
+           "recover_tracks", "fuse", "assemble", "flange_breaks", "radius_change"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,9 @@ class RecoveryParams:
         shorter runs are mostly caps, fittings and pieces of equipment).
     max_rms_fraction : float
         A fit whose inlier RMS exceeds this fraction of its radius (plus 5 mm) is a failure.
+    max_radius_change : float
+        A fit whose distance from the axis changes along it by more than this fraction of its radius
+        (plus 2 mm) between its middle and end thirds is a failure (spheres, cones, reducers).
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -69,6 +72,7 @@ class RecoveryParams:
     min_length_over_radius: float = 1.0
     min_length: float = 0.25
     max_rms_fraction: float = 0.25
+    max_radius_change: float = 0.04
     fuse: bool = True
     max_gap: float = 0.5
     split_at_flanges: bool = True
@@ -261,7 +265,32 @@ def _fit(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, 
                          f"{rp.min_length_over_radius} radii", orientation, score)
     if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
         return Recovered(key, fit, idx, f"rms {fit.rms:.4f} m: not a cylinder", orientation, score)
+    change = radius_change(fit, pts)
+    if change > rp.max_radius_change * fit.radius + 0.002:
+        return Recovered(key, fit, idx, f"radius changes by {change:.3f} m along the axis: not a cylinder "
+                         "(a sphere, a cone)", orientation, score)
     return Recovered(key, fit, idx, "", orientation, score)
+
+
+def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:
+    """How much the distance of the surface from the axis changes along it: the largest difference
+    between the median distance in the middle third of the fit's extent and in either end third,
+    over the points within half a radius of the surface (0 for a cylinder, ~0.15 r for the band of a
+    sphere that a cylinder fits best).
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+    """
+    t, rho, _ = _axial_radial(np.asarray(pts, dtype=np.float64), fit)
+    r, length = fit.radius, fit.length
+    near = np.abs(rho - r) < 0.5 * r
+    thirds = [near & (t >= k * length / 3) & (t < (k + 1) * length / 3) for k in range(3)]
+    if min(int(m.sum()) for m in thirds) < 5:
+        return 0.0
+    med = [float(np.median(rho[m])) for m in thirds]
+    return max(abs(med[0] - med[1]), abs(med[2] - med[1]))
 
 
 def _axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

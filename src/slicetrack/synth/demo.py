@@ -11,7 +11,7 @@ import numpy as np
 from slicetrack.datasets.pointcloud import PointCloud
 from slicetrack.geometry.sampling import box_surface, cylinder_surface, rectangle, sphere_surface
 
-__all__ = ["demo_cloud", "DEMO_CYLINDERS"]
+__all__ = ["demo_cloud", "demo_truth", "DEMO_CYLINDERS"]
 
 #: The demo's cylinders: (p0, p1, radius).
 DEMO_CYLINDERS = (
@@ -59,3 +59,15 @@ def demo_cloud(*, seed: int = 0, density: float = 4000.0, noise: float = 0.002) 
     xyz = np.concatenate(parts)
     xyz += rng.normal(scale=noise, size=xyz.shape)
     return PointCloud.from_absolute(xyz, fields={"instance": np.concatenate(labels)}, source="demo")
+
+
+def demo_truth() -> list[dict]:
+    """The demo's cylinders as ``cylinders.json`` rows (the truth ``slicetrack demo`` scores against)."""
+    from slicetrack.geometry.orientation import orientation_of
+
+    rows = []
+    for k, (p0, p1, r) in enumerate(DEMO_CYLINDERS, start=1):
+        axis = np.subtract(p1, p0)
+        rows.append({"id": k, "p0": list(map(float, p0)), "p1": list(map(float, p1)), "radius": float(r),
+                     "orientation": orientation_of(axis, np.array([0.0, 0.0, 1.0])), "n_points": 0, "score": 1.0})
+    return rows
