@@ -1,0 +1,199 @@
+"""``slicetrack detect`` on synthetic plants whose seeds training never saw (issue 6).
+
+    .venv/bin/python benchmarks/bench_detect.py accuracy [--seed 12] [--noise 0 1 3 5 10] [--axes z]
+    .venv/bin/python benchmarks/bench_detect.py speed [--preset large] [--seed 12]
+    .venv/bin/python benchmarks/bench_detect.py density [--preset small] [--density 1 2 3 5]
+
+* **accuracy**: medium plants at each noise level (DESIGN.md's contract: sigma = p % of the radius):
+  strict recall over cylinders crossing >= 4 frames (target >= 0.95), recall over all cylinders,
+  precision over all detections (target >= 0.97), and beside them, on the same scene, the plain floor
+  of DESIGN.md section 5 (our own implementation in ``benchmarks/baselines``; z only and x+y+z);
+* **speed**: per-stage and end-to-end time with file reading on one plant (target <= 0.03 s per
+  1e5 points), and the peak resident set over the loaded interpreter against the xyz array
+  (target: under 2x);
+* **density**: time against point density (paper Table 5: nearly flat).
+
+Scenes are made here from their seed when missing (``datasets/generated/bench/``). Figures go to
+stdout and ``benchmarks/out/detect-*.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = Path(__file__).resolve().parent / "out"
+DATA = ROOT / "datasets" / "generated" / "bench"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def scene(preset: str, seed: int, noise: float, density: float = 1.0) -> Path:
+    d = DATA / f"{preset}{seed}-n{noise:g}-d{density:g}"
+    if not (d / "scene.json").exists() or not (d / "cloud.ply").exists():
+        subprocess.run([sys.executable, "-m", "slicetrack.cli", "synth", "scene", "--preset", preset, "--seed",
+                        str(seed), "--noise", str(noise), "--density", str(density), "-o", str(d), "-q"],
+                       check=True)
+    return d
+
+
+class PeakRSS:
+    """Samples this process's resident set every 20 ms (``/proc/self/status``)."""
+
+    def __init__(self) -> None:
+        self.peak = self.now()
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+
+    @staticmethod
+    def now() -> int:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+        return 0
+
+    def _run(self) -> None:
+        while not self._stop.wait(0.02):
+            self.peak = max(self.peak, self.now())
+
+    def __enter__(self) -> "PeakRSS":
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._t.join()
+
+
+def run_detect(cloud: Path, out: Path, axes: tuple[str, ...]) -> dict:
+    from slicetrack.detection.pipeline import DetectParams, detect_cloud
+
+    base = PeakRSS.now()
+    with PeakRSS() as rss:
+        run = detect_cloud(cloud, out, params=DetectParams(axes=axes))
+    return {"cylinders": run.cylinders, "timings": run.timings, "points": run.run["input"]["points"],
+            "peak_over_base": rss.peak - base}
+
+
+def evaluate(det, truth_path: Path, axes) -> dict:
+    from slicetrack.datasets.cylinders_file import read_truth_cylinders
+    from slicetrack.evaluation.cylinders import evaluate_cylinders
+    from slicetrack.geometry.cylinders import Cylinder
+
+    truth = [Cylinder.from_json(r) for r in read_truth_cylinders(truth_path)]
+    ev = evaluate_cylinders(det, truth, slicing_axes=axes)
+    s, a = ev.strict.total, ev.all.total
+    return {"strict_recall": s.recall, "recall_all": a.recall, "precision": a.precision,
+            "strict_precision": s.precision, "n_truth": len(truth), "n_strict": s.n_truth,
+            "n_detected": len(det),
+            "strict_invariant": ev.strict.by_orientation.get("invariant").recall
+            if ev.strict.by_orientation.get("invariant") else None,
+            "strict_variant": ev.strict.by_orientation.get("variant").recall
+            if ev.strict.by_orientation.get("variant") else None}
+
+
+def floor(cloud: Path, truth: Path, axes) -> dict | None:
+    try:
+        from baselines.plain_floor import plain_floor
+    except ImportError as exc:      # pragma: no cover - the baselines live beside this script
+        print(f"  (plain floor unavailable: {exc})")
+        return None
+    from slicetrack.datasets.clouds import read_cloud
+
+    c = read_cloud(cloud)
+    t = time.perf_counter()
+    det = plain_floor(c, axes=axes)
+    dt = time.perf_counter() - t
+    return {**evaluate(det, truth, ("z",) if axes == ("z",) else axes), "seconds": dt}
+
+
+def fmt(v) -> str:
+    return "   -  " if v is None else f"{v:6.3f}"
+
+
+def accuracy(args) -> None:
+    rows = []
+    print(f"{'noise %':>8} {'method':<22} {'strict R':>9} {'R all':>7} {'prec':>7} {'s':>8} {'s/1e5':>7}")
+    for noise in args.noise:
+        d = scene("medium", args.seed, noise)
+        res = run_detect(d / "cloud.ply", d / f"detect-{'+'.join(args.axes)}", tuple(args.axes))
+        ev = evaluate(res["cylinders"], d / "scene.json", tuple(args.axes))
+        tot = res["timings"]["total"]
+        row = {"noise": noise, "method": f"slicetrack {'+'.join(args.axes)}", **ev, "seconds": tot,
+               "s_per_1e5": tot / res["points"] * 1e5, "timings": res["timings"]}
+        rows.append(row)
+        print(f"{noise:>8g} {row['method']:<22} {fmt(ev['strict_recall']):>9} {fmt(ev['recall_all']):>7} "
+              f"{fmt(ev['precision']):>7} {tot:8.1f} {row['s_per_1e5']:7.3f}", flush=True)
+        for axes in (("z",), ("x", "y", "z")):
+            f = floor(d / "cloud.ply", d / "scene.json", axes)
+            if f is None:
+                continue
+            f.update(noise=noise, method=f"plain floor {'+'.join(axes)}", s_per_1e5=f["seconds"] / res["points"] * 1e5)
+            rows.append(f)
+            print(f"{noise:>8g} {f['method']:<22} {fmt(f['strict_recall']):>9} {fmt(f['recall_all']):>7} "
+                  f"{fmt(f['precision']):>7} {f['seconds']:8.1f} {f['s_per_1e5']:7.3f}", flush=True)
+    write("accuracy", rows)
+
+
+def speed(args) -> None:
+    d = scene(args.preset, args.seed, 1.0)
+    res = run_detect(d / "cloud.ply", d / "detect-z", ("z",))
+    n = res["points"]
+    xyz_bytes = n * 3 * 4
+    print(f"{args.preset} seed {args.seed}: {n:,} points")
+    for k, v in res["timings"].items():
+        print(f"  {k:<16} {v:8.2f} s")
+    tot = res["timings"]["total"]
+    print(f"  end to end {tot / n * 1e5:.4f} s per 1e5 points (target 0.03)")
+    print(f"  peak resident set over the loaded interpreter {res['peak_over_base'] / 2**20:,.0f} MiB "
+          f"= {res['peak_over_base'] / xyz_bytes:.2f} x the xyz array (target < 2)")
+    write(f"speed-{args.preset}", {"points": n, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
+                                   "peak_over_base": res["peak_over_base"], "xyz_bytes": xyz_bytes})
+
+
+def density(args) -> None:
+    rows = []
+    for dens in args.density:
+        d = scene(args.preset, args.seed, 1.0, dens)
+        res = run_detect(d / "cloud.ply", d / "detect-z", ("z",))
+        rows.append({"density": dens, "points": res["points"], "timings": res["timings"]})
+        print(f"density {dens:g}x: {res['points']:,} points, {res['timings']['total']:.1f} s "
+              f"(proposals {res['timings'].get('proposals z', 0):.1f} s)", flush=True)
+    base = rows[0]["timings"]["total"]
+    for r in rows:
+        print(f"  {r['density']:g}x  time ratio {r['timings']['total'] / base:.2f}  points ratio "
+              f"{r['points'] / rows[0]['points']:.2f}")
+    write(f"density-{args.preset}", rows)
+
+
+def write(name: str, doc) -> None:
+    OUT.mkdir(exist_ok=True)
+    (OUT / f"detect-{name}.json").write_text(json.dumps(doc, indent=1, default=str))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    p = sub.add_parser("accuracy")
+    p.add_argument("--seed", type=int, default=12)
+    p.add_argument("--noise", type=float, nargs="+", default=[0, 1, 3, 5, 10])
+    p.add_argument("--axes", nargs="+", default=["z"])
+    p = sub.add_parser("speed")
+    p.add_argument("--preset", default="large")
+    p.add_argument("--seed", type=int, default=12)
+    p = sub.add_parser("density")
+    p.add_argument("--preset", default="small")
+    p.add_argument("--seed", type=int, default=12)
+    p.add_argument("--density", type=float, nargs="+", default=[1, 2, 3, 5])
+    args = ap.parse_args()
+    {"accuracy": accuracy, "speed": speed, "density": density}[args.what](args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
