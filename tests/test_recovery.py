@@ -94,8 +94,11 @@ def test_a_degenerate_track_is_a_returned_failure(scene):
 def test_fragments_of_one_pipe_are_fused_and_a_flange_cuts_a_run():
     rng = np.random.default_rng(2)
     pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
-    flange = np.concatenate([cylinder_surface((1, 1, 1.98), (1, 1, 2.02), rr, 40000.0, rng)
-                             for rr in (0.065, 0.08)])            # a 4 cm flange ring at z = 2
+    # a 4 cm flange at z = 2 as the synthesiser builds one: a rim of 1.6 radii and two annular faces
+    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(0.05 ** 2, 0.08 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, 1.98, 2.02)]
+    flange = np.concatenate([rim, faces])
     xyz = np.concatenate([pipe, flange]).astype(np.float32)
     owner = np.r_[np.ones(len(pipe), int), np.full(len(flange), 2)]
     cloud = PointCloud(xyz)
@@ -111,6 +114,11 @@ def test_fragments_of_one_pipe_are_fused_and_a_flange_cuts_a_run():
     fit = fit_cylinder(xyz[owner == 1].astype(float))
     brk = flange_breaks(fit, xyz.astype(float))
     assert len(brk) >= 1 and np.all(np.abs(fit.p0[2] + brk - 2.0) < 0.08)
+    # a beam the pipe passes beside is not a flange
+    from slicetrack.geometry.sampling import box_surface
+    beam = box_surface((1.07, 0.8, 0.95), (1.25, 1.2, 1.05), 40000.0, rng)
+    brk = flange_breaks(fit, np.concatenate([xyz.astype(float), beam]))
+    assert np.all(np.abs(fit.p0[2] + brk - 2.0) < 0.08), brk
     rec = recover_tracks([full], xyz, cloud.origin, result.mapping, result.offsets, result.indices)
     ends = sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
     assert len(ends) == 2 and ends[0][1] < 2.05 and ends[1][0] > 1.95, ends

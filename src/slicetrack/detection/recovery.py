@@ -74,7 +74,7 @@ class RecoveryParams:
     max_rms_fraction: float = 0.25
     max_radius_change: float = 0.04
     fuse: bool = True
-    max_gap: float = 0.5
+    max_gap: float = 1.5
     split_at_flanges: bool = True
     min_piece: float = 0.1
     max_flange_pipe_radius: float = 0.3
@@ -310,8 +310,9 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     """Axial positions (from ``fit.p0``) where a ring wider than the pipe surrounds it: a flange.
 
     A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
-    at 1.25-2.2 radii from the axis there and they spread around it (over ``min_sectors`` of 12
-    sectors: a neighbouring pipe covers one or two).
+    at 1.25-2.2 radii from the axis there, they spread around it (over ``min_sectors`` of 12
+    sectors: a neighbouring pipe covers one or two), most of them at one distance from the axis
+    (concentric, unlike a beam the pipe rests on) and on the sides where the pipe itself is seen.
 
     Parameters
     ----------
@@ -331,11 +332,24 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         return np.zeros(0)
     b = np.floor(t[ring] / bin_size).astype(np.int64)
     s = np.floor((ang[ring] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    rr = rho[ring]
+    pipe = np.abs(rho - r) < 0.15 * r
+    pipe_sectors = set(np.unique(np.floor((ang[pipe] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12).tolist())
     out = []
     for k in np.unique(b):
         m = b == k
-        if m.sum() >= min_points and len(np.unique(s[m])) >= min_sectors:
-            out.append((k + 0.5) * bin_size)
+        if m.sum() < min_points:
+            continue
+        sectors = set(np.unique(s[m]).tolist())
+        if len(sectors) < min_sectors:
+            continue
+        # a flange is concentric: most of its points at one distance from the axis, on the sides
+        # where the pipe itself is seen (a beam or a neighbouring pipe is neither)
+        med = float(np.median(rr[m]))
+        concentric = float(np.mean(np.abs(rr[m] - med) < 0.12 * r + 0.003))
+        if concentric < 0.6 or (pipe_sectors and len(sectors & pipe_sectors) < 0.6 * len(sectors)):
+            continue
+        out.append((k + 0.5) * bin_size)
     return np.array(out)
 
 
