@@ -92,6 +92,11 @@ def write_report(path: str | Path, xyz: np.ndarray, origin: np.ndarray, labels: 
         ax.scatter(r[~var], length[~var], s=14, label="invariant", color="#4c72b0")
         ax.scatter(r[var], length[var], s=14, label="variant", color="#dd8452")
         ax.set_xscale("log")
+        from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.legend(fontsize=8)
     ax.set_title(f"{len(cylinders)} cylinders: length against radius", fontsize=10)
     ax.set_xlabel("radius (m)", fontsize=8)
