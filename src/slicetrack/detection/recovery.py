@@ -28,7 +28,7 @@ from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
-           "recover_tracks", "fuse", "assemble", "flange_breaks", "radius_change"]
+           "recover_tracks", "fuse", "assemble", "flange_breaks", "radius_change", "arc_and_flatness"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,13 @@ class RecoveryParams:
     max_radius_change : float
         A fit whose distance from the axis changes along it by more than this fraction of its radius
         (plus 2 mm) between its middle and end thirds is a failure (spheres, cones, reducers).
+    min_arc_deg, min_flatness : float
+        A fit whose inliers cover less than this arc around the axis and that a plane fits nearly
+        as well (plane rms under ``min_flatness`` times the cylinder's) is a flat patch (a platform
+        or a beam in a strip), not a cylinder.
+    max_radius_over_box : float
+        A track's cylinder may not be wider than its boxes: its radius is at most this times half
+        the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -73,6 +80,9 @@ class RecoveryParams:
     min_length: float = 0.25
     max_rms_fraction: float = 0.25
     max_radius_change: float = 0.04
+    min_arc_deg: float = 150.0
+    min_flatness: float = 6.0
+    max_radius_over_box: float = 1.5
     fuse: bool = True
     max_gap: float = 1.5
     split_at_flanges: bool = True
@@ -242,6 +252,12 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
     pts = np.asarray(xyz[idx], dtype=np.float64)
     axis, centre, radius = _initial(track, pts, frame_points.mapping)
     rec = _fit(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
+    if rec.ok:
+        px = frame_points.mapping.pixel
+        widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
+        if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:
+            return [replace(rec, reason=f"radius {rec.fit.radius:.3f} m wider than its boxes "
+                                        f"({widest:.3f} m across): several objects")]
     if not rec.ok or not rp.split_at_flanges:
         return [rec]
     wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
@@ -265,11 +281,45 @@ def _fit(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, 
                          f"{rp.min_length_over_radius} radii", orientation, score)
     if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
         return Recovered(key, fit, idx, f"rms {fit.rms:.4f} m: not a cylinder", orientation, score)
+    arc, flat = arc_and_flatness(fit, pts[fit.inliers])
+    if arc < rp.min_arc_deg and flat < rp.min_flatness:
+        return Recovered(key, fit, idx, f"a {arc:.0f} degree arc that a plane fits nearly as well "
+                         f"(plane / cylinder rms {flat:.1f}): flat, not a cylinder", orientation, score)
     change = radius_change(fit, pts)
     if change > rp.max_radius_change * fit.radius + 0.002:
         return Recovered(key, fit, idx, f"radius changes by {change:.3f} m along the axis: not a cylinder "
                          "(a sphere, a cone)", orientation, score)
     return Recovered(key, fit, idx, "", orientation, score)
+
+
+def arc_and_flatness(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:
+    """The arc of the surface the points cover around the axis (degrees, 360 less the widest empty
+    sector of 10 degree bins) and how much worse a plane fits them than the cylinder (plane rms
+    over cylinder rms: 1-2 for a flat patch fitted by a huge cylinder, tens for a pipe's arc).
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+        The fit's inliers.
+    """
+    if len(pts) < 3:
+        return 0.0, 0.0
+    _, _, ang = _axial_radial(pts, fit)
+    hit = np.zeros(36, bool)
+    hit[np.floor((ang + np.pi) / (2 * np.pi) * 36).astype(np.int64) % 36] = True
+    if hit.all():
+        arc = 360.0
+    else:
+        h = np.roll(hit, -int(np.argmax(hit)))            # start on a covered bin
+        longest = run = 0
+        for v in h[1:]:
+            run = 0 if v else run + 1
+            longest = max(longest, run)
+        arc = 360.0 - 10.0 * longest
+    q = pts - pts.mean(axis=0)
+    plane_rms = float(np.sqrt(max(np.linalg.eigvalsh(q.T @ q / len(q))[0], 0.0)))
+    return arc, plane_rms / max(fit.rms, 1e-9)
 
 
 def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:
@@ -334,7 +384,8 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     s = np.floor((ang[ring] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
     rr = rho[ring]
     pipe = np.abs(rho - r) < 0.15 * r
-    pipe_sectors = set(np.unique(np.floor((ang[pipe] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12).tolist())
+    tp = t[pipe]
+    sp = np.floor((ang[pipe] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
     out = []
     for k in np.unique(b):
         m = b == k
@@ -343,13 +394,18 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         sectors = set(np.unique(s[m]).tolist())
         if len(sectors) < min_sectors:
             continue
-        # a flange is concentric: most of its points at one distance from the axis, on the sides
-        # where the pipe itself is seen (a beam or a neighbouring pipe is neither)
+        # a flange is concentric: most of its points at one distance from the axis ...
         med = float(np.median(rr[m]))
-        concentric = float(np.mean(np.abs(rr[m] - med) < 0.12 * r + 0.003))
-        if concentric < 0.6 or (pipe_sectors and len(sectors & pipe_sectors) < 0.6 * len(sectors)):
+        if float(np.mean(np.abs(rr[m] - med) < 0.12 * r + 0.003)) < 0.6:
             continue
-        out.append((k + 0.5) * bin_size)
+        # ... and it surrounds the pipe where the pipe is seen nearby (a beam the pipe rests on
+        # covers a few sectors on one side of it)
+        centre = (k + 0.5) * bin_size
+        near = np.abs(tp - centre) < max(0.3, 3 * r)
+        seen = set(np.unique(sp[near]).tolist())
+        if seen and len(sectors & seen) < 0.7 * len(seen):
+            continue
+        out.append(centre)
     return np.array(out)
 
 

@@ -56,6 +56,9 @@ class TrackerTrainingParams:
         Gaps (frames) of the pairs the Offline SVM is first fitted on.
     bootstrap_every : int
         Every n-th frame of each gt track gives bootstrap pairs.
+    positive_recall : float
+        The Positive SVM's threshold for each orientation is lowered (never raised) until it
+        accepts this share of that orientation's true training proposals.
     K : int
         Templates kept (MDP_Tracking: 10).
     seed : int
@@ -70,6 +73,7 @@ class TrackerTrainingParams:
     gap_quantile: float = 0.95
     bootstrap_gaps: tuple[int, ...] = (1, 2, 3)
     bootstrap_every: int = 2
+    positive_recall: float = 0.95
     K: int = 10
     seed: int = 0
 
@@ -232,6 +236,34 @@ def _positive_examples(seqs, truths, tp: TrackerTrainingParams, max_size, max_sc
     return np.concatenate(xs) if xs else np.zeros((0, 6)), np.concatenate(ys) if ys else np.zeros(0, int)
 
 
+def _calibrate_positive(w: np.ndarray, b: float, x: np.ndarray, y: np.ndarray, recall: float
+                        ) -> tuple[np.ndarray, float, dict]:
+    """Shift the Positive SVM's decision for each orientation so that it accepts ``recall`` of that
+    orientation's true proposals (never raising the SVM's own threshold).
+
+    The SVM's last weight multiplies the orientation label (0 invariant, 1 variant), so the two
+    thresholds are ``b`` and ``b + w[5]``. Fitted alone the SVM learns that most variant proposals
+    are false and sets the variant threshold above every score: no strip would ever start a track.
+    Whether a track is a cylinder is decided again in 3D (the fit), so the Positive stage is tuned
+    for recall here, per orientation.
+    """
+    w = np.asarray(w, dtype=np.float64).copy()
+    score = x @ w + b
+    variant = x[:, 5] > 0.5
+    shifts = {}
+    for name, m in (("invariant", ~variant), ("variant", variant)):
+        pos = score[m & (y == 1)]
+        if not len(pos):
+            shifts[name] = 0.0
+            continue
+        # the shift that puts the (1 - recall) quantile of the true proposals' scores just above 0
+        need = -float(np.quantile(pos, 1 - recall)) + 1e-6
+        shifts[name] = max(0.0, need)
+    b2 = b + shifts["invariant"]
+    w[5] = w[5] + shifts["variant"] - shifts["invariant"]
+    return w, b2, shifts
+
+
 def _bootstrap_examples(seqs, truths, tp: TrackerTrainingParams, lk: TemplateTracker, params: TrackerParams,
                         max_score: float, progress):
     """Association pairs from gt tracks: templates from gt boxes, candidates from the proposals."""
@@ -355,6 +387,7 @@ def train_tracker(seqs: list[TrainingSequence], *, params: TrackerTrainingParams
                             K=tp.K)
     xp, yp = _positive_examples(seqs, truths, tp, max_size, max_score)
     pw, pb = fit_linear_svm(xp, yp, C=tp.C, balanced=True, seed=tp.seed)
+    pw, pb, offsets = _calibrate_positive(pw, pb, xp, yp, tp.positive_recall)
     xo, yo = _bootstrap_examples(seqs, truths, tp, lk_tracker, tparams, max_score, progress)
     ow, ob = fit_linear_svm(xo, yo, C=tp.C, balanced=False, seed=tp.seed)
     model = TrackerModel(pw, pb, ow, ob, max_size, max_score, tparams, lk_tracker.params)
@@ -381,7 +414,11 @@ def train_tracker(seqs: list[TrainingSequence], *, params: TrackerTrainingParams
         "thresholds": thresholds, "how": how, "params": asdict(tp),
         "sequences": [str(s.folder.path) for s in seqs],
         "positive_examples": {"positive": int((yp == 1).sum()), "negative": int((yp == -1).sum()),
-                              "training_accuracy": round(pos_acc, 4)},
+                              "training_accuracy": round(pos_acc, 4),
+                              "threshold_shift": {k: round(v, 4) for k, v in offsets.items()},
+                              "recall": {o: round(float(np.mean(model.positive_score(xp[(yp == 1) & m]) > 0)), 4)
+                                         for o, m in (("invariant", xp[:, 5] < 0.5), ("variant", xp[:, 5] > 0.5))
+                                         if ((yp == 1) & m).any()}},
         "offline_examples": {"bootstrap": int(len(yo)), "total": int(len(y_all)),
                              "positive": int((y_all == 1).sum()), "training_accuracy": round(off_acc, 4)},
         "passes": passes, "seconds": round(time.perf_counter() - t0, 1), "slicetrack": __version__,
