@@ -429,8 +429,6 @@ class MDPTracker:
                         t.state, t.offline_since = "Online", None
                         covered |= iou_matrix(P[j][None], P)[0] >= p.cover_iou
                         counts["associations"] += 1
-            elif observer is not None:
-                pass
             for t in [t for t in targets if t.state == "Offline"]:
                 if f - t.offline_since + 1 > p.T:
                     t.state, t.ended = "Negative", f
