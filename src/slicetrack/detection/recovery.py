@@ -274,6 +274,7 @@ def _fit(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, 
         fit = fit_cylinder(pts, params=rp.fit)
     if not fit.ok:
         return Recovered(key, fit, idx, f"fit failed: {fit.reason}", orientation, score)
+    fit = _other_side(fit, pts, rp)
     if fit.radius > rp.max_radius:
         return Recovered(key, fit, idx, f"radius {fit.radius:.3f} m above {rp.max_radius} m", orientation, score)
     if fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
@@ -341,6 +342,30 @@ def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:
         return 0.0
     med = [float(np.median(rho[m])) for m in thirds]
     return max(abs(med[0] - med[1]), abs(med[2] - med[1]))
+
+
+def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> CylinderFit:
+    """The better of ``fit`` and a fit started on the other side of its points.
+
+    A scanner sees one side of a pipe; an arc can be fitted by a circle on its concave side (the
+    pipe) or, touching its crest, by one on its convex side. The second start mirrors the axis
+    through the crest (the circle's point towards the inliers' centroid); the fit with more
+    inliers, then the smaller rms, is kept.
+    """
+    inl = pts[fit.inliers]
+    if len(inl) < 3:
+        return fit
+    a = fit.axis
+    c = inl.mean(axis=0) - fit.p0
+    u = c - (c @ a) * a
+    n = float(np.linalg.norm(u))
+    if n < 0.05 * fit.radius:          # a full ring: its centroid sits on the axis, there is no other side
+        return fit
+    centre = fit.p0 + 2 * fit.radius * u / n
+    other = fit_cylinder(pts, axis=a, centre=centre, radius=fit.radius, params=rp.fit)
+    if other.ok and (other.n_inliers, -other.rms) > (fit.n_inliers, -fit.rms):
+        return other
+    return fit
 
 
 def _axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
