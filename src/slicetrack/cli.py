@@ -395,9 +395,12 @@ def _cmd_evaluate_proposals(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------- parser
-def _add_slicing_options(p: argparse.ArgumentParser) -> None:
+def _add_slicing_options(p: argparse.ArgumentParser, *, axis: bool = True) -> None:
     g = p.add_argument_group("slicing (paper 4.1; defaults of 7.1)")
-    g.add_argument("--axis", default="z", help="slicing direction: x, y, z or nx,ny,nz (default z)")
+    if axis:
+        g.add_argument("--axis", default="z", help="slicing direction: x, y, z or nx,ny,nz (default z)")
+    else:
+        p.set_defaults(axis="z")
     g.add_argument("--interval", type=float, default=0.1, help="distance between slices, m (default 0.1)")
     g.add_argument("--half-width", type=float, default=0.035,
                    help="section neighbourhood: points within this of a slice plane, m (default 0.035)")
@@ -525,8 +528,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("cloud", help="PLY, PCD, LAS/LAZ, E57, XYZ/TXT/CSV or NPY file")
     p.add_argument("-o", "--output", required=True, help="detection output folder")
     p.add_argument("--model", default=None, help="model folder (default: the shipped model)")
-    p.add_argument("--axes", default="z", help="slicing axes joined by + (z, z+x+y, ...; default z)")
-    _add_slicing_options(p)
+    p.add_argument("--axes", default="z", help="slicing axes joined by +: z, z+x+y, or directions "
+                   "nx,ny,nz (default z)")
+    _add_slicing_options(p, axis=False)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_detect)
 
