@@ -1,0 +1,134 @@
+"""Shape checks of a fitted cylinder against the points it came from (used by the 3D recovery).
+
+* :func:`flange_breaks`: where a concentric wider ring surrounds a pipe run (a flange pair: the
+  truth's cylinders end there);
+* :func:`radius_change`: how much the distance from the axis changes along it (spheres and cones
+  change, cylinders do not);
+* :func:`arc_and_flatness`: the arc the points cover around the axis and how much worse a plane
+  fits them (a platform or a beam in a slice can be fitted by a huge cylinder).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slicetrack.geometry.cylinder_fit import CylinderFit
+
+__all__ = ["axial_radial", "flange_breaks", "radius_change", "arc_and_flatness"]
+
+
+def axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Axial position from ``p0``, distance from the axis and angle around it of each point."""
+    a = fit.axis
+    q = pts - fit.p0
+    t = q @ a
+    perp = q - t[:, None] * a
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    return t, np.linalg.norm(perp, axis=1), np.arctan2(perp @ e2, perp @ e1)
+
+
+def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, min_points: int = 8,
+                  min_sectors: int = 4) -> np.ndarray:
+    """Axial positions (from ``fit.p0``) where a ring wider than the pipe surrounds it: a flange.
+
+    A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
+    at 1.25-2.2 radii from the axis there, they spread around it (over ``min_sectors`` of 12
+    sectors: a neighbouring pipe covers one or two), most of them at one distance from the axis
+    (concentric, unlike a beam the pipe rests on) and on the sides where the pipe itself is seen.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+
+    Returns
+    -------
+    (k,) float64
+        Bin centres, increasing.
+    """
+    r = fit.radius
+    t, rho, ang = axial_radial(np.asarray(pts, dtype=np.float64), fit)
+    length = fit.length
+    ring = (rho >= 1.25 * r) & (rho <= 2.2 * r + 0.01) & (t > -bin_size) & (t < length + bin_size)
+    if ring.sum() < min_points:
+        return np.zeros(0)
+    b = np.floor(t[ring] / bin_size).astype(np.int64)
+    s = np.floor((ang[ring] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    rr = rho[ring]
+    pipe = np.abs(rho - r) < 0.15 * r
+    tp = t[pipe]
+    sp = np.floor((ang[pipe] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    out = []
+    for k in np.unique(b):
+        m = b == k
+        if m.sum() < min_points:
+            continue
+        sectors = set(np.unique(s[m]).tolist())
+        if len(sectors) < min_sectors:
+            continue
+        # a flange is concentric: most of its points at one distance from the axis ...
+        med = float(np.median(rr[m]))
+        if float(np.mean(np.abs(rr[m] - med) < 0.12 * r + 0.003)) < 0.6:
+            continue
+        # ... and it surrounds the pipe where the pipe is seen nearby (a beam the pipe rests on
+        # covers a few sectors on one side of it)
+        centre = (k + 0.5) * bin_size
+        near = np.abs(tp - centre) < max(0.3, 3 * r)
+        seen = set(np.unique(sp[near]).tolist())
+        if seen and len(sectors & seen) < 0.7 * len(seen):
+            continue
+        out.append(centre)
+    return np.array(out)
+
+
+def arc_and_flatness(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:
+    """The arc of the surface the points cover around the axis (degrees, 360 less the widest empty
+    sector of 10 degree bins) and how much worse a plane fits them than the cylinder (plane rms
+    over cylinder rms: 1-2 for a flat patch fitted by a huge cylinder, tens for a pipe's arc).
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+        The fit's inliers.
+    """
+    if len(pts) < 3:
+        return 0.0, 0.0
+    _, _, ang = axial_radial(pts, fit)
+    hit = np.zeros(36, bool)
+    hit[np.floor((ang + np.pi) / (2 * np.pi) * 36).astype(np.int64) % 36] = True
+    if hit.all():
+        arc = 360.0
+    else:
+        h = np.roll(hit, -int(np.argmax(hit)))            # start on a covered bin
+        longest = run = 0
+        for v in h[1:]:
+            run = 0 if v else run + 1
+            longest = max(longest, run)
+        arc = 360.0 - 10.0 * longest
+    q = pts - pts.mean(axis=0)
+    plane_rms = float(np.sqrt(max(np.linalg.eigvalsh(q.T @ q / len(q))[0], 0.0)))
+    return arc, plane_rms / max(fit.rms, 1e-9)
+
+
+def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:
+    """How much the distance of the surface from the axis changes along it: the largest difference
+    between the median distance in the middle third of the fit's extent and in either end third,
+    over the points within half a radius of the surface (0 for a cylinder, ~0.15 r for the band of a
+    sphere that a cylinder fits best).
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+    """
+    t, rho, _ = axial_radial(np.asarray(pts, dtype=np.float64), fit)
+    r, length = fit.radius, fit.length
+    near = np.abs(rho - r) < 0.5 * r
+    thirds = [near & (t >= k * length / 3) & (t < (k + 1) * length / 3) for k in range(3)]
+    if min(int(m.sum()) for m in thirds) < 5:
+        return 0.0
+    med = [float(np.median(rho[m])) for m in thirds]
+    return max(abs(med[0] - med[1]), abs(med[2] - med[1]))
