@@ -68,9 +68,15 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         sectors = set(np.unique(s[m]).tolist())
         if len(sectors) < min_sectors:
             continue
-        # a flange is concentric: most of its points at one distance from the axis ...
+        # a flange is concentric: most of its points at one distance from the axis, and so in
+        # every sector (a flat face at distance d is d / cos(angle) away: its sectors disagree)
         med = float(np.median(rr[m]))
-        if float(np.mean(np.abs(rr[m] - med) < 0.12 * r + 0.003)) < 0.6:
+        tol = 0.12 * r + 0.003
+        if float(np.mean(np.abs(rr[m] - med) < tol)) < 0.6:
+            continue
+        per_sector = [float(np.median(rr[m][s[m] == k])) for k in sectors if int((s[m] == k).sum()) >= 2]
+        agree = sum(abs(v - med) < 0.2 * r + 0.003 for v in per_sector)
+        if agree < 3 or agree < 0.6 * len(per_sector):
             continue
         # ... and it surrounds the pipe where the pipe is seen nearby (a beam the pipe rests on
         # covers a few sectors on one side of it)
