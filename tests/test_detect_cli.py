@@ -18,9 +18,12 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.evaluation.cylinders import evaluate_cylinders
 from slicetrack.geometry.cylinders import Cylinder
 
-#: Strict recall (truth crossing >= 4 frames) the shipped model reaches on this plant with z slices
-#: (measured 0.45 when written; the issue's guard of 0.8 is not reached yet): a regression guard.
-RECALL_GUARD = 0.35
+#: Strict recall (truth crossing >= 4 frames) and precision the shipped model reaches on this plant
+#: with z slices, less a margin: a regression guard (measured 0.545 and 0.75; the issue's guard of
+#: 0.8 is not reached yet: of the 11 strict cylinders, 3 are horizontal, 2 have a 2 cm radius and
+#: 2 are barely scanned).
+RECALL_GUARD = 0.45
+PRECISION_GUARD = 0.6
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -80,7 +83,7 @@ def test_detections_find_the_plants_cylinders(out):
     ev = evaluate_cylinders(det, truth)
     strict = ev.strict.total
     assert strict.recall >= RECALL_GUARD, strict
-    assert strict.precision >= 0.4, strict
+    assert strict.precision >= PRECISION_GUARD, strict
     p = run("evaluate", "cylinders", str(out / "out"), str(out / "scene" / "scene.json"))
     assert p.returncode == 0 and "strict" in p.stdout and "precision" in p.stdout, p.stderr
 
