@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from slicetrack.errors import ParameterError
@@ -136,11 +137,51 @@ def _block(integral: np.ndarray, ya, yb, xa, xb) -> np.ndarray:
     return integral[yb, xb] - integral[ya, xb] - integral[yb, xa] + integral[ya, xa]
 
 
+@numba.njit(cache=True, nogil=True)
+def _first(ii, lo, hi, steps, kind, a, b, c, d):  # pragma: no cover - compiled
+    """Smallest index in [lo, hi) where a monotone box test holds (the binary search of
+    :func:`snap_windows`, one window at a time). ``kind``: 0 left, 1 right, 2 top, 3 bottom."""
+    hi = hi - 1
+    for _ in range(steps):
+        if lo >= hi:
+            break
+        mid = (lo + hi) // 2
+        if kind == 0:      # an occupied pixel in columns [a, mid]
+            ok = ii[d, mid + 1] - ii[c, mid + 1] - ii[d, a] + ii[c, a] > 0
+        elif kind == 1:    # nothing occupied in columns (mid, b)
+            ok = ii[d, b] - ii[c, b] - ii[d, mid + 1] + ii[c, mid + 1] == 0
+        elif kind == 2:    # an occupied pixel in rows [c, mid] of columns [a, b)
+            ok = ii[mid + 1, b] - ii[c, b] - ii[mid + 1, a] + ii[c, a] > 0
+        else:              # nothing occupied in rows (mid, d) of columns [a, b)
+            ok = ii[d, b] - ii[mid + 1, b] - ii[d, a] + ii[mid + 1, a] == 0
+        if ok:
+            hi = mid
+        else:
+            lo = min(mid + 1, hi)
+    return lo
+
+
+@numba.njit(cache=True, nogil=True)
+def _snap_kernel(ii, x0, y0, x1, y1, steps):  # pragma: no cover - compiled
+    n = len(x0)
+    left = np.empty(n, np.int64)
+    right = np.empty(n, np.int64)
+    top = np.empty(n, np.int64)
+    bottom = np.empty(n, np.int64)
+    for k in range(n):
+        lf = _first(ii, x0[k], x1[k], steps, 0, x0[k], x1[k], y0[k], y1[k])
+        rt = _first(ii, x0[k], x1[k], steps, 1, x0[k], x1[k], y0[k], y1[k])
+        tp = _first(ii, y0[k], y1[k], steps, 2, lf, rt + 1, y0[k], y1[k])
+        bt = _first(ii, y0[k], y1[k], steps, 3, lf, rt + 1, y0[k], y1[k])
+        left[k], right[k], top[k], bottom[k] = lf, rt, tp, bt
+    return left, top, right, bottom
+
+
 def snap_windows(integral: np.ndarray, windows: np.ndarray, *, offset: tuple[int, int] = (0, 0)
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Shrink windows to the extent of the occupied pixels inside them.
 
-    Four vectorised binary searches on an integral image (about 4 log2(size) look-ups a window).
+    Four binary searches on an integral image (about 4 log2(size) look-ups a window), compiled.
 
     Parameters
     ----------
@@ -167,20 +208,8 @@ def snap_windows(integral: np.ndarray, windows: np.ndarray, *, offset: tuple[int
     keep = _block(integral, y0, y1, x0, x1) > 0
     x0, y0, x1, y1 = x0[keep], y0[keep], x1[keep], y1[keep]
     steps = int(np.ceil(np.log2(max(W, H, 2)))) + 1
-
-    def first(lo, hi, test):    # smallest c in [lo, hi) with test(c) true (test is monotone)
-        lo, hi = lo.copy(), hi - 1
-        for _ in range(steps):
-            mid = (lo + hi) // 2
-            ok = test(mid)
-            hi = np.where(ok, mid, hi)
-            lo = np.where(ok, lo, np.minimum(mid + 1, hi))
-        return lo
-
-    left = first(x0, x1, lambda c: _block(integral, y0, y1, x0, c + 1) > 0)
-    right = first(x0, x1, lambda c: _block(integral, y0, y1, c + 1, x1) == 0)      # last occupied column
-    top = first(y0, y1, lambda r: _block(integral, y0, r + 1, left, right + 1) > 0)
-    bottom = first(y0, y1, lambda r: _block(integral, r + 1, y1, left, right + 1) == 0)
+    ii = np.ascontiguousarray(integral, dtype=np.int64)
+    left, top, right, bottom = _snap_kernel(ii, x0, y0, x1, y1, steps)
     out = np.stack([left + 1 + offset[0], top + 1 + offset[1], right - left + 1, bottom - top + 1], axis=1)
     return out.astype(np.float64), keep
 
