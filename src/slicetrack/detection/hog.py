@@ -42,15 +42,29 @@ def channel_integrals(image: np.ndarray, *, blur: float = 1.0) -> np.ndarray:
     b = ang / np.pi * ORIENTATIONS
     b0 = np.floor(b).astype(np.int64) % ORIENTATIONS
     frac = (b - np.floor(b)).astype(np.float32)
-    h, w = img.shape
-    chans = np.zeros((h, w, CHANNELS), np.float32)
-    rows, cols = np.indices((h, w))
-    # soft binning between the two nearest orientation bins
-    chans[rows, cols, b0] += mag * (1 - frac)
-    chans[rows, cols, (b0 + 1) % ORIENTATIONS] += mag * frac
-    chans[:, :, ORIENTATIONS] = sm
+    # soft binning between the two nearest orientation bins, then the integral images, in one
+    # compiled pass (the same float32 products and float64 running sums as numpy's cumsum)
+    return _integrals(mag.astype(np.float32), frac, b0, sm.astype(np.float32))
+
+
+@numba.njit(cache=True, nogil=True)
+def _integrals(mag, frac, b0, sm):  # pragma: no cover - compiled
+    h, w = mag.shape
     out = np.zeros((h + 1, w + 1, CHANNELS), np.float64)   # float64: sums of large crops stay exact
-    np.cumsum(np.cumsum(chans, axis=0, dtype=np.float64), axis=1, out=out[1:, 1:])
+    col = np.zeros((w, CHANNELS), np.float64)               # running sums down each column
+    one = np.float32(1.0)
+    vals = np.zeros(CHANNELS, np.float32)
+    for i in range(h):
+        for j in range(w):
+            for k in range(CHANNELS):
+                vals[k] = np.float32(0.0)
+            k0 = b0[i, j]
+            vals[k0] = mag[i, j] * (one - frac[i, j])
+            vals[(k0 + 1) % ORIENTATIONS] = vals[(k0 + 1) % ORIENTATIONS] + mag[i, j] * frac[i, j]
+            vals[ORIENTATIONS] = sm[i, j]
+            for k in range(CHANNELS):
+                col[j, k] = col[j, k] + np.float64(vals[k])
+                out[i + 1, j + 1, k] = out[i + 1, j, k] + col[j, k]
     return out
 
 
