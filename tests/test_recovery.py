@@ -142,3 +142,22 @@ def test_a_sphere_is_not_recovered_as_a_cylinder():
     assert len(rec.cylinders) == 1 and rec.cylinder_of_track == {2: 1}
     assert len(rec.failures) == 1 and rec.failures[0].tracks[0][1] == 1
     assert "radius changes" in rec.failures[0].reason     # the taper rule, not the length floor
+
+
+def test_fits_far_noisier_than_the_scene_are_refused():
+    from slicetrack.detection.recovery import Recovered, reject_rms_outliers
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    def rec(k, r, rms):
+        fit = CylinderFit(True, "", np.zeros(3), np.array([0, 0, 1.0]), r, np.ones(10, bool), rms, 10)
+        return Recovered((("z", k),), fit, np.arange(10))
+
+    pipes = [rec(k, r, 0.03 * r) for k, r in enumerate((0.03, 0.05, 0.1, 0.2, 0.5, 0.08), start=1)]
+    edge = rec(7, 0.032, 0.0027)                       # a beam's edge: 0.085 radii, the scene 0.03
+    kept, refused = reject_rms_outliers(pipes + [edge])
+    assert [r.tracks for r in refused] == [edge.tracks] and "median" in refused[0].reason
+    assert len(kept) == 6
+    kept, refused = reject_rms_outliers(pipes[:3] + [edge])    # too few fits to know the scene's noise
+    assert refused == [] and len(kept) == 4
+    kept, refused = reject_rms_outliers(pipes + [edge], RecoveryParams(rms_outlier_factor=0))
+    assert refused == []

@@ -29,7 +29,7 @@ from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
-           "recover_tracks", "fuse", "assemble", "flange_breaks", "radius_change", "arc_and_flatness"]
+           "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "flange_breaks", "radius_change", "arc_and_flatness"]
 # flange_breaks, radius_change and arc_and_flatness live in cylinder_checks; re-exported here
 
 
@@ -62,6 +62,9 @@ class RecoveryParams:
     max_radius_over_box : float
         A track's cylinder may not be wider than its boxes: its radius is at most this times half
         the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
+    rms_outlier_factor : float
+        Fits whose rms / radius exceeds this times the median over the scene's fits (plus 0.5 mm) are
+        refused (0: off); see :func:`reject_rms_outliers`.
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -85,6 +88,7 @@ class RecoveryParams:
     min_arc_deg: float = 150.0
     min_flatness: float = 6.0
     max_radius_over_box: float = 1.5
+    rms_outlier_factor: float = 2.0
     fuse: bool = True
     max_gap: float = 1.5
     split_at_flanges: bool = True
@@ -359,6 +363,31 @@ def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping
     return good, bad
 
 
+def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None
+                        ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose rms is far above the scene's own (a box edge or a rail fitted
+    as a thin cylinder, a cylinder through several objects).
+
+    Noise differs from scan to scan, so the bar is the median of rms / radius over the fitted
+    cylinders (most of them pipes), times ``rms_outlier_factor``, plus 0.5 mm; with fewer than 5 fits
+    nothing is refused.
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if rp.rms_outlier_factor <= 0 or len(good) < 5:
+        return good, []
+    q = np.array([r.fit.rms / max(r.fit.radius, 1e-9) for r in good])
+    bar = rp.rms_outlier_factor * float(np.median(q))
+    kept, refused = [], []
+    for r, qi in zip(good, q):
+        if r.fit.rms > bar * r.fit.radius + 0.0005:
+            refused.append(replace(r, reason=f"rms {r.fit.rms * 1000:.1f} mm = {qi:.3f} radii, above "
+                                             f"{rp.rms_outlier_factor:g} x the scene's median {bar / rp.rms_outlier_factor:.3f}"))
+        else:
+            kept.append(r)
+    return kept, refused
+
+
 def assemble(recovered: list[Recovered], origin: np.ndarray, n_points: int
              ) -> tuple[list[Cylinder], np.ndarray, dict[tuple[str, int], int]]:
     """Cylinders (ids 1.. in order of their first track), per-point labels and track -> cylinder."""
@@ -399,7 +428,9 @@ def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, map
     good, bad = recover_sequence(tracks, xyz, mapping, offsets, indices, params=rp, progress=progress)
     if rp.fuse:
         good = fuse(good, rp, xyz=xyz)
+    good, refused = reject_rms_outliers(good, rp)
     cylinders, labels, cyl_of = assemble(good, origin, len(xyz))
+    bad = bad + refused
     return RecoveryResult(cylinders, {t: c for (_, t), c in cyl_of.items()}, labels, bad)
 
 
