@@ -19,7 +19,7 @@ from slicetrack.evaluation.cylinders import evaluate_cylinders
 from slicetrack.geometry.cylinders import Cylinder
 
 #: Strict recall (truth crossing >= 4 frames) and precision the shipped model reaches on this plant
-#: with z slices, less a margin: a regression guard (measured 0.545 and 0.75; the issue's guard of
+#: with z slices, less a margin: a regression guard (measured 0.545 and 0.857; the issue's guard of
 #: 0.8 is not reached yet: of the 11 strict cylinders, 3 are horizontal, 2 have a 2 cm radius and
 #: 2 are barely scanned).
 RECALL_GUARD = 0.45
