@@ -26,12 +26,12 @@ import io
 import json
 import math
 import numbers
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from slicetrack.datasets.mot import format_value
+from slicetrack.datasets.sidecars import write_text_atomic
 from slicetrack.errors import SlicetrackError
 
 __all__ = ["CylinderFileError", "CSV_HEADER", "ORIENTATIONS", "read_cylinders_json", "write_cylinders_json",
@@ -133,14 +133,6 @@ def _load_json(path: Path) -> Any:
         raise CylinderFileError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
 
-def _write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8", newline="")
-    os.replace(tmp, path)
-    return path
-
-
 # ---------------------------------------------------------------------- cylinders.json
 def read_cylinders_json(path: str | Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Read and validate a ``cylinders.json``.
@@ -200,7 +192,7 @@ def write_cylinders_json(path: str | Path, cylinders: Sequence[Any], *, meta: Ma
         text = json.dumps(doc, indent=1, allow_nan=False)
     except (TypeError, ValueError) as exc:
         raise CylinderFileError(f"{path}: cannot be written as JSON ({exc})") from None
-    return _write_text(path, text + "\n")
+    return write_text_atomic(path, text + "\n")
 
 
 # ---------------------------------------------------------------------- cylinders.csv
@@ -290,7 +282,7 @@ def write_cylinders_csv(path: str | Path, cylinders: Sequence[Any]) -> Path:
     for r in rows:
         w.writerow([r["id"], *map(format_value, r["p0"]), *map(format_value, r["p1"]), format_value(r["radius"]),
                     r["orientation"], r["n_points"], format_value(r["score"])])
-    return _write_text(path, buf.getvalue())
+    return write_text_atomic(path, buf.getvalue())
 
 
 # ---------------------------------------------------------------------- any of them

@@ -23,7 +23,7 @@ __all__ = [
     "ORIENTATIONS", "STATES", "TrackInfo", "ResultTrack", "Proposals",
     "read_tracks", "write_tracks", "read_keyframes", "write_keyframes", "read_labels", "write_labels",
     "read_proposals", "write_proposals", "read_result_tracks", "write_result_tracks",
-    "read_states", "write_states",
+    "read_states", "write_states", "write_text_atomic",
 ]
 
 ORIENTATIONS = ("invariant", "variant")
@@ -84,7 +84,8 @@ class Proposals:
 
 
 # ---------------------------------------------------------------------- helpers
-def _write_text(path: Path, text: str) -> Path:
+def write_text_atomic(path: Path, text: str) -> Path:
+    """Write a text file atomically (beside it, then renamed), creating its folder."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text, encoding="utf-8", newline="")
@@ -171,7 +172,7 @@ def write_tracks(path: str | Path, tracks: list[TrackInfo]) -> Path:
     """Write ``gt/tracks.csv`` sorted by id."""
     rows = [(t.id, t.orientation, "" if t.cylinder_id is None else t.cylinder_id, t.note)
             for t in sorted(tracks, key=lambda t: t.id)]
-    return _write_text(Path(path), _csv(_TRACKS, rows))
+    return write_text_atomic(Path(path), _csv(_TRACKS, rows))
 
 
 # ---------------------------------------------------------------------- gt/keyframes.csv
@@ -190,7 +191,7 @@ def write_keyframes(path: str | Path, keyframes: np.ndarray) -> Path:
     """Write ``gt/keyframes.csv`` sorted by frame, then id."""
     k = np.asarray(keyframes, dtype=np.int64).reshape(-1, 2)
     k = k[np.lexsort((k[:, 1], k[:, 0]))]
-    return _write_text(Path(path), _csv(_KEYFRAMES, k.tolist()))
+    return write_text_atomic(Path(path), _csv(_KEYFRAMES, k.tolist()))
 
 
 # ---------------------------------------------------------------------- gt/labels.txt
@@ -204,7 +205,7 @@ def read_labels(path: str | Path) -> list[str]:
 
 def write_labels(path: str | Path, labels: tuple[str, ...] = ("ingredient",)) -> Path:
     """Write ``gt/labels.txt``."""
-    return _write_text(Path(path), "".join(f"{name}\n" for name in labels))
+    return write_text_atomic(Path(path), "".join(f"{name}\n" for name in labels))
 
 
 # ---------------------------------------------------------------------- det/proposals.csv
@@ -231,7 +232,7 @@ def write_proposals(path: str | Path, proposals: Proposals) -> Path:
     """Write ``det/proposals.csv`` in the given row order (the order of ``det/det.txt``)."""
     rows = [(int(f), *(format_value(x) for x in b), format_value(s), o)
             for f, b, s, o in zip(proposals.frame, proposals.boxes, proposals.scores, proposals.orientation)]
-    return _write_text(Path(path), _csv(_PROPOSALS, rows))
+    return write_text_atomic(Path(path), _csv(_PROPOSALS, rows))
 
 
 # ---------------------------------------------------------------------- results/tracks.csv
@@ -256,7 +257,7 @@ def write_result_tracks(path: str | Path, tracks: list[ResultTrack]) -> Path:
     """Write ``results/tracks.csv`` sorted by id."""
     rows = [(t.id, t.orientation, "" if t.cylinder is None else t.cylinder, t.first_frame, t.last_frame)
             for t in sorted(tracks, key=lambda t: t.id)]
-    return _write_text(Path(path), _csv(_RESULT_TRACKS, rows))
+    return write_text_atomic(Path(path), _csv(_RESULT_TRACKS, rows))
 
 
 # ---------------------------------------------------------------------- results/states.csv
@@ -276,4 +277,4 @@ def read_states(path: str | Path) -> list[tuple[int, int, str]]:
 
 def write_states(path: str | Path, states: list[tuple[int, int, str]]) -> Path:
     """Write ``results/states.csv`` sorted by frame, then id."""
-    return _write_text(Path(path), _csv(_STATES, sorted(states)))
+    return write_text_atomic(Path(path), _csv(_STATES, sorted(states)))
