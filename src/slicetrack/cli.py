@@ -214,6 +214,19 @@ def _cmd_annotate(args: argparse.Namespace) -> int:
     return run_annotate(args.path)
 
 
+def _cmd_review(args: argparse.Namespace) -> int:
+    from slicetrack.annotator.review import Review
+
+    Review(args.out)                      # one clear line for a folder that is not a detection output
+    if args.truth is not None:
+        from slicetrack.datasets.cylinders_file import read_truth_cylinders
+
+        read_truth_cylinders(args.truth)  # and for a truth file of the wrong schema
+    from slicetrack.app.main import run_review
+
+    return run_review(args.out, truth=args.truth)
+
+
 def _cmd_train_detector(args: argparse.Namespace) -> int:
     from slicetrack.trainer.detector import DetectorTrainingParams, train_detector
 
@@ -537,6 +550,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("annotate", help="the annotation window on a sequence folder (or a cloud it slices)")
     p.add_argument("path", nargs="?", help="sequence folder, or a point cloud (a slicing dialog comes first)")
     p.set_defaults(func=_cmd_annotate)
+
+    p = sub.add_parser("review", help="review a detection output: accept, reject and correct its cylinders")
+    p.add_argument("out", help="the output folder of `slicetrack detect`")
+    p.add_argument("--truth", default=None, help="compare with a truth: scene.json or a reviewed cylinders.json/.csv")
+    p.set_defaults(func=_cmd_review)
 
     p = sub.add_parser("demo", help="make the demo cloud, slice it, detect its cylinders and score them")
     p.add_argument("-o", "--output", default="demo-output", help="folder to write (default ./demo-output)")

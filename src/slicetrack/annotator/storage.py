@@ -25,7 +25,7 @@ from slicetrack.datasets.mot import MotTable
 from slicetrack.datasets.sequence import SequenceFolder
 
 __all__ = ["document_from_gt", "document_to_gt", "load_document", "save_document", "autosave",
-           "read_autosave", "autosave_path", "AUTOSAVE_NAME"]
+           "read_autosave", "autosave_path", "AUTOSAVE_NAME", "document_to_json", "document_from_json"]
 
 AUTOSAVE_NAME = ".autosave.json"
 
@@ -111,7 +111,8 @@ def autosave_path(seq: str | Path | SequenceFolder) -> Path:
     return path / "gt" / AUTOSAVE_NAME
 
 
-def _to_json(doc: Document) -> dict:
+def document_to_json(doc: Document) -> dict:
+    """The whole document (keyframes, labels) as a JSON-ready dict; :func:`document_from_json` inverts it."""
     tracks = []
     for tid in sorted(doc.tracks):
         t = doc.tracks[tid]
@@ -128,7 +129,7 @@ def autosave(doc: Document, seq: str | Path | SequenceFolder) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(_to_json(doc), f)
+        json.dump(document_to_json(doc), f)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -142,6 +143,11 @@ def read_autosave(seq: str | Path | SequenceFolder) -> Document | None:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError):
         return None
+    return document_from_json(data)
+
+
+def document_from_json(data: dict) -> Document:
+    """The document :func:`document_to_json` wrote."""
     doc = Document(data["frames"], data["width"], data["height"])
     for t in data["tracks"]:
         track = Track(int(t["id"]), t["orientation"], t["cylinder_id"], t["note"])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-__all__ = ["run_annotate"]
+__all__ = ["run_annotate", "run_review"]
 
 
 def run_annotate(path: str | None = None) -> int:
@@ -24,4 +24,20 @@ def run_annotate(path: str | None = None) -> int:
     window.show()
     if p is not None and p.is_file():
         QTimer.singleShot(0, lambda: window.ask_slice_cloud(p))
+    return app.exec()
+
+
+def run_review(out: str | Path, *, truth: str | Path | None = None) -> int:
+    """Open the window in review mode on a detection output folder; run the event loop."""
+    from PySide6.QtWidgets import QApplication
+
+    from slicetrack.app.review import open_review
+    from slicetrack.app.window import AnnotationWindow
+
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app.setApplicationName("slicetrack")
+    app.setOrganizationName("slicetrack")
+    window = AnnotationWindow()
+    open_review(window, out, truth=truth)
+    window.show()
     return app.exec()

@@ -36,11 +36,13 @@ class BoxItem(QGraphicsRectItem):
     """One track's box: solid when a keyframe, dashed when interpolated, dotted for a proposal."""
 
     def __init__(self, view: "SliceView", track: int, box: Box, *, keyframe: bool, selected: bool,
-                 proposal: bool = False, imported: bool = False, label: str | None = None) -> None:
+                 proposal: bool = False, imported: bool = False, label: str | None = None,
+                 colour: QColor | None = None) -> None:
         super().__init__(box_to_rect(box))
         self.view, self.track, self.keyframe, self.proposal = view, track, keyframe, proposal or imported
         self.imported = imported
-        colour = QColor(255, 255, 255) if proposal else (QColor(255, 190, 60) if imported else track_colour(track))
+        if colour is None:
+            colour = QColor(255, 255, 255) if proposal else (QColor(255, 190, 60) if imported else track_colour(track))
         proposal = proposal or imported
         pen = QPen(colour, 3 if selected else 1.5)
         pen.setCosmetic(True)
@@ -227,14 +229,20 @@ class SliceView(QGraphicsView):
 
     def set_boxes(self, boxes: list[tuple[int, Box, bool]], *, selected: int | None,
                   proposals: list[tuple[int, Box]] = (),
-                  imported: list[tuple[int, Box, float]] = (), imported_selected: int | None = None) -> None:
+                  imported: list[tuple[int, Box, float]] = (), imported_selected: int | None = None,
+                  styles: dict[int, tuple[QColor, str]] | None = None,
+                  extra: list[tuple[Box, QColor, str]] = ()) -> None:
         """Replace the boxes drawn: ``(track, box, is_keyframe)``, ``(track, box)`` tracker proposals and
-        ``(group, box, score)`` imported proposals."""
+        ``(group, box, score)`` imported proposals; ``styles`` gives tracks another colour and label
+        (review colours them by MDP state, status or truth); ``extra`` boxes are only shown
+        (review's missed truth cylinders)."""
+        styles = styles or {}
         for item in self._boxes:
             self.scene().removeItem(item)
         self._boxes = []
         for tid, box, key in boxes:
-            item = BoxItem(self, tid, box, keyframe=key, selected=tid == selected)
+            colour, label = styles.get(tid, (None, None))
+            item = BoxItem(self, tid, box, keyframe=key, selected=tid == selected, colour=colour, label=label)
             item.setZValue(2 if tid == selected else 1)
             self.scene().addItem(item)
             self._boxes.append(item)
@@ -247,6 +255,12 @@ class SliceView(QGraphicsView):
             item = BoxItem(self, group, box, keyframe=False, selected=group == imported_selected, imported=True,
                            label=f"{group}: {score:.2f}")
             item.setZValue(2.5)
+            self.scene().addItem(item)
+            self._boxes.append(item)
+
+        for box, colour, label in extra:
+            item = BoxItem(self, 0, box, keyframe=False, selected=False, proposal=True, colour=colour, label=label)
+            item.setZValue(0.5)
             self.scene().addItem(item)
             self._boxes.append(item)
 

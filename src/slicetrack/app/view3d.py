@@ -14,7 +14,7 @@ from slicetrack.annotator.model import Document
 from slicetrack.app.qt_util import track_colour
 from slicetrack.slicing.mapping import SliceMapping
 
-__all__ = ["View3D", "box_outlines", "MAX_DISPLAY_POINTS"]
+__all__ = ["View3D", "box_outlines", "tube_arrays", "MAX_DISPLAY_POINTS"]
 
 #: Points drawn at most; larger clouds are decimated evenly.
 MAX_DISPLAY_POINTS = 1_500_000
@@ -50,6 +50,48 @@ def box_outlines(doc: Document, mapping: SliceMapping) -> tuple[np.ndarray, np.n
     base = np.arange(n)[:, None] * 4
     cells = np.concatenate([np.full((n, 1), 5), base + np.array([0, 1, 2, 3, 0])], axis=1).ravel()
     return pts, cells.astype(np.int64), np.asarray(colours, np.uint8)
+
+
+def tube_arrays(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray, *, sections: int = 16
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Open tubes (side surfaces) of many cylinders, for one mesh and one actor.
+
+    Parameters
+    ----------
+    p0, p1 : (n, 3) float64
+        Axis end points.
+    radius : (n,) float64
+    sections : int
+        Quads around each tube.
+
+    Returns
+    -------
+    points : (2 sections n, 3) float64
+    faces : (5 sections n,) int64
+        VTK face cells ``[4, a, b, c, d]``.
+    owner : (sections n,) int64
+        Per face, the index of its cylinder.
+    """
+    p0, p1 = np.asarray(p0, float).reshape(-1, 3), np.asarray(p1, float).reshape(-1, 3)
+    r = np.asarray(radius, float).reshape(-1)
+    n, s = len(r), int(sections)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    d = p1 - p0
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    helper = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(d, e1)
+    t = np.linspace(0, 2 * np.pi, s, endpoint=False)
+    ring = (np.cos(t)[None, :, None] * e1[:, None] + np.sin(t)[None, :, None] * e2[:, None]) * r[:, None, None]
+    pts = np.concatenate([p0[:, None] + ring, p1[:, None] + ring], axis=1).reshape(-1, 3)   # (n, 2s, 3)
+    k = np.arange(s)
+    base = (np.arange(n) * 2 * s)[:, None]
+    a, b = base + k, base + (k + 1) % s
+    faces = np.stack([np.full_like(a, 4), a, b, b + s, a + s], axis=-1).reshape(-1)
+    owner = np.repeat(np.arange(n), s)
+    return pts, faces.astype(np.int64), owner
 
 
 class View3D(QWidget):
@@ -102,6 +144,45 @@ class View3D(QWidget):
                       render_points_as_spheres=False, opacity=0.6, pickable=True)
         self.plotter.reset_camera()
         return len(pts)
+
+    def set_cloud_colours(self, xyz_abs: np.ndarray, rgb: np.ndarray) -> int:
+        """Show the cloud (absolute coordinates) with per-point colours ``(N, 3) uint8``, decimated
+        like :meth:`set_cloud`; returns the points drawn."""
+        pts, rgb = np.asarray(xyz_abs), np.asarray(rgb, np.uint8)
+        if len(pts) > MAX_DISPLAY_POINTS:
+            step = int(np.ceil(len(pts) / MAX_DISPLAY_POINTS))
+            pts, rgb = pts[::step], rgb[::step]
+        self.offset = np.floor(pts.min(axis=0)) if len(pts) else np.zeros(3)
+        cloud = self._pv.PolyData((pts - self.offset).astype(np.float32))
+        cloud["rgb"] = rgb
+        self._replace("cloud", cloud, scalars="rgb", rgb=True, point_size=2, render_points_as_spheres=False,
+                      opacity=0.5, pickable=True)
+        self.plotter.reset_camera()
+        return len(pts)
+
+    def set_cylinders(self, p0: np.ndarray, p1: np.ndarray, radius: np.ndarray, rgb: np.ndarray, *,
+                      name: str = "cylinders", opacity: float = 0.85, style: str = "surface") -> int:
+        """Every cylinder as one mesh (one actor), each tube coloured ``rgb[i]`` ((n, 3) uint8); an
+        empty set removes the actor. Returns the cylinders drawn."""
+        pts, faces, owner = tube_arrays(p0, p1, radius)
+        if not len(owner):
+            if name in self._actors:
+                self.plotter.remove_actor(self._actors.pop(name), render=False)
+            return 0
+        mesh = self._pv.PolyData(pts - self.offset, faces=faces)
+        mesh.cell_data["rgb"] = np.asarray(rgb, np.uint8)[owner]
+        self._replace(name, mesh, scalars="rgb", rgb=True, opacity=opacity, style=style, pickable=True,
+                      line_width=3 if style == "wireframe" else 1, show_scalar_bar=False)
+        return len(np.asarray(radius).reshape(-1))
+
+    def clear(self, name: str) -> None:
+        """Remove one named actor (``"selected"``, ``"missed"``, ...) when shown."""
+        if name in self._actors:
+            self.plotter.remove_actor(self._actors.pop(name), render=False)
+
+    def look_at(self, point_abs: np.ndarray) -> None:
+        """Turn the camera to look at a point (absolute coordinates), keeping its distance."""
+        self.plotter.set_focus(np.asarray(point_abs, float) - self.offset)
 
     def set_plane(self, mapping: SliceMapping, frame: int) -> None:
         """The plane of frame ``frame``."""

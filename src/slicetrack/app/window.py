@@ -102,6 +102,8 @@ class AnnotationWindow(QMainWindow):
         self._autosaved_revision = 0
         self.overlay = False
         self.gain = 1.0
+        #: review mode (app.review.ReviewMode) when a detection output is open, else None
+        self.review = None
 
         self.view = SliceView(self)
         self.setCentralWidget(self.view)
@@ -259,8 +261,12 @@ class AnnotationWindow(QMainWindow):
             a = self.recent_menu.addAction(p)
             a.triggered.connect(lambda checked=False, p=p: self.open_sequence(p))
 
-    def open_sequence(self, path: str | Path) -> None:
-        """Open a sequence folder (its gt, or the autosave of unsaved work when there is one)."""
+    def open_sequence(self, path: str | Path, *, document: Document | None = None) -> None:
+        """Open a sequence folder (its gt, or the autosave of unsaved work when there is one).
+
+        With ``document`` (review mode: the tracker's tracks of a detection output), that document is
+        shown instead and nothing is read from ``gt/``.
+        """
         folder = SequenceFolder(path)
         if self.cache is not None:
             self.cache.close()
@@ -270,11 +276,14 @@ class AnnotationWindow(QMainWindow):
         except SlicetrackError:
             self.mapping = None
         self.cache = FrameCache(folder)
-        doc = load_document(folder)
         note = ""
-        recovered = read_autosave(folder)
-        if recovered is not None:
-            doc, note = recovered, "recovered unsaved work from the autosave"
+        if document is not None:
+            doc = document
+        else:
+            doc = load_document(folder)
+            recovered = read_autosave(folder)
+            if recovered is not None:
+                doc, note = recovered, "recovered unsaved work from the autosave"
         self._set_document(doc)
         self._saved_revision = -1 if note else self.doc.revision
         self.slider.setMaximum(doc.frames)
@@ -282,6 +291,9 @@ class AnnotationWindow(QMainWindow):
         self.session.go_to(1)
         self.view.user_zoomed = False
         self._refresh()
+        if document is not None:
+            self._update_title()
+            return
         recent = [str(Path(path).resolve())] + [p for p in (self.settings.value("recent", [], type=list) or [])
                                                  if p != str(Path(path).resolve())]
         self.settings.setValue("recent", recent[:10])
@@ -305,10 +317,16 @@ class AnnotationWindow(QMainWindow):
         return self.doc.revision != self._saved_revision
 
     def _update_title(self) -> None:
+        if self.review is not None:
+            self.setWindowTitle(self.review.title())
+            return
         name = self.folder.path.name if self.folder else "no sequence"
         self.setWindowTitle(f"slicetrack annotate - {name}{' *' if self.dirty else ''}")
 
     def save(self) -> None:
+        if self.review is not None:
+            self.review.save()
+            return
         if self.folder is None:
             return
         save_document(self.doc, self.folder)
@@ -320,13 +338,16 @@ class AnnotationWindow(QMainWindow):
         self._update_title()
 
     def autosave_now(self) -> None:
+        if self.review is not None:
+            self.review.autosave()
+            return
         if self.folder is not None and self.dirty and self.doc.revision != self._autosaved_revision:
             autosave(self.doc, self.folder)
             self._autosaved_revision = self.doc.revision
 
     def closeEvent(self, event) -> None:
         self.autosave_now()
-        if self.folder is not None and not self.dirty:
+        if self.folder is not None and not self.dirty and self.review is None:
             autosave_path(self.folder).unlink(missing_ok=True)
         self.settings.setValue("window/geometry", self.saveGeometry())
         self.settings.setValue("window/state", self.saveState())
@@ -345,6 +366,8 @@ class AnnotationWindow(QMainWindow):
                 w.blockSignals(False)
         if what == "selection":
             self.track_list.show_selected(self.session.selected)
+            if self.review is not None:
+                self.review.track_selected(self.session.selected)
         if what == "frame":
             self._refresh()
         else:
@@ -378,8 +401,11 @@ class AnnotationWindow(QMainWindow):
         props = [(self.session.proposal_track or 0, self.session.proposals[f])] if f in self.session.proposals \
             else []
         imported = self.session.imported.in_frame(f) if self.session.imported is not None else []
+        styles = self.review.box_styles(f) if self.review is not None else None
+        extra = self.review.extra_boxes(f) if self.review is not None else ()
         self.view.set_boxes(self.doc.boxes_in(f), selected=self.session.selected, proposals=props,
-                            imported=imported, imported_selected=self.session.imported_selected)
+                            imported=imported, imported_selected=self.session.imported_selected, styles=styles,
+                            extra=extra)
         if self.view3d is not None and self.mapping is not None:
             self._3d_timer.start()
         self._validate_timer.start()   # debounced
@@ -610,6 +636,9 @@ class AnnotationWindow(QMainWindow):
     # ------------------------------------------------------------------ 3D
     def show_3d(self) -> None:
         """Open the 3D dock: the cloud (read on a worker thread), the slice plane, the tracks."""
+        if self.review is not None:
+            self.review.show_3d()
+            return
         if self.view3d is not None or self.mapping is None:
             return
         from slicetrack.app.view3d import View3D
@@ -636,6 +665,9 @@ class AnnotationWindow(QMainWindow):
 
     def _update_3d(self) -> None:
         if self.view3d is None or self.mapping is None:
+            return
+        if self.review is not None:
+            self.review.update_3d()
             return
         self.view3d.set_plane(self.mapping, self.session.frame)
         self.view3d.set_tracks(self.doc, self.mapping)

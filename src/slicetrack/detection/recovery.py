@@ -29,6 +29,7 @@ from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
+           "recover_boxes", "recovered_cylinders",
            "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "flange_breaks", "radius_change", "arc_and_flatness"]
 # flange_breaks, radius_change and arc_and_flatness live in cylinder_checks; re-exported here
 
@@ -361,6 +362,58 @@ def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping
         if progress is not None:
             progress("recovery", k + 1, len(order))
     return good, bad
+
+
+def recover_boxes(frames: np.ndarray, boxes: np.ndarray, xyz: np.ndarray, mapping: SliceMapping,
+                  offsets: np.ndarray, indices: np.ndarray, *, orientation: str, scores: np.ndarray | None = None,
+                  track_id: int = 0, sequence: str = "", params: RecoveryParams | None = None) -> list[Recovered]:
+    """Fit the cylinder of one track given as boxes (a track a person corrected or drew).
+
+    Parameters
+    ----------
+    frames : (n,) int
+        Consecutive or not, ascending.
+    boxes : (n, 4) float
+        ``left, top, width, height`` (MOT convention) per frame.
+    xyz : (N, 3) float32 or float64
+        The cloud relative to ``mapping.origin`` (the indices of ``points.npz`` point into it).
+    mapping : SliceMapping
+    offsets, indices : arrays of ``points.npz``
+    orientation : {"invariant", "variant"}
+    scores : (n,) float, optional
+        Per box (1 when None).
+    track_id : int
+    sequence : str
+    params : RecoveryParams, optional
+
+    Returns
+    -------
+    list of Recovered
+        As :func:`recover_track`: one item (a failure has a ``reason``) or the pieces of a run cut at
+        flanges.
+    """
+    frames = np.asarray(frames, dtype=np.int64).reshape(-1)
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    if len(frames) != len(boxes) or not len(frames):
+        raise ParameterError(f"recover_boxes: {len(frames)} frames and {len(boxes)} boxes (need as many, >= 1)")
+    if orientation not in ("invariant", "variant"):
+        raise ParameterError(f"orientation {orientation!r}: expected invariant or variant")
+    order = np.argsort(frames, kind="stable")
+    sc = np.ones(len(frames)) if scores is None else np.asarray(scores, dtype=np.float64).reshape(-1)
+    track = Track(int(track_id), orientation == "variant", frames[order], boxes[order], sc[order],
+                  np.ones(len(frames), bool), None)
+    return recover_track(track, _FramePoints(xyz, mapping, offsets, indices), params=params, sequence=sequence)
+
+
+def recovered_cylinders(recovered: list[Recovered], origin: np.ndarray) -> list[Cylinder]:
+    """The successful items of :func:`recover_boxes` as cylinders in input coordinates (ids 1..)."""
+    org = np.asarray(origin, dtype=np.float64)
+    out = []
+    for r in (r for r in recovered if r.ok):
+        f = r.fit
+        out.append(Cylinder(id=len(out) + 1, p0=f.p0 + org, p1=f.p1 + org, radius=float(f.radius),
+                            orientation=r.orientation, n_points=int(f.n_inliers), score=round(r.score, 6)))
+    return out
 
 
 def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None
