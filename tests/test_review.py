@@ -194,3 +194,18 @@ def test_bad_folders_are_one_clear_error(out, tmp_path, capsys):
     (tmp_path / "t.json").write_text('{"cylinders": [{"id": 1}]}')
     assert main(["review", str(out), "--truth", str(tmp_path / "t.json")]) == 2
     assert "missing" in capsys.readouterr().err
+
+
+def test_a_document_with_numpy_boxes_serialises():
+    """LK propagation gives float32 boxes; the review state and the autosave must still write them."""
+    from slicetrack.annotator.model import Document, Track, keyframe_of
+    from slicetrack.annotator.storage import document_from_json, document_to_json
+
+    doc = Document(5, 50, 40)
+    t = Track(1, "variant", 3)
+    t.keyframes[2] = keyframe_of(Box(*np.array([3, 4, 5, 6], np.float32)))
+    t.keyframes[np.int64(4)] = keyframe_of(Box(1.0, 2.0, 3.0, 4.0), visibility=np.float32(0.5))
+    doc.tracks[1] = t
+    back = document_from_json(json.loads(json.dumps(document_to_json(doc))))
+    assert back.tracks[1].box_at(2)[0] == Box(3, 4, 5, 6) and back.tracks[1].keyframes[4].visibility == 0.5
+    assert back.tracks[1].cylinder_id == 3 and back.tracks[1].orientation == "variant"

@@ -117,8 +117,9 @@ def document_to_json(doc: Document) -> dict:
     for tid in sorted(doc.tracks):
         t = doc.tracks[tid]
         tracks.append({"id": t.id, "orientation": t.orientation, "cylinder_id": t.cylinder_id, "note": t.note,
-                       "keyframes": [[f, None if k.box is None else list(k.box.as_tuple()), k.outside, k.flag,
-                                      k.visibility] for f, k in sorted(t.keyframes.items())]})
+                       "keyframes": [[int(f), None if k.box is None else [float(v) for v in k.box.as_tuple()],
+                                      bool(k.outside), int(k.flag), float(k.visibility)]
+                                     for f, k in sorted(t.keyframes.items())]})
     return {"format": 1, "saved": time.time(), "frames": doc.frames, "width": doc.width, "height": doc.height,
             "tracks": tracks}
 
