@@ -86,7 +86,7 @@ def test_select_in_the_table_or_on_a_slice_and_decide_with_keys(qtbot, tmp_path,
     assert mode.last_select_ms < 100
     # its box is drawn in its MDP state's colour, labelled with its cylinder
     items = {i.track: i for i in w.view.box_items() if not i.proposal}
-    assert f"-> c{late}" in items[tid].label.text()
+    assert items[tid].label.text().endswith(f" c{late}")
     state = r.sequences["z"].state_at(frame, tid)
     assert items[tid].pen().color() == mode_state_colour(state)
 

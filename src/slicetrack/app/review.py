@@ -228,9 +228,9 @@ class ReviewMode:
                 colour = STATE_COLOURS.get(state, _NO_CYLINDER)
             else:
                 colour = self.cylinder_colour(cid)
-            label = f"{tid}" + (f" {state}" if state else "") + (f" -> c{cid}" if cid is not None else " (no cylinder)")
+            label = f"{tid}" + (f" {state}" if state else "") + (f" c{cid}" if cid is not None else " no cyl")
             if cid is not None and self.review.status(cid) != "pending":
-                label += f" [{self.review.status(cid)}]"
+                label += {"accepted": " [ok]", "rejected": " [rej]"}[self.review.status(cid)]
             out[tid] = (colour, label)
         return out
 
@@ -501,6 +501,15 @@ class ReviewMode:
         dock.setObjectName("view3d")
         dock.setWidget(w.view3d)
         w.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
+        tracks = w.findChild(QDockWidget, "tracks")
+        if tracks is not None:                 # the 3D view gets most of the right side
+            w.splitDockWidget(tracks, dock, Qt.Orientation.Vertical)
+            def share():
+                h = max(w.height(), 400)
+                w.resizeDocks([tracks, dock], [h // 4, 3 * h // 4], Qt.Orientation.Vertical)
+
+            share()
+            QTimer.singleShot(0, share)        # again once the dock is laid out
         w.dock3d = dock
         w.view3d.pointPicked.connect(self._picked_3d)
         self.update_3d(cylinders=True)
@@ -552,6 +561,7 @@ class ReviewMode:
                 p0, p1, r = _arrays([c])
                 v.set_cylinders(p0, p1, r * 1.15 + 0.01, np.array([[255, 255, 255]], np.uint8), name="selected",
                                 opacity=1.0, style="wireframe")
+                v.look_at(c.midpoint)
         v.render()
 
     def _picked_3d(self, x: float, y: float, z: float) -> None:

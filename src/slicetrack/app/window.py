@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 from PySide6.QtCore import QEvent, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QAction, QKeySequence, QUndoStack
-from PySide6.QtWidgets import (QCheckBox, QDialog, QDockWidget, QFileDialog, QLabel, QMainWindow, QSlider, QSpinBox,
-                               QTextBrowser, QToolBar, QVBoxLayout)
+from PySide6.QtWidgets import (QCheckBox, QDialog, QDockWidget, QFileDialog, QLabel, QMainWindow, QMessageBox,
+                               QSlider, QSpinBox, QTextBrowser, QToolBar, QVBoxLayout)
 
 from slicetrack.annotator import commands as cmd
 from slicetrack.annotator.model import Box, Document
@@ -57,6 +57,11 @@ SHORTCUTS = [
     ("0", "fit the frame in the window"),
     ("3", "the 3D view: cloud, slice plane, tracks; P over a point jumps to its slice"),
     ("O", "overlay of the previous (red) and next (blue) slices"),
+    ("Ctrl+R", "review a detection output (slicetrack detect's folder)"),
+    ("Y / N / U", "review: accept / reject the selected cylinder (then the next pending one) / back to pending"),
+    ("] / [", "review: next / previous cylinder in the table's order"),
+    ("R", "review: recover the selected track's cylinder again (done by itself after an edit)"),
+    ("Ctrl+T", "review: load a truth (scene.json or a reviewed cylinders.json) to colour true, false, missed"),
     ("F1", "this help"),
 ]
 
@@ -191,6 +196,7 @@ class AnnotationWindow(QMainWindow):
         f = m.addMenu("&File")
         self._action(f, "Open sequence…", QKeySequence.StandardKey.Open, self._ask_open)
         self._action(f, "Open point cloud (slice it)…", "Ctrl+Shift+O", self._ask_open_cloud)
+        self._action(f, "Open detection output for review…", "Ctrl+R", self._ask_open_review)
         self.recent_menu = f.addMenu("Recent")
         self._refresh_recent()
         self._action(f, "Save", QKeySequence.StandardKey.Save, self.save)
@@ -254,6 +260,31 @@ class AnnotationWindow(QMainWindow):
             "last_dir", str(Path.home()))))
         if path:
             self.open_sequence(path)
+
+    def _ask_open_review(self) -> None:
+        path = QFileDialog.getExistingDirectory(self, "Open a `slicetrack detect` output folder", str(
+            self.settings.value("last_dir", str(Path.home()))))
+        if path:
+            try:
+                self.open_review(path)
+            except SlicetrackError as exc:
+                QMessageBox.warning(self, "Review", str(exc))
+
+    def open_review(self, out: str | Path, *, truth: str | Path | None = None) -> "AnnotationWindow":
+        """Review a detection output: in this window when it holds no review yet, else in a new one.
+
+        Returns the window that shows it.
+        """
+        from slicetrack.app.review import open_review
+
+        window = self
+        if self.review is not None:
+            window = AnnotationWindow(settings=self.settings)
+            self._others = [*getattr(self, "_others", []), window]
+            window.show()
+        open_review(window, out, truth=truth)
+        self.settings.setValue("last_dir", str(Path(out).resolve().parent))
+        return window
 
     def _refresh_recent(self) -> None:
         self.recent_menu.clear()
