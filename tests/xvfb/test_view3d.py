@@ -59,8 +59,7 @@ def test_review_3d_cylinders_one_actor_selection_and_picking(qtbot, tmp_path):
     w.show_3d()
     qtbot.waitUntil(lambda: "cloud" in w.view3d._actors, timeout=60_000)
     r = mode.review
-    mesh = w.view3d._actors["cylinders"].GetMapper().GetInput()
-    assert mesh.GetNumberOfCells() == 16 * len(r.entries)       # one actor: 16 quads per tube
+    assert w.view3d.meshes["cylinders"].n_cells == 16 * len(r.entries)       # one actor: 16 quads per tube
     assert "missed" in w.view3d._actors                          # the truth's missed pipes, in yellow
     img = w.view3d.plotter.screenshot(return_img=True)
     assert img is not None and img.std() > 1.0
@@ -76,6 +75,6 @@ def test_review_3d_cylinders_one_actor_selection_and_picking(qtbot, tmp_path):
     # rejecting recolours by status in the same single actor
     mode.set_colour_mode("status")
     mode.set_status("rejected")
-    rgb = np.asarray(w.view3d._actors["cylinders"].GetMapper().GetInput().GetCellData().GetArray("rgb"))
+    rgb = np.asarray(w.view3d.meshes["cylinders"].cell_data["rgb"])
     assert len({tuple(x) for x in rgb}) == 2                     # pending and rejected
     w.close()

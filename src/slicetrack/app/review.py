@@ -362,7 +362,8 @@ class ReviewMode:
             from slicetrack.datasets.clouds import open_cloud
 
             cloud = open_cloud(path).read()
-            xyz = cloud.xyz.astype(np.float64) + (cloud.origin - origin)
+            shift = cloud.origin - origin      # float32 relative coordinates, as slicing saw them
+            xyz = cloud.xyz if not shift.any() else (cloud.xyz.astype(np.float64) + shift).astype(np.float32)
             labels = cloud.fields.get("cylinder")
             return xyz, (np.zeros(len(xyz), np.int64) if labels is None else np.asarray(labels, np.int64))
 
@@ -515,11 +516,36 @@ class ReviewMode:
         self.update_3d(cylinders=True)
         self.with_cloud(self._show_cloud)
 
+    #: a render of the cloud should take at most this (ms); a slower renderer gets fewer points
+    RENDER_BUDGET_MS = 50.0
+    MIN_DISPLAY_POINTS = 200_000
+
     def _show_cloud(self) -> None:
+        """The labelled cloud, decimated to the display budget, then decimated further while one
+        render takes longer than :attr:`RENDER_BUDGET_MS` (software OpenGL on two cores draws a few
+        million points per second; a GPU draws the whole budget in a few ms)."""
+        from slicetrack.app.view3d import MAX_DISPLAY_POINTS
+
         w = self.window
         if w.view3d is None:
             return
+        budget = MAX_DISPLAY_POINTS
+        while True:
+            shown = self._cloud_actor(budget)
+            w.view3d.render()                  # the first render uploads the points
+            t = time.perf_counter()
+            w.view3d.render()
+            ms = (time.perf_counter() - t) * 1000
+            if ms <= self.RENDER_BUDGET_MS or shown <= self.MIN_DISPLAY_POINTS:
+                break
+            budget = max(self.MIN_DISPLAY_POINTS, int(shown * 0.8 * self.RENDER_BUDGET_MS / ms))
+        self.display_points, self.display_render_ms = shown, ms
+        self.update_3d(cylinders=True)
+
+    def _cloud_actor(self, budget: int) -> int:
         xyz, labels = self._cloud
+        step = max(1, int(np.ceil(len(xyz) / budget)))     # decimate before any copy
+        xyz, labels = xyz[::step], labels[::step]
         rgb = np.full((len(xyz), 3), 120, np.uint8)
         lab = labels > 0
         if lab.any():
@@ -528,14 +554,17 @@ class ReviewMode:
             for i in ids.tolist():
                 table[i] = _rgb(track_colour(int(i)))
             rgb[lab] = (0.6 * table[labels[lab]] + 0.4 * 120).astype(np.uint8)
-        w.view3d.set_cloud_colours(xyz + self.sequence.mapping.origin, rgb)
-        self.update_3d(cylinders=True)
+        return self.window.view3d.set_cloud_colours(xyz + self.sequence.mapping.origin, rgb)
 
     def update_3d(self, *, cylinders: bool = False, selection: bool = False) -> None:
         """Redraw the slice plane (always), the cylinders and the selection outline when asked."""
         v = self.window.view3d
         if v is None:
             return
+        plane = (self.seq_name, self.window.session.frame)
+        if plane == getattr(self, "_plane", None) and not (cylinders or selection):
+            return
+        self._plane = plane
         v.set_plane(self.sequence.mapping, self.window.session.frame)
         if cylinders or not getattr(self, "_drawn_once", False):
             self._drawn_once = True
@@ -562,7 +591,7 @@ class ReviewMode:
                 v.set_cylinders(p0, p1, r * 1.15 + 0.01, np.array([[255, 255, 255]], np.uint8), name="selected",
                                 opacity=1.0, style="wireframe")
                 v.look_at(c.midpoint)
-        v.render()
+        v.schedule_render()
 
     def _picked_3d(self, x: float, y: float, z: float) -> None:
         """P in 3D: the cylinder whose surface is nearest the point (within its radius), else the

@@ -6,8 +6,10 @@ Rendering needs an OpenGL context: a real display or Xvfb with ``QT_QPA_PLATFORM
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
-from PySide6.QtCore import Signal
+from PySide6.QtCore import QTimer, Signal
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from slicetrack.annotator.model import Document
@@ -111,13 +113,19 @@ class View3D(QWidget):
         from pyvistaqt import QtInteractor
 
         self._pv = pv
-        self.plotter = QtInteractor(self)
+        # no auto-update timer: it would render several times a second whatever changed (each render
+        # of a large cloud costs tens of ms on a software renderer); views render when they change
+        self.plotter = QtInteractor(self, auto_update=False)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.addWidget(self.plotter.interactor)
         self.plotter.set_background("#15151a")
         self.offset = np.zeros(3)   # rendering happens relative to this (UTM clouds lose nothing)
         self._actors: dict[str, object] = {}
+        #: the mesh behind each named actor (what is drawn, for inspection)
+        self.meshes: dict[str, object] = {}
+        self._render_pending = False
+        self.last_render_ms = 0.0
         self.plotter.enable_point_picking(callback=self._picked, show_message=False, left_clicking=False,
                                           show_point=False, use_picker=True)
 
@@ -130,7 +138,8 @@ class View3D(QWidget):
     def _replace(self, name: str, mesh, **kwargs) -> None:
         if name in self._actors:
             self.plotter.remove_actor(self._actors[name], render=False)
-        self._actors[name] = self.plotter.add_mesh(mesh, name=name, reset_camera=False, **kwargs)
+        self._actors[name] = self.plotter.add_mesh(mesh, name=name, reset_camera=False, render=False, **kwargs)
+        self.meshes[name] = mesh
 
     def set_cloud(self, xyz_abs: np.ndarray) -> int:
         """Show the cloud (absolute coordinates), decimated to :data:`MAX_DISPLAY_POINTS`; returns points drawn."""
@@ -152,22 +161,23 @@ class View3D(QWidget):
         if len(pts) > MAX_DISPLAY_POINTS:
             step = int(np.ceil(len(pts) / MAX_DISPLAY_POINTS))
             pts, rgb = pts[::step], rgb[::step]
-        self.offset = np.floor(pts.min(axis=0)) if len(pts) else np.zeros(3)
+        first = "cloud" not in self._actors
+        self.offset = np.floor(pts.min(axis=0)) if len(pts) and first else self.offset
         cloud = self._pv.PolyData((pts - self.offset).astype(np.float32))
         cloud["rgb"] = rgb
         self._replace("cloud", cloud, scalars="rgb", rgb=True, point_size=2, render_points_as_spheres=False,
-                      opacity=0.5, pickable=True)
-        self.plotter.reset_camera()
+                      opacity=1.0, pickable=True)   # translucent points would need depth sorting
+        if first:
+            self.plotter.reset_camera()
         return len(pts)
 
     def set_cylinders(self, p0: np.ndarray, p1: np.ndarray, radius: np.ndarray, rgb: np.ndarray, *,
-                      name: str = "cylinders", opacity: float = 0.85, style: str = "surface") -> int:
+                      name: str = "cylinders", opacity: float = 1.0, style: str = "surface") -> int:
         """Every cylinder as one mesh (one actor), each tube coloured ``rgb[i]`` ((n, 3) uint8); an
         empty set removes the actor. Returns the cylinders drawn."""
         pts, faces, owner = tube_arrays(p0, p1, radius)
         if not len(owner):
-            if name in self._actors:
-                self.plotter.remove_actor(self._actors.pop(name), render=False)
+            self.clear(name)
             return 0
         mesh = self._pv.PolyData(pts - self.offset, faces=faces)
         mesh.cell_data["rgb"] = np.asarray(rgb, np.uint8)[owner]
@@ -179,10 +189,12 @@ class View3D(QWidget):
         """Remove one named actor (``"selected"``, ``"missed"``, ...) when shown."""
         if name in self._actors:
             self.plotter.remove_actor(self._actors.pop(name), render=False)
+            self.meshes.pop(name, None)
 
     def look_at(self, point_abs: np.ndarray) -> None:
         """Turn the camera to look at a point (absolute coordinates), keeping its distance."""
-        self.plotter.set_focus(np.asarray(point_abs, float) - self.offset)
+        p = np.asarray(point_abs, float) - self.offset
+        self.plotter.renderer.GetActiveCamera().SetFocalPoint(*p.tolist())   # no render of its own
 
     def set_plane(self, mapping: SliceMapping, frame: int) -> None:
         """The plane of frame ``frame``."""
@@ -205,6 +217,19 @@ class View3D(QWidget):
 
     def render(self) -> None:
         self.plotter.render()
+
+    def schedule_render(self) -> None:
+        """Render once when the event loop is next idle: many changes in one handler cost one
+        render (a render of a large cloud on a software renderer takes a tenth of a second)."""
+        if not self._render_pending:
+            self._render_pending = True
+            QTimer.singleShot(0, self._render_now)
+
+    def _render_now(self) -> None:
+        self._render_pending = False
+        t = time.perf_counter()
+        self.plotter.render()
+        self.last_render_ms = (time.perf_counter() - t) * 1000
 
     def close_plotter(self) -> None:
         self.plotter.close()
