@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -25,7 +26,7 @@ from slicetrack.app.run_dialogs import DetectDialog, SynthDialog, TrainDialog, a
 from slicetrack.cli import main  # noqa: E402
 from slicetrack.datasets.sequence import SequenceFolder  # noqa: E402
 
-SHOTS = Path("/tmp/dialogs")
+SHOTS = Path(tempfile.gettempdir()) / "slicetrack-dialogs"   # screenshots to look at, not checked
 
 
 @pytest.fixture(scope="module")
@@ -41,9 +42,9 @@ def data(tmp_path_factory):
 
 
 def _finish(qtbot, dlg, *, timeout: int = 60_000) -> list[str]:
-    """Press Run and wait for the finished(path) signal; the emitted paths."""
+    """Press Run and wait for the outputReady(path) signal; the emitted paths."""
     got: list[str] = []
-    dlg.finished.connect(got.append)
+    dlg.outputReady.connect(got.append)
     with qtbot.waitSignal(dlg.panel.ended, timeout=timeout) as blocker:
         assert dlg.run() is not None, dlg.panel.message
     assert blocker.args == ["finished"], dlg.panel.message
@@ -62,7 +63,7 @@ def _shot(dlg, name: str) -> None:
 def _cancel_at_first_report(qtbot, dlg) -> tuple[object, list[str]]:
     """Run, cancel at the first progress report the job makes after it started, wait for the end."""
     got: list[str] = []
-    dlg.finished.connect(got.append)
+    dlg.outputReady.connect(got.append)
     seen: list[str] = []
     job = dlg.run()
     assert job is not None, dlg.panel.message

@@ -2,7 +2,7 @@
 
 Each dialog is a form of the command line's options (with its defaults), output path choosers, a Run
 button that starts the work in a :class:`~slicetrack.app.job_panel.JobPanel` on a worker thread
-(cancellable), and a ``finished(path)`` signal carrying the output path after a successful run:
+(cancellable), and an ``outputReady(path)`` signal carrying the output path after a successful run:
 
 - :class:`SynthDialog`: ``slicetrack synth patches | scene | sequence``, with a preview of what it made;
 - :class:`TrainDialog`: ``slicetrack train detector | tracker``, with progress per stage and the
@@ -187,7 +187,7 @@ class _RunDialog(QDialog):
     options) and :meth:`_show_result`.
     """
 
-    finished = Signal(str)   # the output path, after a successful run (shadows QDialog.finished(int))
+    outputReady = Signal(str)   # the output path, after a successful run
 
     def __init__(self, title: str, parent: QWidget | None, *, what: str, plots: bool = False,
                  preview: bool = False) -> None:
@@ -264,7 +264,7 @@ class _RunDialog(QDialog):
             self._show_result(result)
         except Exception as exc:  # a preview that cannot be drawn must not hide the result
             self.panel.set_result_text(f"{self.panel.message}  (preview failed: {exc})")
-        self.finished.emit(str(self.output_path))
+        self.outputReady.emit(str(self.output_path))
 
     def reject(self) -> None:
         if self.panel.running:
@@ -357,7 +357,7 @@ class SynthDialog(_RunDialog):
 
     Signals
     -------
-    finished(str)
+    outputReady(str)
         The folder written, after a successful run.
     """
 
@@ -575,7 +575,7 @@ class TrainDialog(_RunDialog):
 
     Signals
     -------
-    finished(str)
+    outputReady(str)
         The model folder, after a successful run.
     """
 
@@ -746,7 +746,7 @@ class DetectDialog(_RunDialog):
 
     Signals
     -------
-    finished(str)
+    outputReady(str)
         The detection output folder, after a successful run (open the review on it).
     """
 

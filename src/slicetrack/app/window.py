@@ -62,6 +62,7 @@ SHORTCUTS = [
     ("] / [", "review: next / previous cylinder in the table's order"),
     ("R", "review: recover the selected track's cylinder again (done by itself after an edit)"),
     ("Ctrl+T", "review: load a truth (scene.json or a reviewed cylinders.json) to colour true, false, missed"),
+    ("Ctrl+D", "detect cylinders in a cloud, then review them (Run menu: synthesise and train too)"),
     ("F1", "this help"),
 ]
 
@@ -242,6 +243,10 @@ class AnnotationWindow(QMainWindow):
         self._action(v, "3D view", "3", self.show_3d)
         self._action(v, "Zoom in", "+", lambda: self.view.zoom(1.25))
         self._action(v, "Zoom out", "-", lambda: self.view.zoom(0.8))
+        r = m.addMenu("&Run")
+        self._action(r, "Synthesise patches, a plant or a sequence…", None, lambda: self.show_run_dialog("synth"))
+        self._action(r, "Train the detector or the tracker…", None, lambda: self.show_run_dialog("train"))
+        self._action(r, "Detect cylinders in a cloud (then review)…", "Ctrl+D", lambda: self.show_run_dialog("detect"))
         h = m.addMenu("&Help")
         self._action(h, "Shortcuts", "F1", self.show_help)
 
@@ -285,6 +290,25 @@ class AnnotationWindow(QMainWindow):
         open_review(window, out, truth=truth)
         self.settings.setValue("last_dir", str(Path(out).resolve().parent))
         return window
+
+    def show_run_dialog(self, kind: str):
+        """Open the synthesise, train or detect dialog (non-modal; its job runs on a worker thread).
+        A finished detection opens in review; returns the dialog."""
+        from slicetrack.app.run_dialogs import DetectDialog, SynthDialog, TrainDialog
+
+        base = str(self.settings.value("last_dir", str(Path.home())))
+        if kind == "synth":
+            dlg = SynthDialog(self, base_dir=base)
+        elif kind == "train":
+            dlg = TrainDialog(self, base_dir=base)
+        elif kind == "detect":
+            dlg = DetectDialog(None, self)
+            dlg.outputReady.connect(lambda out: self.open_review(out))
+        else:
+            raise ValueError(f"run dialog {kind!r}: expected synth, train or detect")
+        self._run_dialogs = [*getattr(self, "_run_dialogs", []), dlg]
+        dlg.show()
+        return dlg
 
     def _refresh_recent(self) -> None:
         self.recent_menu.clear()
