@@ -143,6 +143,7 @@ class ReviewMode:
         w._action(m, "Recover the selected track's cylinder", "R", self.recover_selected)
         m.addSeparator()
         w._action(m, "Load truth…", "Ctrl+T", self._ask_truth)
+        w._action(m, "Retrain the detector on the reviewed tracks…", "Ctrl+Shift+R", self.retrain_dialog)
         self.menu = m
         self._recover_timer = QTimer(w)
         self._recover_timer.setSingleShot(True)
@@ -611,6 +612,22 @@ class ReviewMode:
         m = self.sequence.mapping
         frame = int(np.clip(np.rint(m.world_to_pixel(p[None])[0, 2]), 1, self.sequence.document.frames))
         self.window.session.go_to(frame)
+
+    # ------------------------------------------------------------------ retraining
+    def retrain_dialog(self):
+        """The train dialog, its detector tab filled with this output's sequences (their ``gt/`` is
+        what saving the review wrote) and a model folder beside them; the review is saved first so
+        the training data are the reviewed tracks. Returns the dialog."""
+        from slicetrack.app.run_dialogs import TrainDialog
+
+        self.save()
+        dlg = TrainDialog(self.window, base_dir=self.review.out)
+        dlg.set_mode("detector")
+        dlg.det_sequences.set_paths([str(s.folder.path) for s in self.review.sequences.values()])
+        dlg.det_out.setText(str(self.review.out / "model-reviewed"))
+        self.window._run_dialogs = [*getattr(self.window, "_run_dialogs", []), dlg]
+        dlg.show()
+        return dlg
 
     # ------------------------------------------------------------------ saving
     def save(self) -> dict:

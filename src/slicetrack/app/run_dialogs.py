@@ -761,6 +761,7 @@ class DetectDialog(_RunDialog):
                                placeholder="PLY, PCD, LAS/LAZ, E57, XYZ/TXT/CSV or NPY")
         default_out = output or (Path(cloud).with_name(Path(cloud).stem + "-detect") if cloud else "")
         self.output = PathField(str(default_out), caption="Detection output folder")
+        self._suggested = str(default_out)
         self.cloud.edit.textChanged.connect(self._cloud_changed)
         axes = QHBoxLayout()
         self.axis_boxes = {a: QCheckBox(a) for a in ("z", "x", "y")}
@@ -787,9 +788,15 @@ class DetectDialog(_RunDialog):
             f.addRow(label, widget)
 
     def _cloud_changed(self, text: str) -> None:
-        if text.strip() and not self.output.text():
-            p = Path(text.strip())
-            self.output.setText(str(p.with_name(p.stem + "-detect")))
+        """Follow the cloud with ``CLOUD-detect`` while the output folder is empty or still the
+        suggestion made from an earlier cloud text (never over a folder the user typed)."""
+        current = self.output.text()
+        if current and current != self._suggested:
+            return
+        p = Path(text.strip()) if text.strip() else None
+        suggestion = str(p.with_name(p.stem + "-detect")) if p is not None and p.name else ""
+        self._suggested = suggestion
+        self.output.setText(suggestion)
 
     def axes(self) -> tuple[str, ...]:
         """The axes ticked, in the order z, x, y."""
