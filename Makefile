@@ -15,7 +15,7 @@ DEB_PACKAGES := xvfb xauth libxcb-icccm4 libxcb-keysyms1 libxcb-image0 libxcb-re
 
 run: deps
 	$(BIN)/slicetrack demo -q
-	$(BIN)/slicetrack annotate demo-output/seq-z
+	$(BIN)/slicetrack review demo-output --truth demo-output/truth.json
 
 demo: run
 
