@@ -98,7 +98,10 @@ def main(argv=None) -> int:
     reps = int(np.ceil(a.points / len(xyz)))
     span = np.ptp(xyz, axis=0)
     t = time.perf_counter()
-    big = np.concatenate([xyz + np.float32(k) * np.array([span[0] * 1.05, 0, 0], np.float32) for k in range(reps)])
+    # a scan reps times as dense: each copy of the cloud jittered by 5 mm, on the same footprint
+    jitter = np.random.default_rng(1)
+    big = np.concatenate([xyz + (jitter.normal(0, 0.005, (1, 3)).astype(np.float32) if k else 0)
+                          for k in range(reps)])
     big = big[:a.points]
     big_labels = np.tile(labels, reps)[:a.points]
     make_s = time.perf_counter() - t
@@ -115,7 +118,7 @@ def main(argv=None) -> int:
     v = w.view3d
     rng = np.random.default_rng(0)
     lo = v.offset
-    hi = lo + span * np.array([reps * 1.05, 1, 1])
+    hi = lo + span
     n = a.cylinders
     p0 = rng.uniform(lo, hi, (n, 3))
     p1 = p0 + rng.normal(size=(n, 3)) * 2.0

@@ -519,7 +519,7 @@ class ReviewMode:
 
     #: a render of the cloud should take at most this (ms); a slower renderer gets fewer points
     RENDER_BUDGET_MS = 50.0
-    MIN_DISPLAY_POINTS = 200_000
+    MIN_DISPLAY_POINTS = 100_000
 
     def _show_cloud(self) -> None:
         """The labelled cloud, decimated to the display budget, then decimated further while one
