@@ -229,6 +229,11 @@ def test_train_detector_writes_the_model_and_plots_its_validation(qtbot, data, t
     assert plots["validation"]["series"]["chosen threshold"]["x"] == [v["false_per_frame"]]
     assert plots["pr"]["series"]["curve"]["y"] == v["curve"]["precision"]
     assert plots["stages"]["series"]["windows"]["y"] == list(v["stages"].values())
+    # live, while it ran: the hard negatives each mining round found per training frame
+    mining = plots["mining"]["series"]["mined per frame"]
+    assert mining["x"] == list(range(1, len(mining["x"]) + 1))
+    assert 1 <= len(mining["x"]) <= prov["training"]["mining_rounds"]
+    assert all(y > 0 for y in mining["y"]) and prov["mined_negatives"] > 0   # a round that mines nothing ends it
     assert f"recall {v['recall']}" in dlg.panel.message
     _shot(dlg, "train_detector")
 
@@ -252,6 +257,9 @@ def test_train_tracker_with_the_shipped_detector(qtbot, data, tmp_path):
     mistakes = dlg.panel.plot_area.data["mistakes"]["series"]
     assert mistakes["wrong"]["y"] == [p["wrong"] for p in prov["passes"]]
     assert mistakes["missed"]["y"] == [p["missed"] for p in prov["passes"]]
+    live = dlg.panel.plot_area.data["live"]["series"]       # the same figures, plotted after each pass
+    assert live["wrong"]["y"] == [p["wrong"] for p in prov["passes"]]
+    assert live["right"]["x"] == list(range(1, len(prov["passes"]) + 1))
     _shot(dlg, "train_tracker")
 
 

@@ -539,6 +539,28 @@ def plot_detector_figures(feed: PlotFeed, provenance: dict) -> None:
         feed.curve("stages", "windows", list(stages), list(stages.values()), kind="bar")
 
 
+def live_detector_figures(feed: PlotFeed, name: str, figures: dict) -> None:
+    """Plot what the detector's trainer reports while it runs: the hard negatives each mining round
+    still finds per training frame (falling as the cascade learns them) and, beside the validation
+    curve drawn at the end, the held-back point before mining."""
+    if name == "mining":
+        feed.axes("mining", title="hard-negative mining (live)", xlabel="round",
+                  ylabel="false windows passed per training frame")
+        feed.point("mining", "mined per frame", figures["round"], figures["mined_per_frame"])
+    elif name == "validation before mining" and figures.get("recall") is not None:
+        feed.axes("validation", title="held-back frames: recall", xlabel="false proposals per frame",
+                  ylabel="recall")
+        feed.curve("validation", "before mining", [figures["false_per_frame"]], [figures["recall"]], kind="marker")
+
+
+def live_tracker_figures(feed: PlotFeed, name: str, figures: dict) -> None:
+    """Plot the tracker trainer's mistakes after each pass of the mistake-driven loop, live."""
+    if name == "pass":
+        feed.axes("live", title="mistake-driven loop (live)", xlabel="pass", ylabel="associations")
+        for key in ("wrong", "missed", "right"):
+            feed.point("live", key, figures["pass"], figures[key], kind="marker")
+
+
 def plot_tracker_figures(feed: PlotFeed, provenance: dict) -> None:
     """Plot what a tracker's training recorded (``tracker/model.json``'s provenance): the wrong and
     the missed associations of each pass of the mistake-driven loop, and the associations decided."""
@@ -657,7 +679,7 @@ class TrainDialog(_RunDialog):
 
             def work(progress, should_stop, plot: PlotFeed):
                 train_detector(out, patches=patches, sequences=sequences, params=params, windows=windows,
-                               progress=progress)
+                               progress=progress, metrics=lambda name, fig: live_detector_figures(plot, name, fig))
                 doc = json.loads((out / "detector" / "model.json").read_text(encoding="utf-8"))
                 prov = doc.get("provenance", {})
                 plot_detector_figures(plot, prov)
@@ -676,7 +698,7 @@ class TrainDialog(_RunDialog):
 
         def work(progress, should_stop, plot: PlotFeed):
             train_tracker_model(out, sequences=sequences, detector=detector, reuse_proposals=reuse, params=params,
-                                progress=progress)
+                                progress=progress, metrics=lambda name, fig: live_tracker_figures(plot, name, fig))
             doc = json.loads((out / "tracker" / "model.json").read_text(encoding="utf-8"))
             prov = doc.get("provenance", {})
             plot_tracker_figures(plot, prov)

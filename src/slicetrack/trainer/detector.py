@@ -268,6 +268,7 @@ def train_detector(
     windows: WindowParams | None = None,
     layout: PartLayout | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    metrics: Callable[[str, dict], None] | None = None,
 ) -> dict:
     """Train the cascade and write ``out/detector/``.
 
@@ -283,6 +284,11 @@ def train_detector(
         By default set from the sequences' pixel size (a 0.03 m radius pipe must be found).
     layout : PartLayout
     progress : callable, optional
+    metrics : callable, optional
+        ``metrics(name, figures)`` as figures become known while training runs (for live plots):
+        ``"validation before mining"`` (recall and false proposals per held-back frame of the first
+        fit) and, after each round of hard-negative mining, ``"mining"`` with ``round``, ``mined`` and
+        ``mined_per_frame`` (the false windows the current cascade still passes on training frames).
 
     Returns
     -------
@@ -333,6 +339,8 @@ def train_detector(
     held = [(folder.read_image(f), truth) for folder, f, truth in held_frames]
     before = calibrate_final(detector, held, params.max_false_per_frame)[1] if held else {}
     before.pop("curve", None)
+    if metrics and before:
+        metrics("validation before mining", dict(before))
     mined_total = 0
     for round_ in range(params.mining_rounds):
         mined = []
@@ -348,6 +356,9 @@ def train_detector(
             break
         add = Examples.join(mined)
         mined_total += len(add)
+        if metrics:
+            metrics("mining", {"round": round_ + 1, "mined": len(add),
+                               "mined_per_frame": len(add) / max(len(train_frames), 1)})
         ex = Examples.join([ex, add])
         detector = _fit(ex, layout, params, windows)
     if held:

@@ -351,7 +351,8 @@ def _mistakes(model: TrackerModel, s: TrainingSequence, truth: _Truth, tp: Track
 
 def train_tracker(seqs: list[TrainingSequence], *, params: TrackerTrainingParams | None = None,
                   lk: LKParams | None = None,
-                  progress: Callable[[str, int, int], None] | None = None) -> tuple[TrackerModel, dict]:
+                  progress: Callable[[str, int, int], None] | None = None,
+                  metrics: Callable[[str, dict], None] | None = None) -> tuple[TrackerModel, dict]:
     """Fit the tracker's SVMs and thresholds on labelled sequences with proposals.
 
     Parameters
@@ -361,6 +362,9 @@ def train_tracker(seqs: list[TrainingSequence], *, params: TrackerTrainingParams
     lk : LKParams, optional
     progress : callable, optional
         ``progress(stage, done, total)``.
+    metrics : callable, optional
+        ``metrics("pass", figures)`` after each pass of the mistake-driven loop, with ``pass``,
+        ``wrong``, ``missed``, ``right`` and ``events`` (associations decided), for live plots.
 
     Returns
     -------
@@ -406,6 +410,8 @@ def train_tracker(seqs: list[TrainingSequence], *, params: TrackerTrainingParams
                 ow, ob = fit_linear_svm(x_all, y_all, C=tp.C, balanced=False, seed=tp.seed)
                 model = TrackerModel(pw, pb, ow, ob, max_size, max_score, tparams, lk_tracker.params)
         passes.append(made)
+        if metrics:
+            metrics("pass", {"pass": k + 1, **made})
         if made["wrong"] + made["missed"] == 0:
             break
     pos_acc = float(np.mean(np.sign(model.positive_score(xp)) == yp))
@@ -442,7 +448,8 @@ def proposals_for(folder: SequenceFolder, *, detector_model: str | Path | None, 
 
 def train_tracker_model(output: str | Path, *, sequences: list[str | Path], detector: str | Path | None = None,
                         reuse_proposals: bool = False, params: TrackerTrainingParams | None = None,
-                        progress: Callable[[str, int, int], None] | None = None) -> dict:
+                        progress: Callable[[str, int, int], None] | None = None,
+                        metrics: Callable[[str, dict], None] | None = None) -> dict:
     """``slicetrack train tracker``: proposals of each sequence by ``detector``, then
     :func:`train_tracker`; writes ``OUTPUT/tracker/`` and a model index naming the detector part
     (copied into ``OUTPUT/detector/`` when the detector is another model).
@@ -472,7 +479,7 @@ def train_tracker_model(output: str | Path, *, sequences: list[str | Path], dete
         folders.append(folder)
     seqs = [TrainingSequence(f, proposals_for(f, detector_model=det_model, reuse=reuse_proposals,
                                               progress=progress)) for f in folders]
-    model, report = train_tracker(seqs, params=params, progress=progress)
+    model, report = train_tracker(seqs, params=params, progress=progress, metrics=metrics)
     report["detector"] = str(det_model)
     output.mkdir(parents=True, exist_ok=True)
     det_index = read_index(det_model) if (det_model / "model.json").exists() else {}
