@@ -314,11 +314,75 @@ def _place(x0: int, y0: int, x1: int, y1: int, ww: float, wh: float, shift: floa
     return np.stack([gx.ravel() + 1, gy.ravel() + 1, np.full(n, round(ww)), np.full(n, round(wh))], axis=1)
 
 
+@numba.njit(cache=True, nogil=True)
+def _place_kernel(jobs, ii, min_occupied, out):  # pragma: no cover - compiled
+    """Every window :func:`_place` would put for each job ``(x0, y0, x1, y1, ww, wh, shift)`` that
+    holds at least ``min_occupied`` occupied pixels (counted as :func:`window_counts` does), written
+    into ``out`` when it is large enough (else only counted). Returns (kept, placed)."""
+    hmax, wmax = ii.shape[0] - 1, ii.shape[1] - 1
+    kept = 0
+    placed = 0
+    for j in range(jobs.shape[0]):
+        x0, y0, x1, y1, ww, wh, shift = jobs[j, 0], jobs[j, 1], jobs[j, 2], jobs[j, 3], jobs[j, 4], jobs[j, 5], \
+            jobs[j, 6]
+        sx, sy = max(1.0, shift * ww), max(1.0, shift * wh)
+        span_x, span_y = (x1 - x0) - ww, (y1 - y0) - wh
+        nx = int(np.ceil((span_x + 1e-9) / sx)) if span_x > 0 else 1
+        ny = int(np.ceil((span_y + 1e-9) / sy)) if span_y > 0 else 1
+        rw, rh = np.round(ww), np.round(wh)
+        for iy in range(ny):
+            gy = np.round(y0 + (iy * sy if span_y > 0 else span_y / 2))
+            ya = min(max(int(gy), 0), hmax)
+            yb = min(max(ya + int(rh), 0), hmax)
+            for ix in range(nx):
+                gx = np.round(x0 + (ix * sx if span_x > 0 else span_x / 2))
+                placed += 1
+                xa = min(max(int(gx), 0), wmax)
+                xb = min(max(xa + int(rw), 0), wmax)
+                if ii[yb, xb] - ii[ya, xb] - ii[yb, xa] + ii[ya, xa] >= min_occupied:
+                    if kept < out.shape[0]:
+                        out[kept, 0] = gx + 1
+                        out[kept, 1] = gy + 1
+                        out[kept, 2] = rw
+                        out[kept, 3] = rh
+                    kept += 1
+    return kept, placed
+
+
+def place_occupied(jobs: np.ndarray, integral: np.ndarray, min_occupied: int) -> tuple[np.ndarray, int]:
+    """The windows of many :func:`_place` calls that hold ``min_occupied`` occupied pixels.
+
+    Parameters
+    ----------
+    jobs : (n, 7) float64
+        ``x0, y0, x1, y1, ww, wh, shift`` per call.
+    integral : (h + 1, w + 1) int32
+        :func:`occupancy_integral` of the slice.
+    min_occupied : int
+
+    Returns
+    -------
+    windows : (m, 4) float64
+        MOT boxes, in placement order (duplicates kept).
+    placed : int
+        Windows placed before the occupancy test.
+    """
+    jobs = np.ascontiguousarray(jobs, np.float64).reshape(-1, 7)
+    ii = np.ascontiguousarray(integral)
+    out = np.empty((4096, 4), np.float64)
+    kept, placed = _place_kernel(jobs, ii, int(min_occupied), out)
+    if kept > len(out):                         # counted: run again into an array that fits
+        out = np.empty((kept, 4), np.float64)
+        _place_kernel(jobs, ii, int(min_occupied), out)
+    return out[:kept], int(placed)
+
+
 def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None
                    ) -> list[tuple[tuple[int, int, int, int], np.ndarray]]:
     """Windows grouped by the crop their features are computed on: ``[((x0, y0, x1, y1), windows)]``.
 
-    ``stats["placed"]`` (when given) adds up the windows placed before snapping and deduplication.
+    ``stats["placed"]`` (when given) adds up the windows placed (before the occupancy test,
+    snapping and deduplication; a window placed twice counts twice).
 
     The exhaustive mode gives one crop, the whole slice; the region mode one crop per candidate
     region, grown so every window and its part padding fit.
@@ -348,7 +412,7 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
     comps = np.concatenate(joined) if joined else np.zeros((0, 4), np.int64)
     for ox0, oy0, ox1, oy1 in outer:
         within = lambda b: (b[:, 0] >= ox0) & (b[:, 1] >= oy0) & (b[:, 2] <= ox1) & (b[:, 3] <= oy1)  # noqa: E731
-        parts = []
+        parts, jobs = [], []
         for x0, y0, x1, y1 in inner[within(inner)]:
             rw, rh = x1 - x0, y1 - y0
             own = min(max(rw / max(rh, 1), 1 / 400), 400)
@@ -359,17 +423,23 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
                     ww, wh = s * math.sqrt(a), s / math.sqrt(a)
                     if ww > 1.25 * rw + 2 or wh > 1.25 * rh + 2 or min(ww, wh) < MIN_SIDE:
                         continue
-                    parts.append(_place(bx0, by0, bx1, by1, ww, wh, params.shift))
+                    jobs.append((bx0, by0, bx1, by1, ww, wh, params.shift))
+        placed = 0
+        if jobs:          # placed and tested in one compiled pass: most windows hold nothing
+            got, placed = place_occupied(np.asarray(jobs, np.float64), occ, params.min_occupied)
+            parts.append(got)
         c = comps[within(comps)]
         if len(c):   # the joined groups' own boxes are windows too
-            parts.append(np.stack([c[:, 0] + 1, c[:, 1] + 1, c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]], axis=1))
+            own_boxes = np.stack([c[:, 0] + 1, c[:, 1] + 1, c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]], axis=1)
+            placed += len(own_boxes)
+            if params.min_occupied > 0:
+                own_boxes = own_boxes[window_counts(occ, own_boxes) >= params.min_occupied]
+            parts.append(own_boxes.astype(np.float64))
+        if stats is not None:
+            stats["placed"] = stats.get("placed", 0) + placed
         if not parts:
             continue
         wins = dedupe_windows(np.concatenate(parts))
-        if stats is not None:
-            stats["placed"] = stats.get("placed", 0) + len(wins)
-        if params.min_occupied > 0:
-            wins = wins[window_counts(occ, wins) >= params.min_occupied]
         if params.snap and len(wins):
             wins = dedupe_windows(snap_windows(occ, wins)[0])
             if params.min_occupied > 0:
