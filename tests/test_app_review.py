@@ -140,6 +140,8 @@ def test_correct_a_track_and_its_cylinder_is_recovered_again(qtbot, tmp_path, ou
     assert w.doc.tracks[tid].span() == (a, a + (b - a) // 2)
     qtbot.waitUntil(lambda: r.entries[cid].corrected, timeout=30_000)
     after = r.cylinder(cid)
+    assert r.status(cid) == "pending"          # a correction does not decide; Y does
+    _key(w, Qt.Key.Key_Y)
     assert r.status(cid) == "accepted"
     assert 0.35 < after.length / before.length < 0.65
     assert np.degrees(np.arccos(min(1.0, abs(after.axis @ before.axis)))) < 2
@@ -159,7 +161,7 @@ def test_correct_a_track_and_its_cylinder_is_recovered_again(qtbot, tmp_path, ou
     _drag(w.view.viewport(), start, start + QPoint(0, 60))
     assert w.doc.tracks[tid].box_at(a + 2)[0].top > box.top
     assert w.doc.tracks[tid].keyframes.version != version
-    qtbot.waitUntil(lambda: mode._versions[("z", tid)] == w.doc.tracks[tid].keyframes.version, timeout=10_000)
+    qtbot.waitUntil(lambda: mode._keys[("z", tid)] == w.doc.tracks[tid].content_key(), timeout=10_000)
     qtbot.waitUntil(lambda: not any(not j.done.is_set() for j in mode._recover_jobs), timeout=30_000)
     assert cylinders_match(r.cylinder(cid), before)      # one bad box of many does not move the fit
 
@@ -248,4 +250,90 @@ def test_against_truth_true_false_and_missed(qtbot, tmp_path, out):
     _key(w, Qt.Key.Key_N)
     assert mode.evaluation.all.total.n_recognised == before - 1
     assert f"{before - 1} of" in mode.panel.toPlainText()
+    w.close()
+
+
+@pytest.fixture(scope="module")
+def multi(demo, tmp_path_factory):
+    """The demo cloud detected along z and x: cylinders fused from several tracks and both axes."""
+    d = tmp_path_factory.mktemp("multi") / "out"
+    assert main(["detect", str(demo / "cloud.ply"), "-o", str(d), "--axes", "z+x", "-q"]) == 0
+    return d
+
+
+def _idle(qtbot, mode, timeout=30_000):
+    """Until no recovery is due or running."""
+    qtbot.waitUntil(lambda: not mode._recover_timer.isActive() and not mode.changed_tracks()
+                    and all(j.done.is_set() for j in mode._recover_jobs), timeout=timeout)
+    qtbot.wait(50)
+
+
+def test_fused_cylinders_undo_redo_and_switching_axes(qtbot, tmp_path, multi):
+    from slicetrack.annotator import commands as cmd
+
+    out = shutil.copytree(multi, tmp_path / "out")
+    w, mode = _window(qtbot, tmp_path, out)
+    r = mode.review
+    assert list(r.sequences) == ["z", "x"]
+    # a cylinder fused from three x tracks: nudging one box of its shortest piece refits all three
+    cid = next(c for c in r.ids() if len(r.tracks_of(c, "x")) >= 3)
+    before = r.cylinder(cid)
+    mode.select(cid)
+    assert mode.seq_name == "x"
+    pieces = r.tracks_of(cid, "x")
+    short = min(pieces, key=lambda t: w.doc.tracks[t].count())
+    f = w.doc.tracks[short].span()[0]
+    w.push(cmd.SetBox(short, f, w.doc.tracks[short].box_at(f)[0].moved(1, 0)))
+    qtbot.waitUntil(lambda: r.entries[cid].corrected, timeout=30_000)
+    _idle(qtbot, mode)
+    assert abs(r.cylinder(cid).length - before.length) < 0.1 * before.length
+    assert r.status(cid) == "pending" and r.cylinder_of("x", short) == cid
+
+    # undo and redo each refit the cylinder (undo restores copies of the tracks)
+    cid2 = next(c for c in r.ids() if r.tracks_of(c, "z") and not r.tracks_of(c, "x"))
+    mode.select(cid2)
+    assert mode.seq_name == "z"
+    tid = r.tracks_of(cid2, "z")[0]
+    a, b = w.doc.tracks[tid].span()
+    full = r.cylinder(cid2).length
+    w.push(cmd.EndTrackHere(tid, (a + b) // 2))
+    qtbot.waitUntil(lambda: r.cylinder(cid2).length < 0.7 * full, timeout=30_000)
+    w.undo_stack.undo()
+    qtbot.waitUntil(lambda: r.cylinder(cid2).length > 0.9 * full, timeout=30_000)
+    w.undo_stack.redo()
+    qtbot.waitUntil(lambda: r.cylinder(cid2).length < 0.7 * full, timeout=30_000)
+
+    # an edit, then straight to the other axis: the fit still happens (the first box gone, the
+    # cylinder starts a slice higher)
+    _idle(qtbot, mode)
+    low = min(r.cylinder(cid2).p0[2], r.cylinder(cid2).p1[2])
+    w.push(cmd.DeleteOnFrame(tid, a))
+    mode.seq_box.setCurrentIndex(1)
+    assert mode.seq_name == "x"
+    _idle(qtbot, mode)
+    assert min(r.cylinder(cid2).p0[2], r.cylinder(cid2).p1[2]) > low + 0.05
+
+    # switching back and forth neither piles up observers nor changes the selection
+    mode.seq_box.setCurrentIndex(0)
+    n_obs = len(r.sequences["z"].document._observers)
+    mode.select(cid)
+    for i in (1, 0, 1, 0, 1, 0):
+        mode.seq_box.setCurrentIndex(i)
+    assert len(r.sequences["z"].document._observers) == n_obs and r.selected == cid
+    w.close()
+
+
+def test_two_fits_of_a_new_track_make_one_cylinder(qtbot, tmp_path, out):
+    """A second fit started before the first ends (R during the automatic one) adds no duplicate."""
+    w, mode = _window(qtbot, tmp_path, out)
+    r = mode.review
+    cid = r.ids()[0]
+    tid = r.tracks_of(cid, "z")[0]
+    r.link_track("z", tid, None)              # a track with no cylinder (as a person drew it)
+    del r.entries[cid]
+    n = len(r.entries)
+    mode.recover(tid)
+    mode.recover(tid)
+    _idle(qtbot, mode)
+    assert len(r.entries) == n + 1 and r.status(r.cylinder_of("z", tid)) == "accepted"
     w.close()

@@ -113,8 +113,20 @@ def test_status_changes_are_observed_and_saved_as_cylinders_and_gt(out):
     accepted_tracks = {t for c in (ids[0], ids[2]) for t in r.tracks_of(c, "z")}
     assert set(doc.tracks) == accepted_tracks
     for tid, t in doc.tracks.items():
-        assert t.cylinder_id in (ids[0], ids[2]) and t.orientation in ("invariant", "variant")
+        # no truth loaded: the scene's instance id is unknown; the reviewed cylinder is in the note
+        assert t.cylinder_id is None and t.note == f"det:{r.cylinder_of('z', tid)}"
+        assert r.cylinder_of("z", tid) in (ids[0], ids[2]) and t.orientation in ("invariant", "variant")
         assert t.frames() == r.sequences["z"].document.tracks[tid].frames()
+    # with a truth loaded, cylinder_id is the matched truth cylinder's (the contract's instance id)
+    from slicetrack.evaluation.cylinders import evaluate_cylinders
+
+    truth = [Cylinder.from_json(t) for t in read_truth_cylinders(out / "truth.json")]
+    ev = evaluate_cylinders(r.cylinders(), truth)
+    r.set_truth(truth, ev.matches)
+    r.save()
+    matched = dict(ev.matches)
+    for tid, t in load_document(out / "seq-z").tracks.items():
+        assert t.cylinder_id == matched.get(r.cylinder_of("z", tid))
     # reopening restores the statuses
     again = Review(out)
     assert [again.status(i) for i in ids[:3]] == ["accepted", "rejected", "accepted"]
@@ -134,13 +146,63 @@ def test_edited_tracks_and_replaced_cylinders_survive_a_reopen(out):
     shorter = Cylinder(0, r.cylinder(cid).p0, r.cylinder(cid).midpoint, r.cylinder(cid).radius, "invariant", 10, 0.5)
     got = r.replace(cid, [shorter, shorter])
     assert got[0] == cid and got[1] == max(r.ids())
-    assert r.entries[cid].corrected and r.status(cid) == "accepted" and r.cylinder(cid).id == cid
+    assert r.entries[cid].corrected and r.status(cid) == "pending" and r.cylinder(cid).id == cid
+    assert r.entries[got[1]].parent == cid
     r.save_state()
     again = Review(out)
     assert again.sequences["z"].document.tracks[tid].span() == (a, (a + b) // 2)
     assert again.cylinder(cid) == r.cylinder(cid) and again.entries[cid].corrected
     assert len(again.entries) == len(r.entries)
     assert Review(out, restore=False).sequences["z"].document.tracks[tid].span() == (a, b)
+
+
+def test_replacing_drops_the_pieces_of_an_earlier_recovery(out):
+    r = Review(out)
+    cid = r.ids()[0]
+    c = r.cylinder(cid)
+    half = Cylinder(0, c.p0, c.midpoint, c.radius, c.orientation, 5, c.score)
+    other = Cylinder(0, c.midpoint, c.p1, c.radius, c.orientation, 5, c.score)
+    r.set_status(cid, "rejected")
+    first = r.replace(cid, [half, other])
+    assert r.entries[first[1]].parent == cid and r.status(first[1]) == "rejected"   # the status is kept
+    n = len(Review(out, restore=False).entries)
+    assert len(r.entries) == n + 1
+    r.replace(cid, [half, other])
+    assert len(r.entries) == n + 1                 # the earlier piece went, the new one came
+    assert len([i for i, e in r.entries.items() if e.parent == cid]) == 1
+    r.replace(cid, [c])
+    assert [i for i, e in r.entries.items() if e.parent == cid] == [] and len(r.entries) == n
+    # a piece opens on its parent's track, never on another cylinder's
+    got = r.replace(cid, [half, other])
+    assert r.tracks_of(got[1], "z") in ([], r.tracks_of(cid, "z"))
+
+
+def test_a_state_from_an_earlier_detection_is_set_aside(out):
+    r = Review(out)
+    r.set_status(r.ids()[0], "accepted")
+    r.save_state()
+    assert Review(out).status(r.ids()[0]) == "accepted" and Review(out).note == ""
+    # detect ran again into the folder: other cylinders
+    rows = json.loads((out / "cylinders.json").read_text())
+    rows["cylinders"] = rows["cylinders"][1:]
+    (out / "cylinders.json").write_text(json.dumps(rows))
+    again = Review(out)
+    assert "earlier detection" in again.note and not (out / "review" / "state.json").exists()
+    assert list((out / "review").glob("state.*.stale.json"))
+    assert again.counts()["accepted"] == 0 and len(again.entries) == len(rows["cylinders"])
+
+
+def test_content_keys_survive_copies():
+    """Undo restores copies of tracks; a copy has the same key, an edit another."""
+    from slicetrack.annotator.model import Track, keyframe_of
+
+    t = Track(1, "invariant")
+    t.keyframes[1] = keyframe_of(Box(1, 2, 3, 4))
+    t.keyframes[3] = keyframe_of(Box(2, 2, 3, 4))
+    c = t.copy()
+    assert c.content_key() == t.content_key() and c.keyframes.version != t.keyframes.version
+    c.keyframes[3] = keyframe_of(Box(2, 2, 3, 5))
+    assert c.content_key() != t.content_key()
 
 
 def test_truth_statuses(out):

@@ -180,6 +180,12 @@ class Track:
         """Every frame with a box, ascending."""
         return [f for a, b in self.segments() for f in range(a, b + 1)]
 
+    def content_key(self) -> int:
+        """A hash of the keyframes (frames, boxes, outside marks): equal for equal tracks, whatever
+        copies and undo did to the keyframe dict (its ``version`` restarts in a copy)."""
+        return hash(tuple((f, None if k.box is None else k.box.as_tuple(), k.outside)
+                          for f, k in sorted(self.keyframes.items())))
+
     def count(self) -> int:
         """Number of frames with a box."""
         return sum(b - a + 1 for a, b in self.segments())
@@ -220,6 +226,10 @@ class Document:
 
     def unsubscribe(self, callback: Callable[[str, object], None]) -> None:
         self._observers.remove(callback)
+
+    def subscribed(self, callback: Callable[[str, object], None]) -> bool:
+        """Whether ``callback`` is among the observers (a view shown again must not subscribe twice)."""
+        return callback in self._observers
 
     def changed(self, what: str = "boxes", detail: object = None) -> None:
         self.revision += 1

@@ -12,10 +12,13 @@ Saving writes the reviewed set and the training data the corrections make:
     The accepted cylinders (contract rows, ids kept from the detection; a corrected one has its new
     geometry). A reviewed set is a truth file ``slicetrack evaluate cylinders`` reads.
 ``OUT/review/state.json``
-    Every cylinder with its status, every sequence's document: reopening restores the review.
+    Every cylinder with its status, every sequence's document: reopening restores the review (a
+    state from an earlier ``detect`` into the same folder is set aside, see :attr:`Review.note`).
 ``OUT/seq-<axis>/gt/``
-    The ground truth of the sequence: the tracks of accepted cylinders, with their orientation and
-    cylinder id, so ``slicetrack train detector --sequences OUT/seq-z`` retrains on the corrections.
+    The ground truth of the sequence: the tracks of accepted cylinders, with their orientation, the
+    matched truth cylinder's id as ``cylinder_id`` when a truth is loaded (the contract's scene
+    instance id; empty otherwise) and ``det:<cylinder id>`` in the note, so
+    ``slicetrack train detector --sequences OUT/seq-z`` retrains on the corrections.
     Tracks of pending cylinders are left out (they would teach the detector that pipes are background),
     so accept every true pipe before retraining.
 
@@ -27,6 +30,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -37,6 +42,7 @@ from slicetrack.annotator.model import Box, Document
 from slicetrack.annotator.storage import document_from_gt, document_from_json, document_to_json, save_document
 from slicetrack.datasets import sidecars
 from slicetrack.datasets.cylinders_file import read_cylinders_json, write_cylinders_csv, write_cylinders_json
+from slicetrack.datasets.hashing import file_hash
 from slicetrack.datasets.mot import MotTable
 from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.errors import SlicetrackError
@@ -67,11 +73,15 @@ class Entry:
     status : {"pending", "accepted", "rejected"}
     corrected : bool
         Its track was corrected and the cylinder recovered again (or a person drew it).
+    parent : int or None
+        For a piece a recovery cut off at a flange: the cylinder it was cut from (a recovery of that
+        cylinder replaces its pieces).
     """
 
     cylinder: Cylinder
     status: str = "pending"
     corrected: bool = False
+    parent: int | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -216,9 +226,20 @@ class Review:
         self.truth_of: dict[int, int] = {}          # detection id -> truth id
         self.revision = 0
         self.saved_revision = 0
+        #: what opening found worth telling (an outdated review state set aside), else ""
+        self.note = ""
         self._observers: list[Callable[[str, int | None], None]] = []
+        self.detection_key = self._detection_key()
         if restore and self.state_path.is_file():
             self._restore()
+
+    def _detection_key(self) -> dict:
+        """Hashes of what a review state belongs to: ``cylinders.json`` and each ``results/tracks.txt``."""
+        key = {"cylinders.json": file_hash(self.out / "cylinders.json")}
+        for n, s in self.sequences.items():
+            t = s.folder.path / "results" / "tracks.txt"
+            key[f"seq-{n}"] = file_hash(t) if t.is_file() else ""
+        return key
 
     # ------------------------------------------------------------------ observers
     def subscribe(self, callback: Callable[[str, int | None], None]) -> None:
@@ -290,10 +311,14 @@ class Review:
         if named:
             return sorted(named)
         cyl = self.cylinder(cid)
+        parent = self.entries[cid].parent
         col, row, fr = s.mapping.world_to_pixel(cyl.midpoint[None])[0]
         frame = int(round(fr))
         hits = []
         for tid, box, _ in s.document.boxes_in(frame) if 1 <= frame <= s.document.frames else []:
+            owner = s.document.tracks[tid].cylinder_id
+            if owner is not None and owner != parent and owner in self.entries:
+                continue                       # another cylinder's track
             if box.left - 1 <= col <= box.right - 1 and box.top - 1 <= row <= box.bottom - 1:
                 hits.append(tid)
         return hits
@@ -347,21 +372,32 @@ class Review:
     def next_id(self) -> int:
         return max(self.entries, default=0) + 1
 
-    def replace(self, cid: int, cylinders: Sequence[Cylinder], *, status: str = "accepted") -> list[int]:
-        """Put recovered cylinders in place of ``cid`` (the first keeps its id, more get new ids).
+    def replace(self, cid: int, cylinders: Sequence[Cylinder], *, status: str | None = None) -> list[int]:
+        """Put recovered cylinders in place of ``cid``: the first keeps its id, more (pieces cut at
+        flanges) get new ids, and the pieces an earlier recovery of ``cid`` made are dropped.
+
+        Parameters
+        ----------
+        status : str, optional
+            Of the new cylinders; by default the status ``cid`` had (a correction does not decide).
 
         Returns
         -------
         list of int
             The ids of the cylinders now standing for it.
         """
-        self._entry(cid)
+        old = self._entry(cid)
         if not cylinders:
             raise ValueError(f"cylinder {cid}: replace needs at least one cylinder")
+        status = old.status if status is None else status
+        for i in [i for i, e in self.entries.items() if e.parent == cid]:
+            del self.entries[i]
+            if self.selected == i:
+                self.selected = cid
         ids = []
         for k, c in enumerate(cylinders):
             new = cid if k == 0 else self.next_id()
-            self.entries[new] = Entry(replace(c, id=new), status, True)
+            self.entries[new] = Entry(replace(c, id=new), status, True, None if k == 0 else cid)
             ids.append(new)
         self._emit("cylinders", cid)
         return ids
@@ -402,9 +438,9 @@ class Review:
     # ------------------------------------------------------------------ saving
     def state(self) -> dict:
         """Everything to restore the review: cylinders with status, documents per sequence."""
-        return {"format": STATE_FORMAT, "source": self.meta.get("source"),
-                "cylinders": [{**e.cylinder.to_json(), "status": e.status, "corrected": e.corrected}
-                              for e in (self.entries[i] for i in self.ids())],
+        return {"format": STATE_FORMAT, "source": self.meta.get("source"), "detection": self.detection_key,
+                "cylinders": [{**e.cylinder.to_json(), "status": e.status, "corrected": e.corrected,
+                               "parent": e.parent} for e in (self.entries[i] for i in self.ids())],
                 "sequences": {n: document_to_json(s.document) for n, s in self.sequences.items()}}
 
     def save_state(self) -> Path:
@@ -419,10 +455,18 @@ class Review:
             data = json.loads(self.state_path.read_text(encoding="utf-8"))
             if data.get("format") != STATE_FORMAT:
                 raise ReviewError(f"{self.state_path}: format {data.get('format')!r}, expected {STATE_FORMAT}")
+            if data.get("detection") != self.detection_key:
+                # detect ran again into this folder: the state describes cylinders that are gone
+                stale = self.state_path.with_name(f"state.{time.strftime('%Y%m%d-%H%M%S')}.stale.json")
+                os.replace(self.state_path, stale)
+                self.note = (f"the review state belonged to an earlier detection in this folder; "
+                             f"it was moved to {stale.name} and the review starts afresh")
+                return
             entries = {}
             for row in data["cylinders"]:
                 c = Cylinder.from_json(row)
-                entries[c.id] = Entry(c, row.get("status", "pending"), bool(row.get("corrected", False)))
+                entries[c.id] = Entry(c, row.get("status", "pending"), bool(row.get("corrected", False)),
+                                      row.get("parent"))
             docs = {n: document_from_json(d) for n, d in data["sequences"].items()}
         except ReviewError:
             raise
@@ -458,7 +502,13 @@ class Review:
             gt = Document(s.document.frames, s.document.width, s.document.height)
             for tid, t in s.document.tracks.items():
                 if t.cylinder_id in keep and t.span() is not None:
-                    gt.tracks[tid] = t.copy()
+                    # the contract's cylinder_id is the scene's instance id: the truth's when one is
+                    # loaded, else unknown; the reviewed cylinder's id goes into the note
+                    det = t.cylinder_id
+                    g = t.copy()
+                    g.cylinder_id = self.truth_of.get(det)
+                    g.note = f"det:{det}" + (f" {t.note}" if t.note else "")
+                    gt.tracks[tid] = g
             save_document(gt, s.folder)
             paths[f"gt {name}"] = s.folder.path / "gt"
         paths["state"] = self.save_state()

@@ -83,7 +83,9 @@ class ReviewMode:
         self._cloud_job: Job | None = None
         self._after_cloud: list = []
         self._recover_jobs: list[Job] = []
-        self._versions: dict[tuple[str, int], int] = {}
+        #: (sequence, track) -> Track.content_key() when its cylinder was last fitted
+        self._keys: dict[tuple[str, int], int] = {}
+        self._watched: set[str] = set()
         self._section_cache: dict[tuple[int, str, int], object] = {}
         self._saved_docs = {n: s.document.revision for n, s in self.review.sequences.items()}
         self._selecting = False
@@ -160,9 +162,11 @@ class ReviewMode:
         self.seq_name = name
         s = self.review.sequences[name]
         for tid, t in s.document.tracks.items():
-            self._versions.setdefault((name, tid), t.keyframes.version)
+            self._keys.setdefault((name, tid), t.content_key())
         self.window.open_sequence(s.folder.path, document=s.document)
-        s.document.subscribe(self._on_document)
+        if name not in self._watched:         # once per document, whatever the switching
+            self._watched.add(name)
+            s.document.subscribe(lambda what, detail: self._recover_timer.start())
         i = list(self.review.sequences).index(name)
         if self.seq_box.currentIndex() != i:
             self.seq_box.blockSignals(True)
@@ -172,7 +176,11 @@ class ReviewMode:
             self.show_proposals(True)
         if self.review.selected is not None:
             tracks = self.review.tracks_of(self.review.selected, name)
-            self.window.session.select(tracks[0] if tracks else None)
+            self._selecting = True             # the track follows the cylinder, not the other way
+            try:
+                self.window.session.select(tracks[0] if tracks else None)
+            finally:
+                self._selecting = False
         self.window._update_title()
 
     def title(self) -> str:
@@ -326,19 +334,25 @@ class ReviewMode:
         self._update_panel()
         self.window._update_title()
 
-    def _on_document(self, what: str, detail) -> None:
-        if self.window.doc is self.sequence.document:
-            self._recover_timer.start()
-
     # ------------------------------------------------------------------ recovery
-    def _changed_tracks(self) -> list[int]:
-        doc = self.sequence.document
-        return [tid for tid, t in doc.tracks.items()
-                if self._versions.get((self.seq_name, tid)) != t.keyframes.version and t.span() is not None]
+    def changed_tracks(self) -> list[tuple[str, int]]:
+        """``(sequence, track)`` of every track edited since its cylinder was last fitted (and of new
+        tracks of two boxes or more)."""
+        out = []
+        for name, s in self.review.sequences.items():
+            for tid, t in s.document.tracks.items():
+                key = self._keys.get((name, tid))
+                if key is None and t.count() < 2:
+                    continue                   # a track just started: one box fits no cylinder
+                if key != t.content_key() and t.span() is not None:
+                    out.append((name, tid))
+        return out
 
     def _recover_changed(self) -> None:
-        for tid in self._changed_tracks():
-            self.recover(tid)
+        done = set()
+        for name, tid in self.changed_tracks():
+            if (name, tid) not in done:
+                done |= self.recover(tid, seq=name)[1]
 
     def recover_selected(self) -> None:
         """R: recover the selected track's cylinder again (also done by itself after an edit)."""
@@ -347,6 +361,16 @@ class ReviewMode:
             self.window.statusBar().showMessage("select a track first", 5000)
             return
         self.recover(tid)
+
+    def track_group(self, seq: str, tid: int) -> list[tuple[str, int]]:
+        """The tracks (over every sequence) behind the cylinder of track ``tid``: a cylinder fused
+        from several tracks is fitted again on all of them."""
+        cid = self.review.cylinder_of(seq, tid)
+        if cid is None:
+            return [(seq, tid)]
+        group = [(n, t) for n in self.review.sequences for t in self.review.tracks_of(cid, n)
+                 if self.review.cylinder_of(n, t) == cid]
+        return group if (seq, tid) in group else [(seq, tid), *group]
 
     def with_cloud(self, then) -> None:
         """Call ``then()`` once the cloud of ``labels.ply`` is read (read on a worker thread)."""
@@ -379,53 +403,88 @@ class ReviewMode:
         self._cloud_job.signals.failed.connect(lambda m: self.window.statusBar().showMessage(f"{path}: {m}", 10_000))
         run_job(self._cloud_job)
 
-    def recover(self, tid: int) -> Job | None:
-        """Fit the cylinder of track ``tid`` of the shown sequence again, on a worker thread."""
-        s, name = self.sequence, self.seq_name
-        track = s.document.tracks.get(tid)
+    def recover(self, tid: int, *, seq: str | None = None) -> tuple[Job | None, set[tuple[str, int]]]:
+        """Fit the cylinder of track ``tid`` (of ``seq``, the shown sequence by default) again on a
+        worker thread, from the boxes of every track behind that cylinder (fused when several).
+
+        Returns
+        -------
+        job : Job or None
+            None until the cloud is read (the fit starts then), or when the track has no box.
+        group : set of (str, int)
+            The tracks the fit uses.
+        """
+        name = seq or self.seq_name
+        doc = self.review.sequences[name].document
+        track = doc.tracks.get(tid)
         if track is None or track.span() is None:
-            return None
-        self._versions[(name, tid)] = track.keyframes.version
-        frames = np.asarray(track.frames(), np.int64)
-        boxes = np.array([track.box_at(int(f))[0].as_tuple() for f in frames])
-        orientation = track.orientation or "invariant"
+            return None, set()
+        group = self.track_group(name, tid)
+        pieces = []
+        for n, t in group:
+            tr = self.review.sequences[n].document.tracks.get(t)
+            if tr is None or tr.span() is None:
+                continue
+            key = tr.content_key()
+            self._keys[(n, t)] = key
+            frames = np.asarray(tr.frames(), np.int64)
+            pieces.append((n, t, key, frames, np.array([tr.box_at(int(f))[0].as_tuple() for f in frames]),
+                           tr.orientation or "invariant"))
         cid = self.review.cylinder_of(name, tid)
         score = self.review.cylinder(cid).score if cid is not None else 1.0
-        self.window.statusBar().showMessage(f"recovering the cylinder of track {tid}…")
+        self.window.statusBar().showMessage(f"recovering the cylinder of track {tid}"
+                                            + (f" (with {len(pieces) - 1} more tracks)" if len(pieces) > 1 else "")
+                                            + "…")
         job_box: list[Job] = []
+        seqs = self.review.sequences
 
         def start():
             xyz, _ = self._cloud
-            offsets, indices = s.folder.point_index()
+            base = self.sequence.mapping.origin
+            index = {n: seqs[n].folder.point_index() for n in {p[0] for p in pieces}}
 
             def work(progress, should_stop):
-                from slicetrack.detection.recovery import recover_boxes, recovered_cylinders
+                from slicetrack.detection.recovery import fuse, recover_boxes, recovered_cylinders
 
-                got = recover_boxes(frames, boxes, xyz, s.mapping, offsets, indices, orientation=orientation,
-                                    track_id=tid, sequence=name)
+                got = []
+                for n, t, _, frames, boxes, orientation in pieces:
+                    m = seqs[n].mapping
+                    shift = m.origin - base
+                    pts = xyz if not shift.any() else (xyz - shift).astype(np.float32)
+                    got += recover_boxes(frames, boxes, pts, m, *index[n], orientation=orientation, track_id=t,
+                                         sequence=n)
+                ok = [r for r in got if r.ok]
+                if len(ok) > 1:
+                    ok = fuse(ok, xyz=xyz)
                 reasons = [r.reason for r in got if not r.ok]
-                return recovered_cylinders(got, s.mapping.origin), reasons
+                return recovered_cylinders(ok, base), reasons
 
             job = Job(work)
-            job.signals.finished.connect(lambda res: self._recovered(name, tid, cid, score, *res))
+            keys = {(n, t): key for n, t, key, *_ in pieces}
+            job.signals.finished.connect(lambda res: self._recovered(name, tid, keys, score, *res))
             job.signals.failed.connect(lambda m: self.window.statusBar().showMessage(f"recovery failed: {m}", 10_000))
             self._recover_jobs.append(job)
             job_box.append(job)
             run_job(job)
 
         self.with_cloud(start)
-        return job_box[0] if job_box else None
+        return (job_box[0] if job_box else None), {(n, t) for n, t, *_ in pieces}
 
-    def _recovered(self, name: str, tid: int, cid: int | None, score: float, cylinders: list[Cylinder],
+    def _recovered(self, name: str, tid: int, keys: dict, score: float, cylinders: list[Cylinder],
                    reasons: list[str]) -> None:
         bar = self.window.statusBar()
+        for (n, t), key in keys.items():       # edited again since: a newer fit is on its way
+            tr = self.review.sequences[n].document.tracks.get(t)
+            if tr is None or tr.content_key() != key:
+                return
         if not cylinders:
             bar.showMessage(f"track {tid}: no cylinder ({'; '.join(reasons) or 'no fit'})", 10_000)
             return
         from dataclasses import replace
 
         cylinders = [replace(c, score=score) for c in cylinders]
-        if cid is not None and cid in self.review.entries:
+        cid = self.review.cylinder_of(name, tid)          # now, not when the fit started
+        if cid is not None:
             ids = self.review.replace(cid, cylinders)
         else:
             ids = [self.review.add(c) for c in cylinders]
@@ -569,8 +628,7 @@ class ReviewMode:
         v.set_plane(self.sequence.mapping, self.window.session.frame)
         if cylinders or not getattr(self, "_drawn_once", False):
             self._drawn_once = True
-            shown = self.review.cylinders(("pending", "accepted")) if self.colour_mode != "status" \
-                else self.review.cylinders()
+            shown = self._drawn()
             p0, p1, r = _arrays(shown)
             rgb = np.array([_rgb(self.cylinder_colour(c.id)) for c in shown], np.uint8).reshape(-1, 3)
             v.set_cylinders(p0, p1, r, rgb)
@@ -594,12 +652,16 @@ class ReviewMode:
                 v.look_at(c.midpoint)
         v.schedule_render()
 
+    def _drawn(self) -> list[Cylinder]:
+        """The cylinders the 3D view draws (and picks): rejected ones only when coloured by status."""
+        return self.review.cylinders() if self.colour_mode == "status" else self.review.cylinders(("pending", "accepted"))
+
     def _picked_3d(self, x: float, y: float, z: float) -> None:
         """P in 3D: the cylinder whose surface is nearest the point (within its radius), else the
         slice of the point."""
         p = np.array([x, y, z])
         best, dist = None, np.inf
-        for c in self.review.cylinders():
+        for c in self._drawn():
             d = c.axis
             t = float(np.clip((p - c.p0) @ d, 0.0, c.length))
             off = float(np.linalg.norm(p - c.p0 - t * d))

@@ -25,12 +25,16 @@ class TrackTableModel(QAbstractTableModel):
         doc.subscribe(self._on_change)
 
     def set_document(self, doc: Document) -> None:
-        """Follow another document."""
+        """Follow another document (and stop following the previous one)."""
+        old = getattr(self, "doc", None)
+        if old is not None and old is not doc and old.subscribed(self._on_change):
+            old.unsubscribe(self._on_change)
         self.beginResetModel()
         self.doc = doc
         self._rows = doc.summary()
         self.endResetModel()
-        doc.subscribe(self._on_change)
+        if not doc.subscribed(self._on_change):
+            doc.subscribe(self._on_change)
 
     def _on_change(self, what: str, detail: object) -> None:
         rows = self.doc.summary()

@@ -362,8 +362,15 @@ class AnnotationWindow(QMainWindow):
         self.doc = doc
         self.session = Session(doc)
         self.undo_stack.clear()
-        doc.subscribe(lambda what, detail: self._refresh_boxes())
-        doc.subscribe(lambda what, detail: self._update_title())
+        old = getattr(self, "_doc_callbacks", None)
+        if old is not None:                    # a document shown again (review) must not pile up observers
+            for d, cb in old:
+                if d.subscribed(cb):
+                    d.unsubscribe(cb)
+        callbacks = (lambda what, detail: self._refresh_boxes(), lambda what, detail: self._update_title())
+        for cb in callbacks:
+            doc.subscribe(cb)
+        self._doc_callbacks = [(doc, cb) for cb in callbacks]
         self.session.subscribe(self._on_session)
         self.track_list.model_.set_document(doc)
 
