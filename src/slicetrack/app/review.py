@@ -97,6 +97,8 @@ class ReviewMode:
         if truth is not None:
             self.load_truth(truth)
         self._update_panel()
+        if self.review.note:
+            window.statusBar().showMessage(self.review.note, 20_000)
 
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
