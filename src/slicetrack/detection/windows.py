@@ -270,20 +270,26 @@ def edge_support(integral: np.ndarray, windows: np.ndarray, *, band: float = 0.2
     return ok
 
 
-def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min_pixels: int = 3) -> np.ndarray:
+def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min_pixels: int = 3,
+                      pixels: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Tight boxes (x0, y0, x1, y1; 0-based, exclusive ends) of the occupied pixels of each group of
     connected pixels, pixels closer than ``link`` joining one group.
 
     ``link`` may be a ``(kx, ky)`` pair: a wide, flat link joins the broken pieces of a strip along
-    its length without joining it to its neighbours in a rack.
+    its length without joining it to its neighbours in a rack. ``pixels`` is ``np.nonzero(image)``
+    when the caller has it (one slice is grouped at many links).
     """
     raw = np.asarray(image) > 0
     occ = raw.astype(np.uint8)
     kx, ky = (link, link) if np.isscalar(link) else (int(link[0]), int(link[1]))
     if kx > 1 or ky > 1:
         occ = cv2.dilate(occ, np.ones((max(ky, 1), max(kx, 1)), np.uint8))
-    n, labels, _, _ = cv2.connectedComponentsWithStats(occ, connectivity=8)
-    ys, xs = np.nonzero(raw)
+    n, labels, st, _ = cv2.connectedComponentsWithStats(occ, connectivity=8)
+    if kx <= 1 and ky <= 1:      # nothing dilated: the components' own boxes and areas, in label order
+        st = st[1:].astype(np.int64)
+        boxes = np.stack([st[:, 0], st[:, 1], st[:, 0] + st[:, 2], st[:, 1] + st[:, 3]], axis=1)
+        return boxes[st[:, 4] >= min_pixels]
+    ys, xs = np.nonzero(raw) if pixels is None else pixels
     if not len(xs):
         return np.zeros((0, 4), dtype=np.int64)
     lab = labels[ys, xs]
@@ -404,9 +410,10 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
     m = params.margin
     mask = clean_occupancy(img, neighbours=params.clean)
     occ = occupancy_integral(mask)
-    inner = candidate_regions(mask, link=params.link, min_pixels=params.min_occupied)
+    pixels = np.nonzero(mask)
+    inner = candidate_regions(mask, link=params.link, min_pixels=params.min_occupied, pixels=pixels)
     # groups of joined boxes at every link; the widest links give the crops features are computed on
-    joined = [candidate_regions(mask, link=k, min_pixels=params.min_occupied) for k in params.links]
+    joined = [candidate_regions(mask, link=k, min_pixels=params.min_occupied, pixels=pixels) for k in params.links]
     outer = _merge_boxes(np.concatenate(joined + [inner])) if len(inner) else inner
     lo, hi = min(params.aspects), max(params.aspects)
     comps = np.concatenate(joined) if joined else np.zeros((0, 4), np.int64)
