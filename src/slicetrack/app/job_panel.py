@@ -174,7 +174,8 @@ class PlotArea(QWidget):
             bars = [(k, s) for k, s in p["series"].items() if s["kind"] == "bar"]
             for k, s in p["series"].items():
                 if s["kind"] == "line":
-                    ax.plot(s["x"], s["y"], "-", lw=1.3, label=k)
+                    # a live curve of one point so far is still seen
+                    ax.plot(s["x"], s["y"], "-" if len(s["x"]) > 1 else "o", lw=1.3, ms=5, label=k)
                 elif s["kind"] == "marker":
                     ax.plot(s["x"], s["y"], "o", ms=6, label=k)
             if bars:
