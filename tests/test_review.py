@@ -271,3 +271,4 @@ def test_a_document_with_numpy_boxes_serialises():
     back = document_from_json(json.loads(json.dumps(document_to_json(doc))))
     assert back.tracks[1].box_at(2)[0] == Box(3, 4, 5, 6) and back.tracks[1].keyframes[4].visibility == 0.5
     assert back.tracks[1].cylinder_id == 3 and back.tracks[1].orientation == "variant"
+

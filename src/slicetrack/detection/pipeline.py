@@ -49,16 +49,22 @@ class DetectParams:
     recovery : RecoveryParams
     min_frames : int
         A cloud whose extent along an axis gives fewer frames than this is refused.
+    workers : int, optional
+        Slices scored at once by the proposal stage (threads; the same proposals whatever the
+        number). Default: the machine's cores, at most 2; 1 uses least memory.
     """
 
     axes: tuple[str, ...] = ("z",)
     slicing: SliceParams = field(default_factory=SliceParams)
     recovery: RecoveryParams = field(default_factory=RecoveryParams)
     min_frames: int = 2
+    workers: int | None = None
 
     def __post_init__(self) -> None:
         if not self.axes:
             raise ParameterError("detect needs at least one slicing axis")
+        if self.workers is not None and self.workers < 1:
+            raise ParameterError(f"workers {self.workers}: must be at least 1")
         for a in self.axes:
             parse_axis(a)
 
@@ -152,7 +158,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         folder = SequenceFolder(seq_path)
         detector, _ = sequence_detector(folder, model_dir)
         t = time.perf_counter()
-        props, stages = propose_sequence(folder, detector, progress=progress)
+        props, stages = propose_sequence(folder, detector, progress=progress, workers=params.workers)
         folder.write_det(props)
         timings[f"proposals {name}"] = time.perf_counter() - t
         t = time.perf_counter()

@@ -7,6 +7,8 @@ a sequence rendered at another pixel size or grey mapping than the model's is re
 
 from __future__ import annotations
 
+import os
+
 from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
@@ -17,7 +19,7 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.datasets.sidecars import Proposals
 from slicetrack.detection.cascade import CascadeDetector
 from slicetrack.detection.detector_files import check_rendering, load_detector
-from slicetrack.errors import ModelError, SequenceError
+from slicetrack.errors import ModelError, ParameterError, SequenceError
 from slicetrack.geometry.boxes import iou_matrix
 from slicetrack.slicing.mapping import SliceMapping
 
@@ -43,11 +45,15 @@ def sequence_detector(folder: SequenceFolder, model: str | Path | None = None) -
 
 def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns_floor: float | None = None,
                      frames: list[int] | None = None, truth: dict[int, np.ndarray] | None = None,
-                     progress: Callable[[str, int, int], None] | None = None) -> tuple[Proposals, dict]:
+                     progress: Callable[[str, int, int], None] | None = None,
+                     workers: int | None = None) -> tuple[Proposals, dict]:
     """Run the detector on every frame.
 
     Parameters
     ----------
+    workers : int, optional
+        Frames scored at once on threads (the compiled stages release the GIL; the results are the
+        same as one at a time, in frame order). Default: the machine's cores, at most 2.
     truth : dict of int to (k, 4) arrays, optional
         Counting gt boxes per frame: ``stages`` then also counts, per stage, the gt boxes that a
         window surviving it still covers at IoU >= 0.5 (keys ``covered_<stage>``).
@@ -61,8 +67,14 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
     """
     frames = list(range(1, folder.frames + 1)) if frames is None else frames
     fr, bx, sc, orient, stages = [], [], [], [], {}
-    for k, f in enumerate(frames):
-        det, s = detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor)
+    workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ParameterError(f"workers {workers}: must be at least 1")
+
+    def score(f: int):
+        return detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor)
+
+    for k, (f, (det, s)) in enumerate(_in_order(score, frames, workers)):
         # the stage table is the detector's at its own thresholds, whatever the floor
         at_t = det if ferns_floor is None else detector.decide(s)
         gt = None if truth is None else truth.get(f)
@@ -87,6 +99,31 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
         raise SequenceError(f"{folder.path}: no frames")
     props = Proposals(np.concatenate(fr), np.concatenate(bx).reshape(-1, 4), np.concatenate(sc), tuple(orient))
     return props, stages
+
+
+def _in_order(fn, items: list, workers: int):
+    """``(item, fn(item))`` in the order of ``items``, computed on ``workers`` threads with at most
+    two items per worker in flight (finished frames never pile up in memory)."""
+    if workers <= 1 or len(items) <= 1:
+        for it in items:
+            yield it, fn(it)
+        return
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="proposals") as ex:
+        pending: deque = deque()
+        it = iter(items)
+        for x in it:
+            pending.append((x, ex.submit(fn, x)))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            x, fut = pending.popleft()
+            nxt = next(it, None)
+            if nxt is not None:
+                pending.append((nxt, ex.submit(fn, nxt)))
+            yield x, fut.result()
 
 
 def write_proposals(seq: str | Path, *, model: str | Path | None = None,
