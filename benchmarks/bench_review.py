@@ -86,6 +86,9 @@ def main(argv=None) -> int:
         times.append((time.perf_counter() - t) * 1000)
         renders.append(w.view3d.last_render_ms)
     times, views2d, renders = np.array(times), np.array(views2d), np.array(renders)
+    slow = np.argsort(-times)[:3]
+    print("slowest selections (total / views / render ms): "
+          + ", ".join(f"{times[i]:.0f} / {views2d[i]:.0f} / {renders[i]:.0f}" for i in slow))
     caps = w.view3d.plotter.ren_win.ReportCapabilities()
     gl = next((ln.split(":", 1)[1].strip() for ln in caps.splitlines() if "OpenGL renderer string" in ln), "?")
     print(f"selection, every view updated: median {np.median(times):.1f} ms, worst {times.max():.1f} ms over "
