@@ -29,6 +29,17 @@ def real(shared: Path) -> Path:
     return shared / "data" / "real"
 
 
+@pytest.fixture(scope="session")
+def demo_output(tmp_path_factory) -> Path:
+    """``slicetrack demo``'s folder: its cloud, seq-z, the detection output and ``truth.json`` (10 s).
+    Tests that write into it take a copy."""
+    from slicetrack.cli import main
+
+    d = tmp_path_factory.mktemp("demo") / "demo"
+    assert main(["demo", "-q", "-o", str(d)]) == 0
+    return d
+
+
 # ---------------------------------------------------------------------- PCD writer for tests
 def lzf_literal(data: bytes) -> bytes:
     """A valid LZF stream of literal runs only (what a minimal compressor may emit)."""

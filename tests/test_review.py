@@ -20,11 +20,9 @@ from slicetrack.geometry.cylinders import Cylinder, cylinders_match
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    """The demo's detection output (cloud, seq-z, cylinders) and its truth."""
-    d = tmp_path_factory.mktemp("review") / "demo"
-    assert main(["demo", "-q", "-o", str(d)]) == 0
-    return d
+def demo(demo_output):
+    """The demo's detection output (cloud, seq-z, cylinders) and its truth (shared: copy to write)."""
+    return demo_output
 
 
 @pytest.fixture()

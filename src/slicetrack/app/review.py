@@ -557,13 +557,8 @@ class ReviewMode:
         w = self.window
         if w.view3d is not None:
             return
-        from slicetrack.app.view3d import View3D
-
-        w.view3d = View3D(w)
-        dock = QDockWidget("3D", w)
-        dock.setObjectName("view3d")
-        dock.setWidget(w.view3d)
-        w.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
+        w.add_3d_dock()
+        dock = w.dock3d
         tracks = w.findChild(QDockWidget, "tracks")
         if tracks is not None:                 # the 3D view gets most of the right side
             w.splitDockWidget(tracks, dock, Qt.Orientation.Vertical)
@@ -573,7 +568,6 @@ class ReviewMode:
 
             share()
             QTimer.singleShot(0, share)        # again once the dock is laid out
-        w.dock3d = dock
         w.view3d.pointPicked.connect(self._picked_3d)
         self.update_3d(cylinders=True)
         self.with_cloud(self._show_cloud)

@@ -703,15 +703,7 @@ class AnnotationWindow(QMainWindow):
             return
         if self.view3d is not None or self.mapping is None:
             return
-        from slicetrack.app.view3d import View3D
-
-        self.view3d = View3D(self)
-        dock = QDockWidget("3D", self)
-        dock.setObjectName("view3d")
-        dock.setWidget(self.view3d)
-        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
-        self.dock3d = dock
-        self.view3d.pointPicked.connect(self._on_picked_3d)
+        self.add_3d_dock().pointPicked.connect(self._on_picked_3d)
         source = Path(self.mapping.source.get("path", ""))
         if source.is_file():
             def work(progress, should_stop):
@@ -724,6 +716,18 @@ class AnnotationWindow(QMainWindow):
             self._cloud_job.signals.failed.connect(lambda m: self.statusBar().showMessage(f"3D: {m}", 8000))
             run_job(self._cloud_job)
         self._update_3d()
+
+    def add_3d_dock(self):
+        """Create the 3D view in a dock on the right (``self.view3d``, ``self.dock3d``); returns the view."""
+        from slicetrack.app.view3d import View3D
+
+        self.view3d = View3D(self)
+        dock = QDockWidget("3D", self)
+        dock.setObjectName("view3d")
+        dock.setWidget(self.view3d)
+        self.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, dock)
+        self.dock3d = dock
+        return self.view3d
 
     def _update_3d(self) -> None:
         if self.view3d is None or self.mapping is None:
