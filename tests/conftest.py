@@ -40,6 +40,14 @@ def demo_output(tmp_path_factory) -> Path:
     return d
 
 
+@pytest.fixture()
+def out(demo_output, tmp_path) -> Path:
+    """A private copy of :func:`demo_output` (review tests write ``review/`` and ``gt/`` into it)."""
+    import shutil
+
+    return shutil.copytree(demo_output, tmp_path / "out")
+
+
 # ---------------------------------------------------------------------- PCD writer for tests
 def lzf_literal(data: bytes) -> bytes:
     """A valid LZF stream of literal runs only (what a minimal compressor may emit)."""

@@ -20,17 +20,6 @@ from slicetrack.datasets.cylinders_file import read_truth_cylinders  # noqa: E40
 from slicetrack.geometry.cylinders import Cylinder, cylinders_match  # noqa: E402
 
 
-@pytest.fixture(scope="module")
-def demo(demo_output):
-    """The demo's detection output (cloud, seq-z, cylinders) and its truth (shared: copy to write)."""
-    return demo_output
-
-
-@pytest.fixture()
-def out(demo, tmp_path):
-    return shutil.copytree(demo, tmp_path / "out")
-
-
 def _window(qtbot, tmp_path, out, **kw):
     from slicetrack.app.review import open_review
     from slicetrack.app.window import AnnotationWindow
@@ -253,10 +242,10 @@ def test_against_truth_true_false_and_missed(qtbot, tmp_path, out):
 
 
 @pytest.fixture(scope="module")
-def multi(demo, tmp_path_factory):
+def multi(demo_output, tmp_path_factory):
     """The demo cloud detected along z and x: cylinders fused from several tracks and both axes."""
     d = tmp_path_factory.mktemp("multi") / "out"
-    assert main(["detect", str(demo / "cloud.ply"), "-o", str(d), "--axes", "z+x", "-q"]) == 0
+    assert main(["detect", str(demo_output / "cloud.ply"), "-o", str(d), "--axes", "z+x", "-q"]) == 0
     return d
 
 

@@ -19,18 +19,6 @@ from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinders import Cylinder, cylinders_match
 
 
-@pytest.fixture(scope="module")
-def demo(demo_output):
-    """The demo's detection output (cloud, seq-z, cylinders) and its truth (shared: copy to write)."""
-    return demo_output
-
-
-@pytest.fixture()
-def out(demo, tmp_path):
-    """A private copy of the demo output (tests write review/ and gt/ into it)."""
-    return shutil.copytree(demo, tmp_path / "out")
-
-
 def _iou(a, b) -> float:
     ix = max(0.0, min(a.right, b.right) - max(a.left, b.left))
     iy = max(0.0, min(a.bottom, b.bottom) - max(a.top, b.top))
