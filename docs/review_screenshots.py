@@ -14,22 +14,16 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from PySide6.QtCore import QSettings
 from PySide6.QtWidgets import QApplication
 
+from screenshots import settle          # docs/screenshots.py, beside this script
+
 from slicetrack.cli import main as cli
 
 DOCS = Path(__file__).resolve().parent
-
-
-def settle(app, seconds: float) -> None:
-    end = time.time() + seconds
-    while time.time() < end:
-        app.processEvents()
-        time.sleep(0.02)
 
 
 def shoot(app, out: Path, truth: Path | None, png: Path, *, colour: str, tmp: Path) -> None:
