@@ -576,6 +576,15 @@ def plot_tracker_figures(feed: PlotFeed, provenance: dict) -> None:
     feed.curve("decided", "right", names, [p["right"] for p in passes], kind="bar")
 
 
+def _trained(out: Path, part: str, plot: PlotFeed, figures: Callable[[PlotFeed, dict], None]) -> dict:
+    """The end of a training job: plot the figures the saved ``out/part/model.json`` records (what
+    was stored, not what was meant to be) and the job's result."""
+    doc = json.loads((out / part / "model.json").read_text(encoding="utf-8"))
+    prov = doc.get("provenance", {})
+    figures(plot, prov)
+    return {"mode": part, "out": out, "provenance": prov}
+
+
 class TrainDialog(_RunDialog):
     """Train the detector or the tracker (``slicetrack train detector | tracker``).
 
@@ -680,10 +689,7 @@ class TrainDialog(_RunDialog):
             def work(progress, should_stop, plot: PlotFeed):
                 train_detector(out, patches=patches, sequences=sequences, params=params, windows=windows,
                                progress=progress, metrics=lambda name, fig: live_detector_figures(plot, name, fig))
-                doc = json.loads((out / "detector" / "model.json").read_text(encoding="utf-8"))
-                prov = doc.get("provenance", {})
-                plot_detector_figures(plot, prov)
-                return {"mode": "detector", "out": out, "provenance": prov}
+                return _trained(out, "detector", plot, plot_detector_figures)
             return work, out
 
         from slicetrack.trainer.tracker import TrackerTrainingParams, train_tracker_model
@@ -699,10 +705,7 @@ class TrainDialog(_RunDialog):
         def work(progress, should_stop, plot: PlotFeed):
             train_tracker_model(out, sequences=sequences, detector=detector, reuse_proposals=reuse, params=params,
                                 progress=progress, metrics=lambda name, fig: live_tracker_figures(plot, name, fig))
-            doc = json.loads((out / "tracker" / "model.json").read_text(encoding="utf-8"))
-            prov = doc.get("provenance", {})
-            plot_tracker_figures(plot, prov)
-            return {"mode": "tracker", "out": out, "provenance": prov}
+            return _trained(out, "tracker", plot, plot_tracker_figures)
         return work, out
 
     def _show_result(self, r: dict) -> None:
