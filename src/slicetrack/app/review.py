@@ -20,6 +20,7 @@ the slice view switches to its sequence and jumps to its first frame with its tr
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -49,14 +50,11 @@ def _rgb(c: QColor) -> tuple[int, int, int]:
 
 
 def _score_colour(score: float) -> QColor:
-    """Low scores blue, high ones yellow (through green), the viridis idea in three stops."""
-    s = float(np.clip(score, 0.0, 1.0))
-    stops = [(0.0, (68, 1, 84)), (0.5, (33, 145, 140)), (1.0, (253, 231, 37))]
-    for (a, ca), (b, cb) in zip(stops[:-1], stops[1:]):
-        if s <= b:
-            t = (s - a) / (b - a)
-            return QColor(*(int(round(x + (y - x) * t)) for x, y in zip(ca, cb)))
-    return QColor(*stops[-1][1])
+    """Matplotlib's viridis: low scores purple, high ones yellow."""
+    from matplotlib import colormaps
+
+    r, g, b, _ = colormaps["viridis"](float(np.clip(score, 0.0, 1.0)))
+    return QColor(int(round(r * 255)), int(round(g * 255)), int(round(b * 255)))
 
 
 class ReviewMode:
@@ -482,8 +480,6 @@ class ReviewMode:
         if not cylinders:
             bar.showMessage(f"track {tid}: no cylinder ({'; '.join(reasons) or 'no fit'})", 10_000)
             return
-        from dataclasses import replace
-
         cylinders = [replace(c, score=score) for c in cylinders]
         cid = self.review.cylinder_of(name, tid)          # now, not when the fit started
         if cid is not None:
@@ -599,9 +595,9 @@ class ReviewMode:
         self.update_3d(cylinders=True)
 
     def _cloud_actor(self, budget: int) -> int:
-        xyz, labels = self._cloud
-        step = max(1, int(np.ceil(len(xyz) / budget)))     # decimate before any copy
-        xyz, labels = xyz[::step], labels[::step]
+        from slicetrack.app.view3d import decimated
+
+        xyz, labels = decimated(*self._cloud, budget=budget)     # before any copy
         rgb = np.full((len(xyz), 3), 120, np.uint8)
         lab = labels > 0
         if lab.any():

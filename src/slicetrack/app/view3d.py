@@ -16,7 +16,7 @@ from slicetrack.annotator.model import Document
 from slicetrack.app.qt_util import track_colour
 from slicetrack.slicing.mapping import SliceMapping
 
-__all__ = ["View3D", "box_outlines", "tube_arrays", "MAX_DISPLAY_POINTS"]
+__all__ = ["View3D", "box_outlines", "tube_arrays", "decimated", "MAX_DISPLAY_POINTS"]
 
 #: Points drawn at most; larger clouds are decimated evenly.
 MAX_DISPLAY_POINTS = 1_500_000
@@ -52,6 +52,13 @@ def box_outlines(doc: Document, mapping: SliceMapping) -> tuple[np.ndarray, np.n
     base = np.arange(n)[:, None] * 4
     cells = np.concatenate([np.full((n, 1), 5), base + np.array([0, 1, 2, 3, 0])], axis=1).ravel()
     return pts, cells.astype(np.int64), np.asarray(colours, np.uint8)
+
+
+def decimated(*arrays: np.ndarray, budget: int = MAX_DISPLAY_POINTS) -> tuple[np.ndarray, ...]:
+    """Every k-th row of each array (the same rows), so that at most ``budget`` remain."""
+    n = len(arrays[0])
+    step = max(1, int(np.ceil(n / budget)))
+    return tuple(a[::step] for a in arrays) if step > 1 else arrays
 
 
 def tube_arrays(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray, *, sections: int = 16
@@ -143,9 +150,7 @@ class View3D(QWidget):
 
     def set_cloud(self, xyz_abs: np.ndarray) -> int:
         """Show the cloud (absolute coordinates), decimated to :data:`MAX_DISPLAY_POINTS`; returns points drawn."""
-        pts = np.asarray(xyz_abs)
-        if len(pts) > MAX_DISPLAY_POINTS:
-            pts = pts[:: int(np.ceil(len(pts) / MAX_DISPLAY_POINTS))]
+        (pts,) = decimated(np.asarray(xyz_abs))
         self.offset = np.floor(pts.min(axis=0)) if len(pts) else np.zeros(3)
         cloud = self._pv.PolyData((pts - self.offset).astype(np.float32))
         cloud["height"] = cloud.points[:, 2]
@@ -157,10 +162,7 @@ class View3D(QWidget):
     def set_cloud_colours(self, xyz_abs: np.ndarray, rgb: np.ndarray) -> int:
         """Show the cloud (absolute coordinates) with per-point colours ``(N, 3) uint8``, decimated
         like :meth:`set_cloud`; returns the points drawn."""
-        pts, rgb = np.asarray(xyz_abs), np.asarray(rgb, np.uint8)
-        if len(pts) > MAX_DISPLAY_POINTS:
-            step = int(np.ceil(len(pts) / MAX_DISPLAY_POINTS))
-            pts, rgb = pts[::step], rgb[::step]
+        pts, rgb = decimated(np.asarray(xyz_abs), np.asarray(rgb, np.uint8))
         first = "cloud" not in self._actors
         self.offset = np.floor(pts.min(axis=0)) if len(pts) and first else self.offset
         cloud = self._pv.PolyData((pts - self.offset).astype(np.float32))
