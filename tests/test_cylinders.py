@@ -373,3 +373,19 @@ def test_evaluation_rejects_bad_options():
         evaluate_cylinders(detected, truth, slicing_axes=["w"])
     assert evaluate_cylinders([], truth).strict.total.recall == 0.0
     assert math.isnan(evaluate_cylinders(detected, []).all.total.recall)
+
+
+def test_perpendicular_basis_is_orthonormal_for_one_axis_or_many():
+    from slicetrack.geometry.cylinders import perpendicular_basis
+
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(50, 3))
+    d = np.vstack([d, [[0, 0, 1.0], [0, 0, -1.0], [1.0, 0, 0]]])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    e1, e2 = perpendicular_basis(d)
+    for a, b in ((d, e1), (d, e2), (e1, e2)):
+        np.testing.assert_allclose(np.einsum("ij,ij->i", a, b), 0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(e1, axis=1), 1)
+    np.testing.assert_allclose(np.linalg.norm(e2, axis=1), 1)
+    one1, one2 = perpendicular_basis(d[7])
+    assert one1.shape == (3,) and np.allclose(one1, e1[7]) and np.allclose(one2, e2[7])

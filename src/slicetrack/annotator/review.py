@@ -46,7 +46,7 @@ from slicetrack.datasets.hashing import file_hash
 from slicetrack.datasets.mot import MotTable
 from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.errors import SlicetrackError
-from slicetrack.geometry.cylinders import Cylinder
+from slicetrack.geometry.cylinders import Cylinder, crossing_extent, perpendicular_basis
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["Review", "ReviewSequence", "Entry", "ReviewError", "STATUSES", "REVIEW_DIR", "STATE_NAME"]
@@ -118,10 +118,10 @@ class ReviewSequence:
         """First and last frame whose plane cuts the cylinder's surface, or None when none does."""
         m = self.mapping
         c = m.world_to_abc(np.stack([cyl.p0, cyl.p1]))[:, 2]
-        cos = abs(float(cyl.axis @ m.axis))
-        reach = cyl.radius * math.sqrt(max(0.0, 1.0 - cos * cos)) + m.half_width
-        lo = math.ceil((c.min() - reach - m.c_min) / m.interval)
-        hi = math.floor((c.max() + reach - m.c_min) / m.interval)
+        # the surface spans its crossing extent along the axis, centred on the axis's mid-point
+        reach = crossing_extent(cyl, m.axis) / 2 + m.half_width
+        lo = math.ceil((c.mean() - reach - m.c_min) / m.interval)
+        hi = math.floor((c.mean() + reach - m.c_min) / m.interval)
         lo, hi = max(lo, 1), min(hi, m.frames)
         return (lo, hi) if lo <= hi else None
 
@@ -148,10 +148,7 @@ class ReviewSequence:
                 return None
         n_t = int(np.clip((t1 - t0) / (m.pixel / 2), 2, 1500))
         t = np.linspace(t0, t1, n_t)
-        helper = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        e1 = np.cross(d, helper)
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(d, e1)
+        e1, e2 = perpendicular_basis(d)
         a = np.linspace(0, 2 * np.pi, 96, endpoint=False)
         ring = cyl.radius * (np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2)
         pts = (cyl.p0 + t[:, None, None] * d + ring[None]).reshape(-1, 3)

@@ -14,6 +14,7 @@ from PySide6.QtWidgets import QVBoxLayout, QWidget
 
 from slicetrack.annotator.model import Document
 from slicetrack.app.qt_util import track_colour
+from slicetrack.geometry.cylinders import perpendicular_basis
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["View3D", "box_outlines", "tube_arrays", "decimated", "MAX_DISPLAY_POINTS"]
@@ -88,10 +89,7 @@ def tube_arrays(p0: np.ndarray, p1: np.ndarray, radius: np.ndarray, *, sections:
         return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64)
     d = p1 - p0
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    helper = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
-    e1 = np.cross(d, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(d, e1)
+    e1, e2 = perpendicular_basis(d)
     t = np.linspace(0, 2 * np.pi, s, endpoint=False)
     ring = (np.cos(t)[None, :, None] * e1[:, None] + np.sin(t)[None, :, None] * e2[:, None]) * r[:, None, None]
     pts = np.concatenate([p0[:, None] + ring, p1[:, None] + ring], axis=1).reshape(-1, 3)   # (n, 2s, 3)

@@ -36,6 +36,7 @@ __all__ = [
     "MATCH_OFFSET_REL", "MATCH_OFFSET_ABS", "MATCH_MIN_OVERLAP",
     "Cylinder", "cylinder_arrays", "pair_measures", "admissible_matrix", "cylinders_match",
     "match_cylinders", "as_direction", "crossing_extent", "crossing_extents", "crosses_frames",
+    "perpendicular_basis",
 ]
 
 #: Values of :attr:`Cylinder.orientation` ("" = not known / not labelled).
@@ -454,6 +455,28 @@ def crossing_extents(cylinders: Sequence[Cylinder], axis_dir: Any) -> np.ndarray
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.where(length > 0, dz / length, 1.0)
     return dz + 2.0 * r * np.sqrt(np.clip(1.0 - ratio * ratio, 0.0, None))
+
+
+def perpendicular_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors perpendicular to each unit axis and to each other (a ring around a
+    cylinder is ``r (cos t e1 + sin t e2)``).
+
+    Parameters
+    ----------
+    axes : (3,) or (n, 3) float64
+        Unit directions.
+
+    Returns
+    -------
+    e1, e2 : arrays shaped like ``axes``
+    """
+    d = np.asarray(axes, dtype=np.float64)
+    flat = d.reshape(-1, 3)
+    helper = np.where(np.abs(flat[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    e1 = np.cross(flat, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(flat, e1)
+    return e1.reshape(d.shape), e2.reshape(d.shape)
 
 
 def crossing_extent(cyl: Cylinder, axis_dir: Any) -> float:
