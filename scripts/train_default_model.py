@@ -4,7 +4,8 @@ The detector first, then the tracker (its SVMs and thresholds) on the detector's
 same sequences.
 
 Synthetic data only: medium plants of seeds 11 and 13 sliced along z, and 6,000 rotated-cut
-patches of seed 5; the trainer's own seed is 0. (Adding every third x slice of the same plants, with
+patches of seed 5, for every stage; every third slice of the medium plants of seeds 14 to 25 for the
+verifier too (``--verifier-sequences``); the trainer's own seed is 0. (Adding every third x slice of the same plants, with
 the verifier's profiles, lowered the unseen plants' variant recall from 0.23-0.32 to 0.03-0.06: see
 the README.) Data goes to ``datasets/generated/`` (kept between runs:
 every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
@@ -23,6 +24,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAIN_SEEDS = (11, 13)
+VERIFIER_SEEDS = tuple(range(14, 26))
+VERIFIER_STEP = 3
 PATCH_SEED = 5
 
 
@@ -45,21 +48,24 @@ def main() -> int:
     if args.out is None:
         args.out = str(data / "faithful-model") if args.faithful else str(ROOT / "src" / "slicetrack" / "models" / "default")
     t0 = time.perf_counter()
-    seqs = []
-    for seed in TRAIN_SEEDS:
+    seqs, ver = [], []
+    for seed in TRAIN_SEEDS + VERIFIER_SEEDS:
         d = data / f"med{seed}"
         if not (d / "seq-z" / "gt" / "gt.txt").exists():
             run("synth", "scene", "--preset", "medium", "--seed", str(seed), "-o", str(d / "scene"), "-q")
             run("synth", "sequence", str(d / "scene"), "-o", str(d / "seq-z"), "-q")
             (d / "scene" / "cloud.ply").unlink()          # 10 M points: the sequence is all training needs
-        seqs.append(str(d / "seq-z"))
+        if seed in TRAIN_SEEDS:
+            seqs.append(str(d / "seq-z"))
+        else:
+            ver.append(f"{d / 'seq-z'}:{VERIFIER_STEP}")
     patches = data / "patches"
     if not (patches / "index.csv").exists():
         run("synth", "patches", "--cylinders", "150", "--per-cylinder", "20", "--seed", str(PATCH_SEED),
             "-o", str(patches), "-q")
     if not args.tracker_only:
         run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out,
-            *(["--faithful"] if args.faithful else []))
+            *(["--faithful"] if args.faithful else ["--verifier-sequences", *ver]))
     if not args.faithful:
         run("train", "tracker", "--detector", args.out, "--sequences", *seqs, "--seed", "0", "-o", args.out)
     print(f"default model reproduced in {time.perf_counter() - t0:.0f} s: {args.out}")

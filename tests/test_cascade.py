@@ -73,7 +73,8 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     assert st["placed"] >= st["windows"] >= st["occupancy"] >= st["edges"] >= st["root"] >= st["parts"] \
         >= st["ferns"] >= st["nms"]
     assert st["placed"] > 5 * st["nms"]
-    # a saved model loads and gives identical scores
+    # a saved model loads and gives identical scores (and keeps growing arcs)
+    mined.extend = True
     save_detector(tmp_path / "model", mined, pixel=0.01, render={"mode": "log", "saturate": 16, "floor_level": 64},
                   provenance={"test": True})
     again, doc = load_detector(tmp_path / "model")
@@ -81,3 +82,50 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     np.testing.assert_array_equal(a.boxes, b.boxes)
     np.testing.assert_array_equal(a.scores, b.scores)
     assert isinstance(again.thresholds, Thresholds) and doc["provenance"]["test"] is True
+    assert again.extend and doc["params"]["extend_arcs"] is True
+
+
+def _vessel_slice():
+    """A large ring whose near side is dense and far side sparse (a vessel scanned from one side),
+    and a strip; with the box of all the ring's points (the gt's rule) and of its dense side."""
+    img = np.zeros((300, 400), np.uint8)
+    def box(ys, xs):
+        return np.array([xs.min() + 1, ys.min() + 1, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
+
+    near = np.linspace(-1.2, 1.2, 400)                               # the dense side, facing the scanner
+    far = np.linspace(1.3, 2 * np.pi - 1.3, 40)                      # the sparse rest
+    out = []
+    for a in (near, far):
+        ys, xs = np.round(150 + 100 * np.sin(a)).astype(int), np.round(200 + 100 * np.cos(a)).astype(int)
+        img[ys, xs] = 200
+        out.append((ys, xs))
+    img[20, 20:380] = 150
+    dense = box(*out[0])
+    whole = box(np.r_[out[0][0], out[1][0]], np.r_[out[0][1], out[1][1]])
+    return img, whole, dense
+
+
+def test_extending_arcs_grows_a_proposal_to_the_whole_ring():
+    from slicetrack.detection.cascade import CascadeDetector
+    from slicetrack.geometry.boxes import iou_matrix
+
+    img, whole, dense = _vessel_slice()
+    strip = np.array([20.0, 20.0, 361.0, 1.0])
+    half_whole = np.array([150.0, 50.0, 151.0, 201.0])               # a worse window over both halves
+    s = {"windows": np.stack([dense, strip, half_whole]), "root": np.zeros(3), "parts": np.ones(3),
+         "ferns": np.array([0.9, 0.8, 0.7]), "verifier": np.full(3, np.nan), "variant": np.zeros(3),
+         "scanned": 3, "occupied": 3, "image": img}
+    thresholds = Thresholds(root=-1.0, parts=0.0, ferns=0.5, nms_iou=0.4)
+    plain = CascadeDetector(None, None, np.zeros(3), thresholds=thresholds).decide(s)
+    grown = CascadeDetector(None, None, np.zeros(3), thresholds=thresholds, extend=True).decide(s)
+    assert iou_matrix(whole[None], dense[None])[0, 0] < 0.5               # the dense side alone misses the gt
+    assert len(plain.boxes) == 3 and plain.boxes[0].tolist() == dense.tolist()
+    # the ring is grown to all its points; the strip is no arc and stays; the window over both
+    # halves now overlaps the grown ring and is suppressed
+    assert len(grown.boxes) == 2 and grown.stages["nms"] == 2
+    np.testing.assert_allclose(grown.boxes[0], whole, atol=1)
+    assert grown.boxes[1].tolist() == strip.tolist()
+    np.testing.assert_allclose(grown.scores, [0.9, 0.8], atol=1e-3)     # the fern posterior (+ a tie-break)
+    # thresholds still cut the proposals of a lower floor (the evaluation's sweep relies on it)
+    high = CascadeDetector(None, None, np.zeros(3), thresholds=replace(thresholds, ferns=0.85), extend=True)
+    assert high.decide(s).boxes.tolist() == grown.boxes[:1].tolist()

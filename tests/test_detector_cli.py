@@ -52,6 +52,31 @@ def test_training_is_deterministic_and_records_its_provenance(data, tmp_path):
     assert json.loads((data / "model" / "model.json").read_text())["parts"]["detector"] == "detector"
 
 
+def test_verifier_sequences_train_the_last_stage_only(data, tmp_path):
+    assert main(["synth", "scene", "--preset", "small", "--seed", "4", "-o", str(tmp_path / "scene"), "-q"]) == 0
+    assert main(["synth", "sequence", str(tmp_path / "scene"), "-o", str(tmp_path / "seq"), "--interval", "0.25",
+                 "-q"]) == 0
+    assert main(["train", "detector", "--patches", str(data / "patches"), "--sequences", str(data / "seq"),
+                 "--verifier-sequences", f"{tmp_path / 'seq'}:2", "-o", str(tmp_path / "more"), "-q"]) == 0
+    a = np.load(data / "model" / "detector" / "arrays.npz")
+    b = np.load(tmp_path / "more" / "detector" / "arrays.npz")
+    for k in a.files:
+        if k.startswith(("parts.", "ferns.", "orientation")):        # the earlier stages: the same
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert any(a[k].shape != b[k].shape or not np.array_equal(a[k], b[k]) for k in a.files if k.startswith("verifier."))
+    pa = json.loads((data / "model" / "detector" / "model.json").read_text())
+    pb = json.loads((tmp_path / "more" / "detector" / "model.json").read_text())
+    for k in ("occupancy_min", "occupancy_max", "root", "parts", "ferns"):
+        assert pa["params"]["thresholds"][k] == pb["params"]["thresholds"][k], k
+    assert pb["params"]["extend_arcs"] is True
+    prov_a, prov_b = pa["provenance"], pb["provenance"]
+    assert prov_a["verifier_sequences"] == []
+    assert [s["frame_step"] for s in prov_b["verifier_sequences"]] == [2]
+    assert prov_b["examples"]["verifier_positives"] > prov_a["examples"]["verifier_positives"]
+    assert prov_b["held_out_frames"] > prov_a["held_out_frames"]
+    assert prov_b["validation"]["frames"] == prov_b["held_out_frames"]
+
+
 def test_proposals_write_det_files_that_find_the_cylinders(data, tmp_path):
     seq = tmp_path / "seq"
     shutil.copytree(data / "seq", seq)

@@ -235,7 +235,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
                                     negatives_per_frame=args.negatives_per_frame,
                                     max_false_per_frame=args.max_false_per_frame, verifier=not args.faithful,
-                                    profiles=args.profiles)
+                                    profiles=args.profiles, extend_arcs=not args.faithful)
     windows = None
     if args.faithful:
         from slicetrack.detection.windows import FAITHFUL_WINDOWS
@@ -243,8 +243,9 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         windows = FAITHFUL_WINDOWS
     progress = _Progress(not args.quiet)
     try:
-        prov = train_detector(args.output, patches=args.patches, sequences=args.sequences, params=params,
-                              windows=windows, progress=progress)
+        prov = train_detector(args.output, patches=args.patches, sequences=args.sequences,
+                              verifier_sequences=args.verifier_sequences, params=params, windows=windows,
+                              progress=progress)
     finally:
         progress.close()
     v = prov.get("validation") or {}
@@ -483,12 +484,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = tsub.add_parser("detector", help="fit the cascade of 5.2.2 on patches and labelled sequences")
     p.add_argument("--patches", nargs="+", default=[], metavar="DIR", help="patch folders (slicetrack synth patches)")
     p.add_argument("--sequences", nargs="+", default=[], metavar="SEQ", help="sequence folders with gt/ (SEQ:N: every N-th frame only)")
+    p.add_argument("--verifier-sequences", nargs="+", default=[], metavar="SEQ",
+                   help="more sequences with gt/ for the last stage (the verifier) only (SEQ:N as above)")
     p.add_argument("-o", "--output", required=True, help="model folder to write (MODEL/detector/)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mining-rounds", type=int, default=1, help="rounds of hard-negative mining (default 1)")
     p.add_argument("--negatives-per-frame", type=int, default=40, help="random negatives per slice (default 40)")
     p.add_argument("--faithful", action="store_true",
-                   help="the paper's cascade as it is: 7.1 windows (square, >= 40 px, exhaustive), no verifier")
+                   help="the paper's cascade as it is: 7.1 windows (square, >= 40 px, exhaustive), no verifier, "
+                        "no growing of arcs")
     p.add_argument("--profiles", action="store_true",
                    help="give the verifier occupancy profiles along and across each window too")
     p.add_argument("--max-false-per-frame", type=float, default=1.6,

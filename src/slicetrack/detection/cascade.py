@@ -20,6 +20,7 @@ from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
 from slicetrack.detection.hog import CHANNELS, channel_integrals, window_grids
 from slicetrack.detection.parts import PartModel
+from slicetrack.detection.shape import extend_arcs
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import WindowParams, edge_support, grow_windows, occupancy_integral, \
     region_windows, window_counts
@@ -104,12 +105,18 @@ class CascadeDetector:
     profiles : bool
         Whether the verifier's context features include the occupancy profiles along and across
         the window (models trained before they existed do not).
+    extend : bool
+        Ours, after NMS: grow each proposal that holds a circle arc to every occupied pixel on its
+        circle (:func:`~slicetrack.detection.shape.extend_arcs`; a gt box is the extent of all its
+        cylinder's points, a large vessel's sparse far side included), then suppress again. Off in
+        the faithful version and in models trained before it existed.
     """
 
     def __init__(self, parts: PartModel, ferns: FernEnsemble, orientation: np.ndarray, *,
                  thresholds: Thresholds | None = None, windows: WindowParams | None = None,
-                 verifier: BoostedTrees | None = None, profiles: bool = True) -> None:
+                 verifier: BoostedTrees | None = None, profiles: bool = True, extend: bool = False) -> None:
         self.parts = parts
+        self.extend = extend
         self.ferns = ferns
         self.verifier = verifier
         self.profiles = profiles
@@ -139,7 +146,8 @@ class CascadeDetector:
         Returns
         -------
         dict with ``windows`` (n, 4), ``root``, ``parts``, ``ferns``, ``verifier`` (n,) scores (NaN
-        where a stage did not run because an earlier one rejected), ``variant`` (n,) P(variant).
+        where a stage did not run because an earlier one rejected), ``variant`` (n,) P(variant), and
+        ``image``, the slice itself (what :meth:`decide` grows arcs on).
         """
         img = np.asarray(image)
         t = self.thresholds
@@ -211,7 +219,7 @@ class CascadeDetector:
                 outs["verifier"].append(vs)
                 outs["reached"].append(reached)
                 outs["variant"].append(1 / (1 + np.exp(-np.clip(z, -50, 50))))
-        extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned)}
+        extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img}
         if features:
             extra["features"] = np.concatenate(feats_out) if feats_out else np.zeros((0, self.n_verifier_features))
         if not outs["windows"]:
@@ -277,10 +285,17 @@ class CascadeDetector:
         final = alive.get("verifier", pass_ferns)
         idx = np.flatnonzero(final)
         keep = idx[nms(s["windows"][idx], score[idx], threshold=t.nms_iou)] if len(idx) else idx
+        boxes = s["windows"][keep]
+        if self.extend and len(keep) and s.get("image") is not None:
+            # grown boxes may now cover one another: suppress again (still greedy in score order, so
+            # the proposals at a higher threshold stay those at a lower one with a higher score)
+            boxes = extend_arcs(s["image"], boxes)[0]
+            again = nms(boxes, score[keep], threshold=t.nms_iou)
+            keep, boxes = keep[again], boxes[again]
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": n,
                   "root": int(pass_root.sum()), "parts": int(pass_parts.sum()),
                   "ferns": int(pass_ferns.sum()), **({"verifier": int(final.sum())} if self.verifier is not None
                                                       else {}), "nms": len(keep)}
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
-        return Detections(s["windows"][keep], score[keep], orient, s["parts"][keep], stages)
+        return Detections(boxes, score[keep], orient, s["parts"][keep], stages)

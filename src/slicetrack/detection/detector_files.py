@@ -40,7 +40,7 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
               "thresholds": {k: _finite(v) for k, v in asdict(detector.thresholds).items()},
               "pixel": pixel, "render": render,
               "verifier": detector.verifier.get_params() if detector.verifier is not None else None,
-              "profiles": detector.profiles}
+              "profiles": detector.profiles, "extend_arcs": detector.extend}
     write_part(model_dir / "detector", kind="detector", version=DETECTOR_VERSION, params=params, arrays=arrays,
                provenance=provenance)
     parts = {"detector": "detector"}
@@ -72,7 +72,8 @@ def load_detector(model_dir: str | Path) -> tuple[CascadeDetector, dict]:
                                                                 if k.startswith("verifier.")})
         detector = CascadeDetector(parts, ferns, arrays["orientation"], thresholds=thresholds,
                                    windows=WindowParams(**w), verifier=verifier,
-                                   profiles=bool(p.get("profiles", False)))
+                                   profiles=bool(p.get("profiles", False)),
+                                   extend=bool(p.get("extend_arcs", False)))
         if verifier is not None and verifier.n_features_ != detector.n_verifier_features:
             raise ValueError(f"the verifier reads {verifier.n_features_} features, the stages give "
                              f"{detector.n_verifier_features}")

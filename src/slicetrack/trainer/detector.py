@@ -69,6 +69,9 @@ class DetectorTrainingParams:
         model, whose full training with them has not been compared on its own).
     verifier_trees, verifier_negatives : int
         Boosting rounds of the verifier; most negative windows it takes from one training slice.
+    extend_arcs : bool
+        Grow proposals on circle arcs to the whole ring after NMS (ours; see
+        :class:`~slicetrack.detection.cascade.CascadeDetector`).
     n_ferns, n_comparisons : int
         Base classifiers E and pixel comparisons Q of the ensemble (TLD: 10 and 13, for a tracker
         that learns online from thousands of patches; a detector trained once on ~10^4 windows fills
@@ -89,6 +92,7 @@ class DetectorTrainingParams:
     profiles: bool = False
     verifier_trees: int = 200
     verifier_negatives: int = 400
+    extend_arcs: bool = True
 
     def __post_init__(self) -> None:
         if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:
@@ -119,6 +123,7 @@ def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
     occ = ex.occupancy[pos]
     occ_min, occ_max = float(np.quantile(occ, 0.005)) * 0.8, min(1.0, float(np.quantile(occ, 0.995)) * 1.25)
     return CascadeDetector(parts, ferns, orient, windows=windows, profiles=params.profiles,
+                           extend=params.extend_arcs,
                            thresholds=Thresholds(occupancy_min=occ_min, occupancy_max=occ_max, root=root_t,
                                                  parts=parts_t, ferns=0.5,
                                                  # ours: the faithful exhaustive scan has no edge-support test
@@ -264,6 +269,7 @@ def train_detector(
     *,
     patches: list[str | Path] = (),
     sequences: list[str | Path] = (),
+    verifier_sequences: list[str | Path] = (),
     params: DetectorTrainingParams | None = None,
     windows: WindowParams | None = None,
     layout: PartLayout | None = None,
@@ -279,6 +285,13 @@ def train_detector(
     patches : list of patch folders
     sequences : list of sequence folders with gt
         Each a path, or ``PATH:N`` to take every N-th frame only.
+    verifier_sequences : list of sequence folders with gt
+        More scenes for the last stage only (same forms): their training frames give verifier
+        examples, their held-back frames join the calibration and validation. The verifier learns
+        what tells an ingredient from everything else in a plant, and that generalises to unseen
+        plants only with many plants (on medium plants, 10 training scenes instead of 2 lift the
+        unseen plant's recall at 2 false proposals per frame from 0.67 to 0.77); the earlier
+        stages need no more than a few.
     params : DetectorTrainingParams
     windows : WindowParams, optional
         By default set from the sequences' pixel size (a 0.03 m radius pipe must be found).
@@ -301,10 +314,14 @@ def train_detector(
     rng = np.random.default_rng(params.seed)
     seq_args = [_sequence_arg(s) for s in sequences]
     folders = [SequenceFolder(p) for p, _ in seq_args]
+    ver_args = [_sequence_arg(s) for s in verifier_sequences]
+    ver_folders = [SequenceFolder(p) for p, _ in ver_args]
     if not folders and not patches:
         raise ParameterError("give patch folders, sequences or both")
+    if ver_folders and not (params.verifier and folders):
+        raise ParameterError("verifier sequences need the verifier stage and training sequences")
     pixels, renders = set(), []
-    for folder in folders:
+    for folder in folders + ver_folders:
         m = SliceMapping.from_json(folder.slices_json(), where=str(folder.path / "slices.json"))
         pixels.add(round(m.pixel, 9))
         renders.append(m.render.to_json())
@@ -337,6 +354,9 @@ def train_detector(
     counts = {"positives": int(ex.label.sum()), "negatives": int((ex.label == 0).sum())}
     detector = _fit(ex, layout, params, windows)
     held = [(folder.read_image(f), truth) for folder, f, truth in held_frames]
+    ver_frames = list(_frames(ver_folders, params.held_out_every, [n for _, n in ver_args]))
+    ver_train = [(fo, f, tr) for fo, f, tr, h in ver_frames if not h]
+    held_all = held + [(fo.read_image(f), tr) for fo, f, tr, h in ver_frames if h]
     before = calibrate_final(detector, held, params.max_false_per_frame)[1] if held else {}
     before.pop("curve", None)
     if metrics and before:
@@ -369,16 +389,16 @@ def train_detector(
             progress("calibrating", 1, 1)
         if params.verifier:
             Xs, ys = [], []
-            for k, (folder, f, truth) in enumerate(train_frames):
+            for k, (folder, f, truth) in enumerate(train_frames + ver_train):
                 X, y = _verifier_examples(detector, folder.read_image(f), truth, rng, params.verifier_negatives)
                 Xs.append(X)
                 ys.append(y)
                 if progress:
-                    progress("verifier", k + 1, len(train_frames))
+                    progress("verifier", k + 1, len(train_frames) + len(ver_train))
             X, y = np.concatenate(Xs), np.concatenate(ys)
             counts["verifier_positives"], counts["verifier_negatives"] = int(y.sum()), int((y == 0).sum())
             detector.verifier = BoostedTrees(max_iter=params.verifier_trees, random_state=params.seed).fit(X, y)
-        t_final, figures = calibrate_final(detector, held, params.max_false_per_frame)
+        t_final, figures = calibrate_final(detector, held_all, params.max_false_per_frame)
         detector.thresholds = replace(detector.thresholds, **{"verifier" if params.verifier else "ferns": t_final})
     else:
         figures = {}
@@ -387,7 +407,9 @@ def train_detector(
         "training": asdict(params), "patches": [str(Path(p).resolve()) for p in patches],
         "sequences": [{"path": str(f.path.resolve()), "frame_step": n, "slices": file_hash(f.path / "slices.json")}
                       for f, (_, n) in zip(folders, seq_args)],
-        "examples": counts, "mined_negatives": mined_total, "held_out_frames": len(held),
+        "verifier_sequences": [{"path": str(f.path.resolve()), "frame_step": n,
+                                "slices": file_hash(f.path / "slices.json")} for f, (_, n) in zip(ver_folders, ver_args)],
+        "examples": counts, "mined_negatives": mined_total, "held_out_frames": len(held_all),
         "validation_before_mining": before, "validation": figures,
         "thresholds": asdict(detector.thresholds),
         "summary": f"recall {figures.get('recall')} at {figures.get('false_per_frame')} false/frame" if figures else "",
