@@ -1,78 +1,57 @@
-"""The shape features of windows: a ring arc, a strip and a piece of either."""
+"""Circle arcs: the circle fit, and growing a box on an arc to the whole ring."""
 
 import cv2
 import numpy as np
 
-from slicetrack.detection.shape import SHAPE_FEATURES, shape_features
-
-COL = {name: k for k, name in enumerate(SHAPE_FEATURES)}
+from slicetrack.detection.shape import extend_arcs, fit_circle
 
 
-def _ring(size=200, centre=(100, 100), radius=60, arc=(0, 360), thickness=2):
-    img = np.zeros((size, size), np.uint8)
-    cv2.ellipse(img, centre, (radius, radius), 0, arc[0], arc[1], 255, thickness)
-    return img
+def _box(ys, xs):
+    return np.array([xs.min() + 1, ys.min() + 1, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
 
 
-def _box(img):
-    ys, xs = np.nonzero(img)
-    return np.array([[xs.min() + 1, ys.min() + 1, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1]], float)
+def test_fit_circle_on_an_arc_and_degenerate_points():
+    a = np.linspace(-0.6, 0.6, 50)
+    cx, cy, r = fit_circle(30 + 20 * np.cos(a), -5 + 20 * np.sin(a))
+    assert abs(cx - 30) < 1e-9 and abs(cy + 5) < 1e-9 and abs(r - 20) < 1e-9
+    assert fit_circle(np.arange(10.0), 2 * np.arange(10.0)) is None          # collinear
+    assert fit_circle(np.array([1.0, 2.0]), np.array([1.0, 2.0])) is None    # too few
 
 
-def test_a_whole_ring_fits_its_window():
-    img = _ring()
-    f = shape_features(img, _box(img))[0]
-    assert f[COL["circle_inliers"]] > 0.95
-    assert f[COL["circle_cover"]] == 1.0 and f[COL["circle_gap"]] == 0.0
-    assert abs(f[COL["circle_radius"]] - 1.0) < 0.05            # the radius is half the window
-    assert abs(f[COL["circle_cx"]]) < 0.03 and abs(f[COL["circle_cy"]]) < 0.03
-    assert f[COL["circle_outside"]] < 0.02
-    assert f[COL["arc_fill_x"]] > 0.95 and f[COL["arc_fill_y"]] > 0.95
-    assert f[COL["circle_rms"]] < 0.03
+def test_a_dense_arc_grows_to_its_sparse_far_side():
+    img = np.zeros((260, 260), np.uint8)
+    near, far = np.linspace(-1.0, 1.0, 300), np.linspace(1.2, 2 * np.pi - 1.2, 30)
+    pts = [(np.round(130 + 90 * np.sin(a)).astype(int), np.round(130 + 90 * np.cos(a)).astype(int)) for a in (near, far)]
+    for ys, xs in pts:
+        img[ys, xs] = 255
+    dense, whole = _box(*pts[0]), _box(np.r_[pts[0][0], pts[1][0]], np.r_[pts[0][1], pts[1][1]])
+    img[5, 5:250] = 255                                      # a strip above, not on the circle
+    out, changed = extend_arcs(img, np.stack([dense, whole]))
+    assert changed.tolist() == [True, False]
+    np.testing.assert_allclose(out[0], whole, atol=1)
+    np.testing.assert_array_equal(out[1], whole)
 
 
-def test_an_arc_knows_its_circle_goes_beyond_the_window():
-    img = _ring(arc=(-80, 80))               # the right-hand side of a circle: the scanner saw only that
-    f = shape_features(img, _box(img))[0]
-    assert f[COL["circle_inliers"]] > 0.95
-    assert 0.4 < f[COL["circle_cover"]] < 0.55 and f[COL["circle_gap"]] > 0.4
-    assert f[COL["circle_outside"]] > 0.3     # the fitted circle reaches far out of the window's left side
-    assert f[COL["circle_cx"]] < -0.5
+def test_boxes_that_hold_no_arc_stay():
+    img = np.zeros((100, 300), np.uint8)
+    img[40:42, 10:290] = 255                                 # a strip
+    img[70:90, 20:40] = 255                                  # a filled block
+    rng = np.random.default_rng(0)
+    img[rng.integers(0, 30, 40), rng.integers(100, 200, 40)] = 255    # scattered noise
+    boxes = np.array([[11.0, 41.0, 280.0, 2.0], [21.0, 71.0, 20.0, 20.0], [101.0, 1.0, 100.0, 30.0],
+                      [250.0, 90.0, 3.0, 3.0]])
+    out, changed = extend_arcs(img, boxes)
+    assert not changed.any()
+    np.testing.assert_array_equal(out, boxes)
 
 
-def test_a_ring_with_a_neighbour_is_less_of_a_circle():
-    img = _ring(size=260)
-    alone = shape_features(img, _box(img))[0]
-    cv2.line(img, (5, 180), (250, 180), 255, 2)                  # a pipe running past inside the window
-    box = np.array([[40.0, 40.0, 122.0, 142.0]])
-    near = shape_features(img, box)[0]
-    assert near[COL["circle_inliers"]] < alone[COL["circle_inliers"]] - 0.1
-    assert near[COL["circle_outside"]] < 0.1          # the refit on inliers still finds the ring
-
-
-def test_a_strip_along_its_window():
-    img = np.zeros((60, 400), np.uint8)
-    img[20:22, 10:390] = 255                                     # the two sides of a horizontal pipe
-    img[38:40, 10:390] = 255
-    f = shape_features(img, _box(img))[0]
-    assert f[COL["axis_ratio"]] < 0.1 and f[COL["axis_along"]] > 0.99
-    assert f[COL["edge_share"]] > 0.95 and f[COL["middle_share"]] == 0.0
-    assert f[COL["length_cover"]] == 1.0
-    half = shape_features(img, np.array([[11.0, 21.0, 190.0, 19.0]]))[0]   # a piece of it
-    assert half[COL["length_cover"]] == 1.0 and half[COL["edge_share"]] > 0.95
-    img[:, 150:250] = 0                                         # a gap in the strip
-    gap = shape_features(img, _box(img))[0]
-    assert gap[COL["length_cover"]] < 0.8
-
-
-def test_empty_and_tiny_windows_and_offsets():
-    img = np.zeros((50, 50), np.uint8)
-    img[10, 10] = img[11, 11] = 255
-    f = shape_features(img, np.array([[1.0, 1.0, 30.0, 30.0], [40.0, 40.0, 5.0, 5.0]]))
-    assert f.shape == (2, len(SHAPE_FEATURES))
-    assert np.isnan(f[:, 1:]).all() and np.isclose(f[0, 0], np.log1p(2)) and f[1, 0] == 0.0
-    big = _ring(size=300, centre=(200, 150))
-    crop = big[50:260, 100:300]
-    whole = shape_features(big, _box(big))
-    local = shape_features(crop, _box(big), offset=(100, 50))
-    np.testing.assert_allclose(whole, local)
+def test_a_ring_beside_another_object_grows_only_along_its_circle():
+    img = np.zeros((200, 300), np.uint8)
+    cv2.ellipse(img, (100, 100), (50, 50), 0, -60, 60, 255, 1)      # the arc seen
+    cv2.ellipse(img, (100, 100), (50, 50), 0, 100, 260, 255, 1)     # the rest, beyond a gap
+    cv2.rectangle(img, (160, 20), (280, 180), 255, 1)               # a box beside it
+    ys, xs = np.nonzero(img[:, :155])
+    arc = np.array([125.0, 55.0, 27.0, 91.0])
+    out, changed = extend_arcs(img, arc[None])
+    assert changed[0]
+    np.testing.assert_allclose(out[0], _box(ys, xs), atol=1)

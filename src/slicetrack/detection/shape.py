@@ -1,17 +1,10 @@
-"""The shape of the occupied pixels inside a window: is it one ring arc, or one strip?
+"""Circle arcs in a slice: growing a proposal on an arc to the whole ring.
 
-An invariant ingredient is an arc of a circle whose extent is the window; a variant one is a strip
-along the window's long side, two thin lines near its long edges or a filled band. These features
-measure that directly on the window's occupied pixels, so they mean the same thing at every window
-size and in every scene (the appearance features of the cascade are learnt from the training
-scenes' pipes and generalise less well to unseen radii and neighbourhoods):
-
-* a circle fitted to the pixels (algebraic fit of Kasa, then refitted on its inliers): its radius and
-  centre relative to the window, the share of pixels on it, the RMS distance from it, how much of
-  the circle the pixels cover and the largest gap, and how far the inliers' extent fills the window;
-* a principal-axis fit: the ratio of the axes and how well the major axis runs along the window;
-* the profile across the long side (pixels near the long edges, in the middle) and how much of the
-  long side is covered.
+A ground-truth box is the extent of all its cylinder's points in the slice. A large vessel scanned
+from one side leaves a dense arc facing the scanner and a sparse one behind, and the cascade's best
+window is the dense arc alone, which misses the box by IoU. :func:`extend_arcs` fits a circle to a
+box's occupied pixels (the algebraic fit of Kasa, refitted twice on the pixels near it) and, when
+the pixels lie on it, grows the box to every occupied pixel on that circle.
 """
 
 from __future__ import annotations
@@ -19,17 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["SHAPE_FEATURES", "shape_features"]
-
-#: names of the columns of :func:`shape_features`
-SHAPE_FEATURES = (
-    "log_pixels", "circle_radius", "circle_cx", "circle_cy", "circle_inliers", "circle_rms", "circle_cover",
-    "circle_gap", "arc_fill_x", "arc_fill_y", "circle_outside", "axis_ratio", "axis_along", "edge_share",
-    "middle_share", "length_cover", "width_cover",
-)
-
-_ANGLE_BINS = 24
-_LENGTH_BINS = 16
+__all__ = ["extend_arcs", "fit_circle"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -67,158 +50,16 @@ def _kasa(xs, ys, use, n):  # pragma: no cover - compiled
     return cx, cy, np.sqrt(r2)
 
 
-@numba.njit(cache=True, nogil=True)
-def _shape_kernel(mask, x0s, y0s, ws, hs, out):  # pragma: no cover - compiled
-    H, W = mask.shape
-    nf = out.shape[1]
-    for k in range(len(x0s)):
-        xa, ya = max(x0s[k], 0), max(y0s[k], 0)
-        xb, yb = min(x0s[k] + ws[k], W), min(y0s[k] + hs[k], H)
-        for j in range(nf):
-            out[k, j] = np.nan
-        n = 0
-        for y in range(ya, yb):
-            for x in range(xa, xb):
-                if mask[y, x]:
-                    n += 1
-        out[k, 0] = np.log1p(n)
-        if n < 3:
-            continue
-        xs = np.empty(n)
-        ys = np.empty(n)
-        i = 0
-        cx0 = x0s[k] + ws[k] / 2.0
-        cy0 = y0s[k] + hs[k] / 2.0
-        s = max(ws[k], hs[k]) / 2.0
-        for y in range(ya, yb):
-            for x in range(xa, xb):
-                if mask[y, x]:
-                    xs[i] = (x + 0.5 - cx0) / s
-                    ys[i] = (y + 0.5 - cy0) / s
-                    i += 1
-        use = np.ones(n, np.bool_)
-        cx, cy, r = _kasa(xs, ys, use, n)
-        tol = 1.5 / s
-        if r > 0:
-            # one refit on the points near the first circle (a neighbour's pixels pull a fit away)
-            band = max(3 * tol, 0.15 * r)
-            for i in range(n):
-                use[i] = abs(np.sqrt((xs[i] - cx) ** 2 + (ys[i] - cy) ** 2) - r) <= band
-            c2 = _kasa(xs, ys, use, n)
-            if c2[2] > 0:
-                cx, cy, r = c2
-        if r > 0 and r < 50:
-            tol_r = max(tol, 0.06 * r)
-            inl = 0
-            ss = 0.0
-            hit = np.zeros(_ANGLE_BINS, np.bool_)
-            ixa, ixb, iya, iyb = 1e9, -1e9, 1e9, -1e9
-            for i in range(n):
-                d = np.sqrt((xs[i] - cx) ** 2 + (ys[i] - cy) ** 2) - r
-                ss += d * d
-                if abs(d) <= tol_r:
-                    inl += 1
-                    a = np.arctan2(ys[i] - cy, xs[i] - cx)
-                    b = int((a + np.pi) / (2 * np.pi) * _ANGLE_BINS)
-                    hit[min(max(b, 0), _ANGLE_BINS - 1)] = True
-                    ixa, ixb = min(ixa, xs[i]), max(ixb, xs[i])
-                    iya, iyb = min(iya, ys[i]), max(iyb, ys[i])
-            covered = 0
-            for b in range(_ANGLE_BINS):
-                covered += hit[b]
-            gap = 0
-            run = 0
-            for b in range(2 * _ANGLE_BINS):      # the longest run of empty bins, around the circle
-                if hit[b % _ANGLE_BINS]:
-                    run = 0
-                else:
-                    run += 1
-                    gap = max(gap, min(run, _ANGLE_BINS))
-            out[k, 1] = min(r, 10.0)
-            out[k, 2] = max(min(cx, 10.0), -10.0)
-            out[k, 3] = max(min(cy, 10.0), -10.0)
-            out[k, 4] = inl / n
-            out[k, 5] = min(np.sqrt(ss / n) / r, 10.0)
-            out[k, 6] = covered / _ANGLE_BINS
-            out[k, 7] = gap / _ANGLE_BINS
-            if inl > 0:
-                out[k, 8] = (ixb - ixa) * s / ws[k]
-                out[k, 9] = (iyb - iya) * s / hs[k]
-            # how far the whole circle reaches beyond the window (0: inside it)
-            hx, hy = ws[k] / (2 * s), hs[k] / (2 * s)
-            out[k, 10] = (max(0.0, cx + r - hx) + max(0.0, -hx - (cx - r)) + max(0.0, cy + r - hy)
-                          + max(0.0, -hy - (cy - r))) / (2 * r)
-        # principal axes
-        mx = my = 0.0
-        for i in range(n):
-            mx += xs[i]
-            my += ys[i]
-        mx /= n
-        my /= n
-        cxx = cyy = cxy = 0.0
-        for i in range(n):
-            cxx += (xs[i] - mx) ** 2
-            cyy += (ys[i] - my) ** 2
-            cxy += (xs[i] - mx) * (ys[i] - my)
-        tr, dt = cxx + cyy, cxx * cyy - cxy * cxy
-        disc = np.sqrt(max(tr * tr / 4 - dt, 0.0))
-        l1, l2 = tr / 2 + disc, max(tr / 2 - disc, 0.0)
-        out[k, 11] = np.sqrt(l2 / l1) if l1 > 0 else 1.0
-        wide = ws[k] >= hs[k]
-        ang = 0.5 * np.arctan2(2 * cxy, cxx - cyy)     # the major axis against x
-        out[k, 12] = abs(np.cos(ang)) if wide else abs(np.sin(ang))
-        # the profile across the long side and the cover along it
-        edge = mid = 0
-        along = np.zeros(_LENGTH_BINS, np.bool_)
-        across = np.zeros(_LENGTH_BINS, np.bool_)
-        hx, hy = ws[k] / (2 * s), hs[k] / (2 * s)
-        for i in range(n):
-            if wide:
-                t = (ys[i] + hy) / (2 * hy)
-                u = (xs[i] + hx) / (2 * hx)
-            else:
-                t = (xs[i] + hx) / (2 * hx)
-                u = (ys[i] + hy) / (2 * hy)
-            if t < 0.2 or t > 0.8:
-                edge += 1
-            elif 0.35 <= t <= 0.65:
-                mid += 1
-            along[min(max(int(u * _LENGTH_BINS), 0), _LENGTH_BINS - 1)] = True
-            across[min(max(int(t * _LENGTH_BINS), 0), _LENGTH_BINS - 1)] = True
-        out[k, 13] = edge / n
-        out[k, 14] = mid / n
-        ca = cb = 0
-        for b in range(_LENGTH_BINS):
-            ca += along[b]
-            cb += across[b]
-        out[k, 15] = ca / _LENGTH_BINS
-        out[k, 16] = cb / _LENGTH_BINS
-
-
-def shape_features(mask: np.ndarray, windows: np.ndarray, *, offset: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """The shape features of each window (columns :data:`SHAPE_FEATURES`; NaN where a fit failed).
+def fit_circle(xs: np.ndarray, ys: np.ndarray) -> tuple[float, float, float] | None:
+    """The algebraic (Kasa) circle fit of points: ``(cx, cy, r)``, or None when degenerate.
 
     Parameters
     ----------
-    mask : (h, w) array
-        Occupied pixels (non-zero) of a slice, or of a crop of it starting at ``offset``.
-    windows : (n, 4)
-        MOT boxes in the slice.
-    offset : (x, y)
-
-    Returns
-    -------
-    (n, len(SHAPE_FEATURES)) float64
+    xs, ys : (n,) float64
     """
-    w = np.asarray(windows, float).reshape(-1, 4)
-    m = np.ascontiguousarray(np.asarray(mask) > 0)
-    x0 = np.round(w[:, 0] - 1 - offset[0]).astype(np.int64)
-    y0 = np.round(w[:, 1] - 1 - offset[1]).astype(np.int64)
-    ww = np.maximum(np.round(w[:, 2]).astype(np.int64), 1)
-    hh = np.maximum(np.round(w[:, 3]).astype(np.int64), 1)
-    out = np.empty((len(w), len(SHAPE_FEATURES)), np.float64)
-    _shape_kernel(m, x0, y0, ww, hh, out)
-    return out
+    x, y = np.asarray(xs, np.float64).ravel(), np.asarray(ys, np.float64).ravel()
+    cx, cy, r = _kasa(x, y, np.ones(len(x), np.bool_), len(x))
+    return None if r <= 0 else (float(cx), float(cy), float(r))
 
 
 @numba.njit(cache=True, nogil=True)
