@@ -1,7 +1,7 @@
 """Reproduce the model shipped in ``src/slicetrack/models/default`` from seeds (``make model``).
 
 The detector first, then the tracker (its SVMs and thresholds) on the detector's proposals of the
-same sequences.
+detector's sequences and of every slice of the first four verifier plants.
 
 Synthetic data only: medium plants of seeds 11 and 13 sliced along z, and 6,000 rotated-cut
 patches of seed 5, for every stage; every third slice of the medium plants of seeds 14 to 25 for the
@@ -26,6 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 TRAIN_SEEDS = (11, 13)
 VERIFIER_SEEDS = tuple(range(14, 26))
 VERIFIER_STEP = 3
+#: plants whose whole sequences the tracker also learns from: the Positive SVM reads box sizes, and
+#: trained on two plants it learnt that tall boxes are false (so a column's ring never started a track)
+TRACKER_EXTRA = 4
 PATCH_SEED = 5
 
 
@@ -67,7 +70,8 @@ def main() -> int:
         run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out,
             *(["--faithful"] if args.faithful else ["--verifier-sequences", *ver]))
     if not args.faithful:
-        run("train", "tracker", "--detector", args.out, "--sequences", *seqs, "--seed", "0", "-o", args.out)
+        extra = [v.rpartition(":")[0] for v in ver[:TRACKER_EXTRA]]
+        run("train", "tracker", "--detector", args.out, "--sequences", *seqs, *extra, "--seed", "0", "-o", args.out)
     print(f"default model reproduced in {time.perf_counter() - t0:.0f} s: {args.out}")
     return 0
 
