@@ -243,7 +243,7 @@ def test_against_truth_true_false_and_missed(qtbot, tmp_path, out):
 
 @pytest.fixture(scope="module")
 def multi(demo_output, tmp_path_factory):
-    """The demo cloud detected along z and x: cylinders fused from several tracks and both axes."""
+    """The demo cloud detected along z and x: cylinders fused from the tracks of both axes."""
     d = tmp_path_factory.mktemp("multi") / "out"
     assert main(["detect", str(demo_output / "cloud.ply"), "-o", str(d), "--axes", "z+x", "-q"]) == 0
     return d
@@ -263,11 +263,12 @@ def test_fused_cylinders_undo_redo_and_switching_axes(qtbot, tmp_path, multi):
     w, mode = _window(qtbot, tmp_path, out)
     r = mode.review
     assert list(r.sequences) == ["z", "x"]
-    # a cylinder fused from three x tracks: nudging one box of its shortest piece refits all three
-    cid = next(c for c in r.ids() if len(r.tracks_of(c, "x")) >= 3)
+    # a cylinder fused from tracks of both axes: nudging one box of its x piece refits it from both
+    cid = next(c for c in r.ids() if r.tracks_of(c, "z") and r.tracks_of(c, "x"))
     before = r.cylinder(cid)
     mode.select(cid)
-    assert mode.seq_name == "x"
+    mode.seq_box.setCurrentIndex(1)
+    assert mode.seq_name == "x" and r.selected == cid
     pieces = r.tracks_of(cid, "x")
     short = min(pieces, key=lambda t: w.doc.tracks[t].count())
     f = w.doc.tracks[short].span()[0]
@@ -275,7 +276,7 @@ def test_fused_cylinders_undo_redo_and_switching_axes(qtbot, tmp_path, multi):
     qtbot.waitUntil(lambda: r.entries[cid].corrected, timeout=30_000)
     _idle(qtbot, mode)
     assert abs(r.cylinder(cid).length - before.length) < 0.1 * before.length
-    assert r.status(cid) == "pending" and r.cylinder_of("x", short) == cid
+    assert r.status(cid) == "pending" and r.cylinder_of("x", short) == cid and r.tracks_of(cid, "z")
 
     # undo and redo each refit the cylinder (undo restores copies of the tracks)
     cid2 = next(c for c in r.ids() if r.tracks_of(c, "z") and not r.tracks_of(c, "x"))
