@@ -1,21 +1,30 @@
-"""Circle arcs: the circle fit, and growing a box on an arc to the whole ring."""
+"""Circle arcs: the compiled circle fit, and growing a box on an arc to the whole ring."""
 
 import cv2
 import numpy as np
 
-from slicetrack.detection.shape import extend_arcs, fit_circle
+from slicetrack.detection.shape import _kasa, extend_arcs
+from slicetrack.geometry.cylinder_fit import circle_fit_2d
 
 
 def _box(ys, xs):
     return np.array([xs.min() + 1, ys.min() + 1, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
 
 
-def test_fit_circle_on_an_arc_and_degenerate_points():
+def _fit(xs, ys):
+    cx, cy, r = _kasa(np.asarray(xs, float), np.asarray(ys, float), np.ones(len(xs), np.bool_), len(xs))
+    return None if r <= 0 else (cx, cy, r)
+
+
+def test_the_compiled_circle_fit_is_the_shared_algebraic_one():
     a = np.linspace(-0.6, 0.6, 50)
-    cx, cy, r = fit_circle(30 + 20 * np.cos(a), -5 + 20 * np.sin(a))
+    rng = np.random.default_rng(1)
+    xs, ys = 30 + 20 * np.cos(a) + rng.normal(0, 0.3, 50), -5 + 20 * np.sin(a) + rng.normal(0, 0.3, 50)
+    np.testing.assert_allclose(_fit(xs, ys), circle_fit_2d(np.stack([xs, ys], 1), refine=False)[:3], rtol=1e-6)
+    cx, cy, r = _fit(30 + 20 * np.cos(a), -5 + 20 * np.sin(a))
     assert abs(cx - 30) < 1e-9 and abs(cy + 5) < 1e-9 and abs(r - 20) < 1e-9
-    assert fit_circle(np.arange(10.0), 2 * np.arange(10.0)) is None          # collinear
-    assert fit_circle(np.array([1.0, 2.0]), np.array([1.0, 2.0])) is None    # too few
+    assert _fit(np.arange(10.0), 2 * np.arange(10.0)) is None          # collinear
+    assert _fit(np.array([1.0, 2.0]), np.array([1.0, 2.0])) is None    # too few
 
 
 def test_a_dense_arc_grows_to_its_sparse_far_side():

@@ -116,10 +116,10 @@ class CascadeDetector:
                  thresholds: Thresholds | None = None, windows: WindowParams | None = None,
                  verifier: BoostedTrees | None = None, profiles: bool = True, extend: bool = False) -> None:
         self.parts = parts
-        self.extend = extend
         self.ferns = ferns
         self.verifier = verifier
         self.profiles = profiles
+        self.extend = extend
         self.orientation = np.asarray(orientation, float)
         self.thresholds = thresholds or Thresholds()
         self.windows = windows or WindowParams()

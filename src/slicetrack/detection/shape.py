@@ -12,12 +12,16 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["extend_arcs", "fit_circle"]
+__all__ = ["extend_arcs"]
 
 
 @numba.njit(cache=True, nogil=True)
 def _kasa(xs, ys, use, n):  # pragma: no cover - compiled
-    """Circle (cx, cy, r) fitted algebraically to the points with ``use`` set; r < 0 on failure."""
+    """Circle (cx, cy, r) fitted algebraically to the points with ``use`` set; r < 0 on failure.
+
+    The Kasa fit of :func:`slicetrack.geometry.cylinder_fit.circle_fit_2d` without its refinement,
+    compiled, for the loop of :func:`extend_arcs` (tested equal to it).
+    """
     sx = sy = sxx = syy = sxy = sz = sxz = syz = 0.0
     m = 0
     for i in range(n):
@@ -48,18 +52,6 @@ def _kasa(xs, ys, use, n):  # pragma: no cover - compiled
     if r2 <= 0:
         return 0.0, 0.0, -1.0
     return cx, cy, np.sqrt(r2)
-
-
-def fit_circle(xs: np.ndarray, ys: np.ndarray) -> tuple[float, float, float] | None:
-    """The algebraic (Kasa) circle fit of points: ``(cx, cy, r)``, or None when degenerate.
-
-    Parameters
-    ----------
-    xs, ys : (n,) float64
-    """
-    x, y = np.asarray(xs, np.float64).ravel(), np.asarray(ys, np.float64).ravel()
-    cx, cy, r = _kasa(x, y, np.ones(len(x), np.bool_), len(x))
-    return None if r <= 0 else (float(cx), float(cy), float(r))
 
 
 @numba.njit(cache=True, nogil=True)
