@@ -208,6 +208,37 @@ def test_synth_can_be_cancelled(qtbot, tmp_path):
 
 
 # ---------------------------------------------------------------------- train
+def test_train_detector_passes_verifier_sequences_and_the_faithful_cascade(qtbot, tmp_path, monkeypatch):
+    """What the Detector tab hands the trainer (recorded by a stand-in that ends the job at once)."""
+    import slicetrack.trainer.detector as trainer
+    from slicetrack.detection.windows import FAITHFUL_WINDOWS
+
+    calls = []
+
+    def stand_in(out, **kw):
+        calls.append(kw)
+        raise ValueError("recorded")
+
+    monkeypatch.setattr(trainer, "train_detector", stand_in)
+    dlg = TrainDialog(base_dir=tmp_path)
+    qtbot.addWidget(dlg)
+    dlg.set_mode("detector")
+    dlg.det_sequences.set_paths([tmp_path / "a"])
+    dlg.det_verifier_sequences.set_paths([f"{tmp_path / 'b'}:3", tmp_path / "c"])
+    for faithful in (False, True):
+        dlg.det_faithful.setChecked(faithful)
+        with qtbot.waitSignal(dlg.panel.failed, timeout=10_000):
+            assert dlg.run() is not None, dlg.panel.message
+        kw = calls[-1]
+        assert kw["sequences"] == [str(tmp_path / "a")]
+        assert kw["verifier_sequences"] == [f"{tmp_path / 'b'}:3", str(tmp_path / "c")]
+        params = kw["params"]
+        if faithful:        # the paper's cascade: the same as `train detector --faithful`
+            assert not params.verifier and not params.extend_arcs and kw["windows"] == FAITHFUL_WINDOWS
+        else:
+            assert params.verifier and params.extend_arcs and kw["windows"] is None
+
+
 def test_train_detector_writes_the_model_and_plots_its_validation(qtbot, data, tmp_path):
     dlg = TrainDialog(base_dir=tmp_path)
     qtbot.addWidget(dlg)

@@ -228,19 +228,16 @@ def _cmd_review(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_detector(args: argparse.Namespace) -> int:
-    from slicetrack.trainer.detector import DetectorTrainingParams, train_detector
+    from slicetrack.trainer.detector import DetectorTrainingParams, faithful, train_detector
 
     if not args.patches and not args.sequences:
         raise SlicetrackError("train detector: give --patches, --sequences or both")
     params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
                                     negatives_per_frame=args.negatives_per_frame,
-                                    max_false_per_frame=args.max_false_per_frame, verifier=not args.faithful,
-                                    profiles=args.profiles, extend_arcs=not args.faithful)
+                                    max_false_per_frame=args.max_false_per_frame, profiles=args.profiles)
     windows = None
     if args.faithful:
-        from slicetrack.detection.windows import FAITHFUL_WINDOWS
-
-        windows = FAITHFUL_WINDOWS
+        params, windows = faithful(params)
     progress = _Progress(not args.quiet)
     try:
         prov = train_detector(args.output, patches=args.patches, sequences=args.sequences,

@@ -162,14 +162,16 @@ def _render_combo() -> QComboBox:
     return c
 
 
-def _form_page() -> tuple[QWidget, QFormLayout]:
-    """A tab page: a form at its top."""
+def _form_tab(tabs: QTabWidget, title: str, rows) -> None:
+    """Add a tab page with a form of ``(label, widget)`` rows at its top."""
     page = QWidget()
     lay = QVBoxLayout(page)
     form = QFormLayout()
     lay.addLayout(form)
     lay.addStretch(1)
-    return page, form
+    for label, widget in rows:
+        form.addRow(label, widget)
+    tabs.addTab(page, title)
 
 
 def _required(field: PathField, what: str) -> Path:
@@ -369,7 +371,6 @@ class SynthDialog(_RunDialog):
         QVBoxLayout(self.options).addWidget(self.tabs)
 
         # patches
-        w, f = _form_page()
         self.patches_out = PathField(str(base / "patches"), caption="Patch folder")
         self.patches_cylinders = _ispin(60, 1, 100_000, tip="synthetic cylinders")
         self.patches_per_cylinder = _ispin(20, 1, 10_000, tip="patches cut from each")
@@ -381,17 +382,15 @@ class SynthDialog(_RunDialog):
         self.patches_pixel = _dspin(0.01, 0.0005, 1.0, step=0.005)
         self.patches_half_width = _dspin(0.035, 0.0005, 5.0, step=0.005)
         self.patches_render = _render_combo()
-        for label, widget in (("patch folder", self.patches_out), ("cylinders", self.patches_cylinders),
-                              ("per cylinder", self.patches_per_cylinder), ("negatives", self.patches_negatives),
-                              ("seed", self.patches_seed), ("angle step (°)", self.patches_angle_step),
-                              ("plane step (m)", self.patches_plane_step), ("axis step (m)", self.patches_axis_step),
-                              ("pixel (m)", self.patches_pixel), ("half-width (m)", self.patches_half_width),
-                              ("render", self.patches_render)):
-            f.addRow(label, widget)
-        self.tabs.addTab(w, "Patches")
+        _form_tab(self.tabs, "Patches", (
+            ("patch folder", self.patches_out), ("cylinders", self.patches_cylinders),
+            ("per cylinder", self.patches_per_cylinder), ("negatives", self.patches_negatives),
+            ("seed", self.patches_seed), ("angle step (°)", self.patches_angle_step),
+            ("plane step (m)", self.patches_plane_step), ("axis step (m)", self.patches_axis_step),
+            ("pixel (m)", self.patches_pixel), ("half-width (m)", self.patches_half_width),
+            ("render", self.patches_render)))
 
         # scene
-        w, f = _form_page()
         self.scene_out = PathField(str(base / "scene"), caption="Scene folder")
         self.scene_preset = QComboBox()
         self.scene_preset.addItems(["small", "medium", "large"])
@@ -400,14 +399,11 @@ class SynthDialog(_RunDialog):
         self.scene_noise = _dspin(1.0, 0.0, 10.0, decimals=2, step=0.5, tip="noise, % of the radius")
         self.scene_density = _dspin(1.0, 0.01, 100.0, decimals=2, step=0.1, tip="point-count multiplier")
         self.scene_outliers = _dspin(0.002, 0.0, 0.5, step=0.001, tip="fraction of outlier points")
-        for label, widget in (("scene folder", self.scene_out), ("preset", self.scene_preset),
-                              ("seed", self.scene_seed), ("noise (%)", self.scene_noise),
-                              ("density", self.scene_density), ("outliers", self.scene_outliers)):
-            f.addRow(label, widget)
-        self.tabs.addTab(w, "Scene")
+        _form_tab(self.tabs, "Scene", (("scene folder", self.scene_out), ("preset", self.scene_preset),
+                                       ("seed", self.scene_seed), ("noise (%)", self.scene_noise),
+                                       ("density", self.scene_density), ("outliers", self.scene_outliers)))
 
         # sequence
-        w, f = _form_page()
         self.seq_scene = PathField(str(scene) if scene else str(base / "scene"),
                                    caption="Scene folder (cloud.ply, scene.json)", placeholder="a scene folder")
         self.seq_out = PathField("", caption="Sequence folder", placeholder="(scene folder)-seq-(axis)")
@@ -417,12 +413,10 @@ class SynthDialog(_RunDialog):
         self.seq_half_width = _dspin(0.035, 0.0005, 5.0, step=0.005)
         self.seq_pixel = _dspin(0.01, 0.0005, 1.0, step=0.005)
         self.seq_render = _render_combo()
-        for label, widget in (("scene folder", self.seq_scene), ("sequence folder", self.seq_out),
-                              ("axis", self.seq_axis), ("interval (m)", self.seq_interval),
-                              ("half-width (m)", self.seq_half_width), ("pixel (m)", self.seq_pixel),
-                              ("render", self.seq_render)):
-            f.addRow(label, widget)
-        self.tabs.addTab(w, "Sequence")
+        _form_tab(self.tabs, "Sequence", (("scene folder", self.seq_scene), ("sequence folder", self.seq_out),
+                                          ("axis", self.seq_axis), ("interval (m)", self.seq_interval),
+                                          ("half-width (m)", self.seq_half_width), ("pixel (m)", self.seq_pixel),
+                                          ("render", self.seq_render)))
 
     def set_mode(self, mode: str) -> None:
         """Show the ``"patches"``, ``"scene"`` or ``"sequence"`` tab."""
@@ -616,11 +610,13 @@ class TrainDialog(_RunDialog):
         self.tabs = QTabWidget()
         QVBoxLayout(self.options).addWidget(self.tabs)
 
-        w, f = _form_page()
         self.det_patches = PathList(caption="Patch folder")
         self.det_patches.setToolTip("patch folders (Synthesise data → Patches)")
         self.det_sequences = PathList(caption="Sequence folder with gt/")
         self.det_sequences.setToolTip("sequence folders with gt/ (edit an item to PATH:N for every N-th frame)")
+        self.det_verifier_sequences = PathList(caption="Sequence folder with gt/")
+        self.det_verifier_sequences.setToolTip("more sequences for the verifier stage only (PATH:N as above): it "
+                                               "generalises to unseen plants only when it has seen many")
         self.det_out = PathField(str(base / "model"), caption="Model folder (MODEL/detector/)")
         self.det_seed = _ispin(0, 0, 2**31 - 1)
         self.det_mining_rounds = _ispin(1, 0, 20, tip="rounds of hard-negative mining")
@@ -630,19 +626,17 @@ class TrainDialog(_RunDialog):
                                         "per held-back frame")
         self.det_verifier = QCheckBox("verifier stage after the ferns")
         self.det_verifier.setChecked(True)
-        self.det_faithful = QCheckBox("faithful: the paper's cascade (7.1 windows, no verifier)")
+        self.det_faithful = QCheckBox("faithful: the paper's cascade (7.1 windows, no verifier, no arcs grown)")
         self.det_profiles = QCheckBox("verifier sees occupancy profiles too")
         self.det_faithful.toggled.connect(lambda on: self.det_verifier.setEnabled(not on))
-        for label, widget in (("patches", self.det_patches), ("sequences", self.det_sequences),
-                              ("model folder", self.det_out), ("seed", self.det_seed),
-                              ("mining rounds", self.det_mining_rounds),
-                              ("negatives / frame", self.det_negatives_per_frame),
-                              ("max false / frame", self.det_max_false), ("", self.det_verifier),
-                              ("", self.det_faithful), ("", self.det_profiles)):
-            f.addRow(label, widget)
-        self.tabs.addTab(w, "Detector")
+        _form_tab(self.tabs, "Detector", (("patches", self.det_patches), ("sequences", self.det_sequences),
+                                          ("verifier sequences", self.det_verifier_sequences),
+                                          ("model folder", self.det_out), ("seed", self.det_seed),
+                                          ("mining rounds", self.det_mining_rounds),
+                                          ("negatives / frame", self.det_negatives_per_frame),
+                                          ("max false / frame", self.det_max_false), ("", self.det_verifier),
+                                          ("", self.det_faithful), ("", self.det_profiles)))
 
-        w, f = _form_page()
         self.trk_detector = PathField("", caption="Model whose detector makes the proposals",
                                       placeholder="the shipped model")
         self.trk_sequences = PathList(caption="Sequence folder with gt/")
@@ -650,11 +644,9 @@ class TrainDialog(_RunDialog):
         self.trk_reuse = QCheckBox("reuse each sequence's det/ when present")
         self.trk_max_pass = _ispin(2, 1, 50, tip="passes of the mistake-driven loop")
         self.trk_seed = _ispin(0, 0, 2**31 - 1)
-        for label, widget in (("detector model", self.trk_detector), ("sequences", self.trk_sequences),
-                              ("model folder", self.trk_out), ("", self.trk_reuse),
-                              ("max passes", self.trk_max_pass), ("seed", self.trk_seed)):
-            f.addRow(label, widget)
-        self.tabs.addTab(w, "Tracker")
+        _form_tab(self.tabs, "Tracker", (("detector model", self.trk_detector), ("sequences", self.trk_sequences),
+                                         ("model folder", self.trk_out), ("", self.trk_reuse),
+                                         ("max passes", self.trk_max_pass), ("seed", self.trk_seed)))
 
     def set_mode(self, mode: str) -> None:
         """Show the ``"detector"`` or ``"tracker"`` tab."""
@@ -668,27 +660,26 @@ class TrainDialog(_RunDialog):
 
     def _prepare(self):
         if self.mode == "detector":
-            from slicetrack.trainer.detector import DetectorTrainingParams, train_detector
+            from slicetrack.trainer.detector import DetectorTrainingParams, faithful, train_detector
 
             out = _required(self.det_out, "model folder")
             patches, sequences = self.det_patches.paths(), self.det_sequences.paths()
+            verifier_sequences = self.det_verifier_sequences.paths()
             if not patches and not sequences:
                 raise ParameterError("train detector: give patch folders, sequences or both")
-            faithful = self.det_faithful.isChecked()
             params = DetectorTrainingParams(seed=self.det_seed.value(), mining_rounds=self.det_mining_rounds.value(),
                                             negatives_per_frame=self.det_negatives_per_frame.value(),
                                             max_false_per_frame=self.det_max_false.value(),
-                                            verifier=self.det_verifier.isChecked() and not faithful,
+                                            verifier=self.det_verifier.isChecked(),
                                             profiles=self.det_profiles.isChecked())
             windows = None
-            if faithful:
-                from slicetrack.detection.windows import FAITHFUL_WINDOWS
-
-                windows = FAITHFUL_WINDOWS
+            if self.det_faithful.isChecked():
+                params, windows = faithful(params)
 
             def work(progress, should_stop, plot: PlotFeed):
-                train_detector(out, patches=patches, sequences=sequences, params=params, windows=windows,
-                               progress=progress, metrics=lambda name, fig: live_detector_figures(plot, name, fig))
+                train_detector(out, patches=patches, sequences=sequences, verifier_sequences=verifier_sequences,
+                               params=params, windows=windows, progress=progress,
+                               metrics=lambda name, fig: live_detector_figures(plot, name, fig))
                 return _trained(out, "detector", plot, plot_detector_figures)
             return work, out
 

@@ -28,7 +28,7 @@ from slicetrack.detection.detector_files import save_detector
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.parts import PartLayout, PartModel
 from slicetrack.detection.trees import BoostedTrees
-from slicetrack.detection.windows import WindowParams
+from slicetrack.detection.windows import FAITHFUL_WINDOWS, WindowParams
 from slicetrack.errors import ModelError, ParameterError
 from slicetrack.evaluation.proposals import FrameTruth, ProposalEvaluation, evaluate, match_frame
 from slicetrack.geometry.boxes import iou_matrix
@@ -36,7 +36,7 @@ from slicetrack.slicing.mapping import SliceMapping
 from slicetrack.trainer.examples import Examples, frame_examples, frame_truth, patch_examples, read_patch_meta, \
     window_crop_features
 
-__all__ = ["DetectorTrainingParams", "train_detector", "validate", "calibrate_final", "held_evaluation"]
+__all__ = ["DetectorTrainingParams", "faithful", "train_detector", "validate", "calibrate_final", "held_evaluation"]
 
 
 @dataclass(frozen=True)
@@ -99,6 +99,12 @@ class DetectorTrainingParams:
             raise ParameterError("negatives-per-frame >= 1, mining rounds >= 0, held-out-every >= 2")
         if not all(0 < r <= 1 for r in self.stage_recall):
             raise ParameterError("stage recalls must be within (0, 1]")
+
+
+def faithful(params: DetectorTrainingParams) -> tuple[DetectorTrainingParams, WindowParams]:
+    """The paper's cascade as it is, for the side-by-side comparison: ``params`` without our verifier
+    and without growing arcs, and the 7.1 windows (square, >= 40 px, exhaustive)."""
+    return replace(params, verifier=False, extend_arcs=False), FAITHFUL_WINDOWS
 
 
 def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
