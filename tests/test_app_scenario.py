@@ -97,7 +97,7 @@ def test_scan_detect_review_correct_save_retrain(qtbot, tmp_path):
     train = w._run_dialogs[-1]
     qtbot.waitExposed(train)
     assert train.det_sequences.paths() == [str(out / "seq-z")]
-    _click(train.det_verifier)
+    _click(train.det_verifier, QPoint(8, train.det_verifier.height() // 2))     # on its box (a form row is wide)
     assert not train.det_verifier.isChecked()
     _click(train.run_button)
     qtbot.waitUntil(lambda: train.panel.state in ("finished", "failed"), timeout=180_000)

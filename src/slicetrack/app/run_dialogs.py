@@ -630,12 +630,12 @@ class TrainDialog(_RunDialog):
         self.det_profiles = QCheckBox("verifier sees occupancy profiles too")
         self.det_faithful.toggled.connect(lambda on: self.det_verifier.setEnabled(not on))
         _form_tab(self.tabs, "Detector", (("patches", self.det_patches), ("sequences", self.det_sequences),
-                                          ("verifier sequences", self.det_verifier_sequences),
                                           ("model folder", self.det_out), ("seed", self.det_seed),
                                           ("mining rounds", self.det_mining_rounds),
                                           ("negatives / frame", self.det_negatives_per_frame),
                                           ("max false / frame", self.det_max_false), ("", self.det_verifier),
-                                          ("", self.det_faithful), ("", self.det_profiles)))
+                                          ("", self.det_faithful), ("", self.det_profiles),
+                                          ("verifier sequences", self.det_verifier_sequences)))
 
         self.trk_detector = PathField("", caption="Model whose detector makes the proposals",
                                       placeholder="the shipped model")
