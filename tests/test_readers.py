@@ -88,6 +88,24 @@ def test_ply_writes_double_for_large_coordinates(tmp_path):
     np.testing.assert_allclose(back.absolute(), xyz, atol=1e-3)
 
 
+def test_ply_written_in_chunks_equals_one_write(tmp_path, sample, monkeypatch):
+    """write_ply streams the cloud a chunk at a time (its memory stays a few MB): the file is the
+    same byte for byte as one write of all the records, extra fields and double coordinates too."""
+    import slicetrack.datasets.ply as ply
+
+    labels = np.arange(len(sample), dtype=np.int32) % 7
+    far = PointCloud.from_absolute(sample.absolute() + [500_000.0, 4_200_000.0, 0.0])
+    for cloud in (sample, far):
+        whole = write_ply(tmp_path / "whole.ply", cloud, extra={"cylinder": labels})
+        monkeypatch.setattr(ply, "WRITE_CHUNK_POINTS", 7)
+        parts = write_ply(tmp_path / "parts.ply", cloud, extra={"cylinder": labels})
+        monkeypatch.undo()
+        assert parts.read_bytes() == whole.read_bytes()
+        back = read_cloud(parts)
+        np.testing.assert_array_equal(back.fields["cylinder"], labels)
+        np.testing.assert_allclose(back.absolute(), cloud.absolute(), atol=1e-3)
+
+
 @pytest.mark.parametrize("encoding", ["ascii", "binary_little_endian", "binary_big_endian"])
 @pytest.mark.parametrize("coord", ["float", "double"])
 def test_ply_encodings(tmp_path, encoding, coord):

@@ -36,6 +36,9 @@ _NUMPY_TO_PLY = {"i1": "char", "u1": "uchar", "i2": "short", "u2": "ushort", "i4
 #: A written PLY stores xyz as double when any absolute coordinate exceeds this (metres).
 DOUBLE_THRESHOLD = 1e5
 
+#: points per chunk when a whole cloud is written (bounds the memory of writing to a few MB)
+WRITE_CHUNK_POINTS = 1 << 18
+
 
 @dataclass(frozen=True)
 class _Element:
@@ -173,6 +176,21 @@ class PlyReader(CloudReader):
                     raise self._fail(f"truncated at vertex {start + len(rec):,} of {self._vertex.count:,}")
                 yield rec
 
+    def _strided_columns(self, names: list[str], *, samples: int = 65536,
+                         chunk_points: int = 1 << 20) -> list[np.ndarray]:
+        """Every ``count // samples``-th value of some properties (the sample
+        :func:`~slicetrack.datasets.pointcloud.sampled_origin` takes), read a chunk at a time: a
+        memory map of the file would leave every page the stride touched resident."""
+        step = max(1, self._vertex.count // samples)
+        out: list[list[np.ndarray]] = [[] for _ in names]
+        start = 0
+        for rec in self.iter_record_chunks(chunk_points):
+            first = (-start) % step                 # the first multiple of step in this chunk
+            for col, n in zip(out, names):
+                col.append(np.asarray(rec[n][first::step]))
+            start += len(rec)
+        return [np.concatenate(c) if c else np.zeros(0) for c in out]
+
     def read_columns(self, names: list[str], chunk_points: int = DEFAULT_CHUNK_POINTS) -> dict[str, np.ndarray]:
         """Whole vertex properties by name (``["instance"]``), without the rest of the records.
 
@@ -199,9 +217,7 @@ class PlyReader(CloudReader):
             return
         names = [n for n in self._dtype.names if not xyz_only or n.lower() in ("x", "y", "z")]
         lower = {n.lower(): n for n in self._dtype.names}
-        rec = self.records()
-        origin = sampled_origin(*(rec[lower[a]] for a in "xyz"))
-        del rec
+        origin = sampled_origin(*self._strided_columns([lower[a] for a in "xyz"]))
         for part in self.iter_record_chunks(chunk_points):
             cols = {name: np.asarray(part[name]) for name in names}
             yield cloud_from_columns(cols, path=str(self.path), origin=origin)
@@ -315,7 +331,7 @@ class PlyWriter:
             raise CloudFormatError(f"{self.path}: chunk lacks the fields {sorted(missing)}")
         for name in self._extra:
             rec[name] = extra[name]
-        self._f.write(rec.tobytes())
+        self._f.write(rec.view(np.uint8))          # no bytes copy of the chunk
         self.count += len(points)
 
     def close(self) -> None:
@@ -365,12 +381,19 @@ def write_ply(path: str | Path, cloud: PointCloud, *, extra: dict[str, np.ndarra
             for j in range(v.shape[1]):
                 fields[f"{k}_{j}"] = v[:, j]
     fields.update(extra or {})
-    absolute = cloud.absolute()
-    double = bool(len(absolute)) and float(np.abs(absolute).max()) > DOUBLE_THRESHOLD
+    n = len(cloud)
+    # a chunk at a time: the whole cloud's float64 coordinates and records would be 4x its xyz
+    lo, hi = (cloud.bounds() if n else (np.zeros(3), np.zeros(3)))
+    double = bool(n) and float(max(np.abs(lo).max(), np.abs(hi).max())) > DOUBLE_THRESHOLD
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with PlyWriter(tmp, extra={k: np.asarray(v).dtype for k, v in fields.items()},
                    intensity=cloud.intensity is not None, rgb=cloud.rgb is not None,
                    double=double) as w:
-        w.write(absolute, intensity=cloud.intensity, rgb=cloud.rgb, **fields)
+        for a in range(0, max(n, 1), WRITE_CHUNK_POINTS):
+            b = min(n, a + WRITE_CHUNK_POINTS)
+            w.write(cloud.xyz[a:b].astype(np.float64) + cloud.origin,
+                    intensity=None if cloud.intensity is None else cloud.intensity[a:b],
+                    rgb=None if cloud.rgb is None else cloud.rgb[a:b],
+                    **{k: np.asarray(v)[a:b] for k, v in fields.items()})
     os.replace(tmp, path)
     return path

@@ -21,6 +21,9 @@ __all__ = ["CloudReader", "DEFAULT_CHUNK_POINTS"]
 #: Points per chunk when streaming: 4 M points are 48 MB of float32 xyz.
 DEFAULT_CHUNK_POINTS = 4_000_000
 
+#: chunk of :meth:`CloudReader.read_xyz`, smaller: its decoded chunk is the only memory beside the result
+XYZ_CHUNK_POINTS = 1 << 20
+
 
 class CloudReader:
     """Base class of the per-format readers.
@@ -97,7 +100,7 @@ class CloudReader:
             part.dropped = cloud.dropped if start == 0 else 0
             yield part
 
-    def read_xyz(self, chunk_points: int = DEFAULT_CHUNK_POINTS) -> PointCloud:
+    def read_xyz(self, chunk_points: int = XYZ_CHUNK_POINTS) -> PointCloud:
         """The whole cloud's coordinates only, at the cost of one xyz array.
 
         A streaming reader fills one preallocated (count, 3) float32 array chunk by chunk (no

@@ -146,7 +146,8 @@ class CascadeDetector:
         Returns
         -------
         dict with ``windows`` (n, 4), ``root``, ``parts``, ``ferns``, ``verifier`` (n,) scores (NaN
-        where a stage did not run because an earlier one rejected), ``variant`` (n,) P(variant), and
+        where a stage did not run because an earlier one rejected), ``variant`` (n,) P(variant) (of the
+        windows that reached the verifier, NaN elsewhere; of all with ``keep_all`` or no verifier), and
         ``image``, the slice itself (what :meth:`decide` grows arcs on).
         """
         img = np.asarray(image)
@@ -211,14 +212,19 @@ class CascadeDetector:
                             if self.verifier is not None:
                                 vs[stage3] = self.verifier.predict_proba(X)
                             reached |= stage3
-                z = orientation_features(root, w) @ self.orientation[:-1] + self.orientation[-1]
+                # the orientation label is only read for proposals, all of which reached the verifier
+                label = np.ones(len(w), bool) if keep_all or not verify else reached
+                variant = np.full(len(w), np.nan)
+                if label.any():
+                    z = orientation_features(root[label], w[label]) @ self.orientation[:-1] + self.orientation[-1]
+                    variant[label] = 1 / (1 + np.exp(-np.clip(z, -50, 50)))
                 outs["windows"].append(w)
                 outs["root"].append(rs)
                 outs["parts"].append(ps)
                 outs["ferns"].append(fs)
                 outs["verifier"].append(vs)
                 outs["reached"].append(reached)
-                outs["variant"].append(1 / (1 + np.exp(-np.clip(z, -50, 50))))
+                outs["variant"].append(variant)
         extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img}
         if features:
             extra["features"] = np.concatenate(feats_out) if feats_out else np.zeros((0, self.n_verifier_features))

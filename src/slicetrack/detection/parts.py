@@ -153,7 +153,8 @@ class PartModel:
 
     def root_scores(self, root: np.ndarray) -> np.ndarray:
         """(n,) root filter response plus bias (the cheap first test of the cascade)."""
-        return np.tensordot(root, self.root_, axes=([1, 2, 3], [0, 1, 2])) + self.bias_
+        root = np.asarray(root)
+        return root.reshape(len(root), -1) @ self.root_.reshape(-1) + self.bias_     # one BLAS product
 
     def decision_function(self, root: np.ndarray, fine: np.ndarray) -> np.ndarray:
         """(n,) the location score s_d of eq. 1."""
