@@ -6,15 +6,22 @@ import cv2
 import numpy as np
 import pytest
 
-from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
+from slicetrack.detection.ferns import FernEnsemble
+from slicetrack.detection.hog import channels
 from slicetrack.detection.model_files import read_part, write_part
+from slicetrack.detection.parts import PartLayout
+from slicetrack.detection.tiles import window_descriptors
 from slicetrack.errors import ModelError
+
+
+def patch_grid(img, windows, size=15):
+    return window_descriptors(channels(img), windows, PartLayout(), size)[2]
 
 
 def test_patch_grid_is_area_resampling():
     rng = np.random.default_rng(0)
     img = rng.integers(0, 255, (90, 120)).astype(np.uint8)
-    got = patch_grid(image_integral(img), np.array([[1, 1, 120, 90], [31, 16, 45, 30]]), size=15)
+    got = patch_grid(img, np.array([[1, 1, 120, 90], [31, 16, 45, 30]]), size=15)
     np.testing.assert_allclose(got[0], cv2.resize(img, (15, 15), interpolation=cv2.INTER_AREA), atol=0.6)
     np.testing.assert_allclose(got[1], cv2.resize(img[15:45, 30:75], (15, 15), interpolation=cv2.INTER_AREA),
                                atol=0.6)
@@ -62,7 +69,7 @@ def test_rings_score_above_strips_and_save_load_is_exact(tmp_path):
     pos = [_ring(30, 13, rng) for _ in range(300)]
     neg = [_strip(30, rng) for _ in range(300)]
     windows = np.array([[1, 1, 30, 30]])
-    patches = np.concatenate([patch_grid(image_integral(p), windows) for p in pos + neg])
+    patches = np.concatenate([patch_grid(p, windows) for p in pos + neg])
     labels = np.r_[np.ones(300), np.zeros(300)]
     f = FernEnsemble(random_state=3).fit(patches[::2], labels[::2])
     held = f.predict_proba(patches[1::2])

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from slicetrack.detection.hog import channel_integrals
+from slicetrack.detection.hog import channels
 from slicetrack.detection.model_files import read_part, write_part
-from slicetrack.detection.parts import PartLayout, PartModel, window_features
+from slicetrack.detection.parts import PartLayout, PartModel
+from slicetrack.detection.tiles import window_descriptors
 from slicetrack.detection.windows import WindowParams, scan_windows
 from slicetrack.geometry.boxes import iou_matrix
 
@@ -31,14 +32,14 @@ def training_set(rng, layout, n_images=30):
     roots, fines, labels = [], [], []
     for _ in range(n_images):
         img, truth = scene(rng)
-        integ = channel_integrals(img)
+        ch = channels(img)
         windows = scan_windows(img, WindowParams(min_size=8, aspects=(1.0,)))
         best = iou_matrix(windows, truth).max(axis=1)
         pos, neg = windows[best >= 0.7], windows[best < 0.3]
         neg = neg[rng.choice(len(neg), min(len(neg), 60), replace=False)]
         for ws, lab in ((pos, 1), (neg, 0)):
             if len(ws):
-                r, f = window_features(integ, ws, layout)
+                r, f, _ = window_descriptors(ch, ws, layout, 15)
                 roots.append(r)
                 fines.append(f)
                 labels.append(np.full(len(ws), lab))
@@ -55,7 +56,7 @@ def test_part_score_peaks_on_a_ring(tmp_path):
     for _ in range(6):
         img, truth = scene(rng, n_rings=1)
         windows = scan_windows(img, WindowParams(min_size=8, aspects=(1.0,)))
-        r, f = window_features(channel_integrals(img), windows, layout)
+        r, f, _ = window_descriptors(channels(img), windows, layout, 15)
         s = model.decision_function(r, f)
         best = windows[np.argmax(s)]
         hits += iou_matrix(best[None], truth)[0, 0] >= 0.6

@@ -6,8 +6,9 @@ part-based score ``s_d`` (eq. 1-2), the fern ensemble's mean posterior ``s_e`` (
 the verifier: boosted trees on what lies around the window and the earlier stages' evidence, whose
 probability is the proposal's score (the faithful version has no verifier and is scored by the
 ferns). Survivors are suppressed by NMS and labelled invariant or variant by a logistic classifier
-on their root features and shape. Features are computed per candidate region on a crop of the
-slice, so memory follows the regions, not the slice.
+on their root features and shape. Features are computed a tile of windows at a time from integrals
+kept at the lines those windows read (:mod:`~slicetrack.detection.tiles`), so memory is bounded by
+a tile, not by the region or the slice.
 """
 
 from __future__ import annotations
@@ -17,10 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slicetrack.detection.context import context_features, n_context
-from slicetrack.detection.ferns import FernEnsemble, image_integral, patch_grid
-from slicetrack.detection.hog import CHANNELS, channel_integrals, window_grids
+from slicetrack.detection.ferns import FernEnsemble
+from slicetrack.detection.hog import CHANNELS, channels
 from slicetrack.detection.parts import PartModel
 from slicetrack.detection.shape import extend_arcs
+from slicetrack.detection.tiles import tiles_of
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import WindowParams, edge_support, grow_windows, occupancy_integral, \
     region_windows, window_counts
@@ -176,55 +178,55 @@ class CascadeDetector:
                 wins = wins[iou_matrix(wins, near).max(axis=1) >= 0.5]
                 if not len(wins):
                     continue
-            crop = img[y0:y1, x0:x1]
-            integ = channel_integrals(crop)
-            grey = None
-            for c in range(0, len(wins), self.CHUNK):
-                w = wins[c:c + self.CHUNK]
-                fw = grow_windows(w, self.windows.context)      # what the features see
-                root = window_grids(integ, fw, L.root, offset=(x0, y0))
-                rs = self.parts.root_scores(root)
-                ps = np.full(len(w), np.nan)
-                fs = np.full(len(w), np.nan)
-                vs = np.full(len(w), np.nan)
-                reached = np.zeros(len(w), bool)
-                stage = np.ones(len(w), bool) if keep_all else rs >= t.root
-                if stage.any():
-                    fine = window_grids(integ, fw[stage], L.fine, pad=L.max_shift, offset=(x0, y0))
-                    ps[stage] = rs[stage] + self.parts.part_responses(fine).max(axis=2).sum(axis=1)
-                    stage2 = stage & ((ps >= t.parts) | keep_all)
-                    if stage2.any():
-                        grey = image_integral(crop) if grey is None else grey
-                        local = fw[stage2].copy()
-                        local[:, 0] -= x0
-                        local[:, 1] -= y0
-                        patches = patch_grid(grey, local, self.ferns.patch_size)
-                        fs[stage2] = self.ferns.predict_proba(patches)
-                        stage3 = stage2.copy()
-                        if not keep_all:
-                            stage3[stage2] = fs[stage2] >= t.ferns
-                        if verify and stage3.any():
-                            X = verifier_features(context_features(occ, w[stage3], profiles=self.profiles),
-                                                  ps[stage3], fs[stage3],
-                                                  root[stage3], patches[stage3[stage2]])
-                            if features:
-                                feats_out.append(X)
-                            if self.verifier is not None:
-                                vs[stage3] = self.verifier.predict_proba(X)
-                            reached |= stage3
-                # the orientation label is only read for proposals, all of which reached the verifier
-                label = np.ones(len(w), bool) if keep_all or not verify else reached
-                variant = np.full(len(w), np.nan)
-                if label.any():
-                    z = orientation_features(root[label], w[label]) @ self.orientation[:-1] + self.orientation[-1]
-                    variant[label] = 1 / (1 + np.exp(-np.clip(z, -50, 50)))
-                outs["windows"].append(w)
-                outs["root"].append(rs)
-                outs["parts"].append(ps)
-                outs["ferns"].append(fs)
-                outs["verifier"].append(vs)
-                outs["reached"].append(reached)
-                outs["variant"].append(variant)
+            ch = channels(img[y0:y1, x0:x1])
+            fw_all = grow_windows(wins, self.windows.context)          # what the features see
+            n = len(wins)
+            region = {k: np.full(n, np.nan) for k in ("root", "parts", "ferns", "verifier", "variant")}
+            region["reached"] = np.zeros(n, bool)
+            rows, rows_of = [], []
+            for index, tile in tiles_of(ch, fw_all, L, self.ferns.patch_size, offset=(x0, y0)):
+                for c in range(0, len(index), self.CHUNK):
+                    ii = index[c:c + self.CHUNK]
+                    w, fw = wins[ii], fw_all[ii]
+                    root = tile.root(fw)
+                    rs = self.parts.root_scores(root)
+                    ps = np.full(len(w), np.nan)
+                    fs = np.full(len(w), np.nan)
+                    vs = np.full(len(w), np.nan)
+                    reached = np.zeros(len(w), bool)
+                    stage = np.ones(len(w), bool) if keep_all else rs >= t.root
+                    if stage.any():
+                        fine = tile.fine(fw[stage])
+                        ps[stage] = rs[stage] + self.parts.part_responses(fine).max(axis=2).sum(axis=1)
+                        stage2 = stage & ((ps >= t.parts) | keep_all)
+                        if stage2.any():
+                            patches = tile.patches(fw[stage2])
+                            fs[stage2] = self.ferns.predict_proba(patches)
+                            stage3 = stage2.copy()
+                            if not keep_all:
+                                stage3[stage2] = fs[stage2] >= t.ferns
+                            if verify and stage3.any():
+                                X = verifier_features(context_features(occ, w[stage3], profiles=self.profiles),
+                                                      ps[stage3], fs[stage3],
+                                                      root[stage3], patches[stage3[stage2]])
+                                if features:
+                                    rows.append(X)
+                                    rows_of.append(ii[stage3])
+                                if self.verifier is not None:
+                                    vs[stage3] = self.verifier.predict_proba(X)
+                                reached |= stage3
+                    # the orientation label is only read for proposals, all of which reached the verifier
+                    label = np.ones(len(w), bool) if keep_all or not verify else reached
+                    if label.any():
+                        z = orientation_features(root[label], w[label]) @ self.orientation[:-1] + self.orientation[-1]
+                        region["variant"][ii[label]] = 1 / (1 + np.exp(-np.clip(z, -50, 50)))
+                    region["root"][ii], region["parts"][ii], region["ferns"][ii] = rs, ps, fs
+                    region["verifier"][ii], region["reached"][ii] = vs, reached
+            outs["windows"].append(wins)
+            for k, v in region.items():
+                outs[k].append(v)
+            if rows:                                   # the verifier's rows in the windows' order
+                feats_out.append(np.concatenate(rows)[np.argsort(np.concatenate(rows_of), kind="stable")])
         extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img}
         if features:
             extra["features"] = np.concatenate(feats_out) if feats_out else np.zeros((0, self.n_verifier_features))

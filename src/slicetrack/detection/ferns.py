@@ -1,7 +1,7 @@
 """The ensemble classifier of the cascade (paper 5.2.2, eq. 3; TLD's random ferns).
 
-Every window is resampled to a small normalised patch (15 x 15, area-averaged straight from an
-integral image, so thousands of windows cost a few gathers each). Each of ``E`` base classifiers
+Every window is resampled to a small patch (15 x 15, area-averaged straight from an integral image,
+so thousands of windows cost a few gathers each: :meth:`~slicetrack.detection.tiles.TileFeatures.patches`). Each of ``E`` base classifiers
 makes ``Q`` pixel comparisons on the patch (pairs in one row or one column, as TLD draws them); the
 ``Q`` bits index a table of posteriors ``N_P / (N_P + N_N)`` counted on the training patches, and
 the score of a window is the mean posterior over the base classifiers.
@@ -13,44 +13,7 @@ import numpy as np
 
 from slicetrack.errors import ParameterError
 
-__all__ = ["FernEnsemble", "patch_grid", "image_integral"]
-
-
-def image_integral(image: np.ndarray) -> np.ndarray:
-    """(h + 1, w + 1) float64 integral image of the grey levels."""
-    img = np.asarray(image, dtype=np.float64)
-    out = np.zeros((img.shape[0] + 1, img.shape[1] + 1))
-    np.cumsum(np.cumsum(img, axis=0), axis=1, out=out[1:, 1:])
-    return out
-
-
-def patch_grid(integral: np.ndarray, windows: np.ndarray, size: int = 15) -> np.ndarray:
-    """Area-averaged ``size x size`` resampling of every window.
-
-    Parameters
-    ----------
-    integral : (h + 1, w + 1)
-        :func:`image_integral` of the slice.
-    windows : (n, 4)
-        MOT boxes.
-    size : int
-
-    Returns
-    -------
-    (n, size, size) float32
-        Mean grey level of each cell.
-    """
-    w = np.asarray(windows, dtype=np.float64).reshape(-1, 4)
-    H, W = integral.shape[0] - 1, integral.shape[1] - 1
-    x0, y0 = w[:, 0] - 1, w[:, 1] - 1
-    t = np.arange(size + 1) / size
-    xs = np.clip(np.round(x0[:, None] + t[None, :] * w[:, 2:3]), 0, W).astype(np.int64)   # (n, size+1)
-    ys = np.clip(np.round(y0[:, None] + t[None, :] * w[:, 3:4]), 0, H).astype(np.int64)
-    # corners of every cell: integral[y, x] gathered on the (size+1) x (size+1) grid of each window
-    g = integral[ys[:, :, None], xs[:, None, :]]                                            # (n, s+1, s+1)
-    sums = g[:, 1:, 1:] - g[:, :-1, 1:] - g[:, 1:, :-1] + g[:, :-1, :-1]
-    area = (np.diff(ys, axis=1)[:, :, None] * np.diff(xs, axis=1)[:, None, :]).astype(np.float64)
-    return (sums / np.maximum(area, 1.0)).astype(np.float32)
+__all__ = ["FernEnsemble"]
 
 
 class FernEnsemble:

@@ -25,7 +25,7 @@ CHANNELS = ORIENTATIONS + 1
 
 @dataclass(frozen=True, eq=False)
 class Channels:
-    """The per-pixel inputs of the orientation channels of an image (13 bytes a pixel).
+    """The per-pixel inputs of the orientation channels of an image (13 bytes a pixel, and the image).
 
     Attributes
     ----------
@@ -35,12 +35,15 @@ class Channels:
         The lower of the two orientation bins a gradient is split between.
     grey : (h, w) float32
         The blurred grey level (the last channel).
+    image : (h, w) uint8
+        The image itself (the fern patches are means of its grey levels).
     """
 
     magnitude: np.ndarray
     fraction: np.ndarray
     bin: np.ndarray
     grey: np.ndarray
+    image: np.ndarray
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -68,7 +71,7 @@ class Channels:
         return _integral_rows(self.magnitude, self.fraction, self.bin, self.grey, y0, x0, y1, x1, rows)
 
 
-def channels(image: np.ndarray, *, blur: float = 1.0) -> Channels:
+def channels(image: np.ndarray, *, blur: float = 1.0, band: int = 256) -> Channels:
     """The orientation channels' inputs of an image (see :class:`Channels`).
 
     Parameters
@@ -76,28 +79,38 @@ def channels(image: np.ndarray, *, blur: float = 1.0) -> Channels:
     image : (h, w) uint8
     blur : float
         Gaussian sigma before the gradients (points of a ring are a pixel apart).
+    band : int
+        Rows computed at once (with the few rows around them the filters reach, so the result is
+        the whole image's, bit for bit); the float temporaries are a band's, not the image's.
     """
-    img = np.asarray(image, dtype=np.float32) / 255.0
-    if blur > 0:
-        k = int(2 * round(3 * blur) + 1)
-        sm = cv2.GaussianBlur(img, (k, k), blur)
-    else:
-        sm = img
-    del img
-    gx = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
-    mag = gx * gx
-    mag += gy * gy
-    np.sqrt(mag, out=mag)
-    b = np.arctan2(gy, gx)
-    del gx, gy
-    np.mod(b, np.pi, out=b)                                        # unsigned orientation
-    np.divide(b, np.pi, out=b)
-    b *= ORIENTATIONS
-    fl = np.floor(b)
-    b0 = (fl.astype(np.int8) % ORIENTATIONS).astype(np.int8)
-    b -= fl                                                        # the fraction, in place
-    return Channels(mag, b, b0, np.ascontiguousarray(sm, dtype=np.float32))
+    raw = np.ascontiguousarray(image, dtype=np.uint8)
+    h, w = raw.shape
+    k = int(2 * round(3 * blur) + 1) if blur > 0 else 1
+    halo = k // 2 + 1                                   # the blur's reach, and the Sobel's one row
+    out = Channels(np.empty((h, w), np.float32), np.empty((h, w), np.float32), np.empty((h, w), np.int8),
+                   np.empty((h, w), np.float32), raw)
+    for a in range(0, max(h, 1), max(int(band), 1)):
+        b = min(h, a + band)
+        lo, hi = max(0, a - halo), min(h, b + halo)
+        img = raw[lo:hi].astype(np.float32) / 255.0
+        sm = cv2.GaussianBlur(img, (k, k), blur) if blur > 0 else img
+        gx = cv2.Sobel(sm, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(sm, cv2.CV_32F, 0, 1, ksize=3)
+        mag = gx * gx
+        mag += gy * gy
+        np.sqrt(mag, out=mag)
+        t = np.arctan2(gy, gx)
+        np.mod(t, np.pi, out=t)                                    # unsigned orientation
+        np.divide(t, np.pi, out=t)
+        t *= ORIENTATIONS
+        fl = np.floor(t)
+        t -= fl                                                    # the fraction, in place
+        rows = slice(a - lo, a - lo + (b - a))
+        out.magnitude[a:b] = mag[rows]
+        out.fraction[a:b] = t[rows]
+        out.bin[a:b] = fl[rows].astype(np.int8) % ORIENTATIONS
+        out.grey[a:b] = sm[rows]
+    return out
 
 
 def channel_integrals(image: np.ndarray, *, blur: float = 1.0) -> np.ndarray:
@@ -173,15 +186,35 @@ def grid_edges(windows: np.ndarray, cells: tuple[int, int], *, shape: tuple[int,
     y0 = w[:, 1] - 1 - offset[1]
     tx = (np.arange(-pad, nc + pad + 1) / nc)
     ty = (np.arange(-pad, nr + pad + 1) / nr)
-    xs = np.clip(np.round(x0[:, None] + tx[None, :] * w[:, 2:3]), 0, W).astype(np.int64)
-    ys = np.clip(np.round(y0[:, None] + ty[None, :] * w[:, 3:4]), 0, H).astype(np.int64)
+    # half up, not numpy's half to even: an edge must not move with the parity of the crop's offset
+    # (the trainer's crops and the detector's differ)
+    xs = np.clip(np.floor(x0[:, None] + tx[None, :] * w[:, 2:3] + 0.5), 0, W).astype(np.int64)
+    ys = np.clip(np.floor(y0[:, None] + ty[None, :] * w[:, 3:4] + 0.5), 0, H).astype(np.int64)
     return ys, xs
 
 
-def grids_at(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
-    """Normalised cell means of every window from its cell edges (:func:`grid_edges`) in an integral
-    image (``ys`` index the integral's own rows), (n, len(ys) - 1, len(xs) - 1, C) float32."""
-    return _grids(np.ascontiguousarray(integrals), np.ascontiguousarray(ys), np.ascontiguousarray(xs))
+def grids_at(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray | None = None,
+             px: np.ndarray | None = None) -> np.ndarray:
+    """Normalised cell means of every window from its cell edges.
+
+    Parameters
+    ----------
+    integrals : (m, k, C)
+        Integral images, or their rows and columns at some lines only.
+    ys, xs : (n, R + 1), (n, C + 1) int
+        Each window's cell edges as indices into the integral's rows and columns
+        (:func:`grid_edges` for a whole integral).
+    py, px : same shapes, optional
+        The edges' pixel positions, for the cells' areas (``ys`` and ``xs`` themselves when None).
+
+    Returns
+    -------
+    (n, R, C, C) float32
+    """
+    ys, xs = np.ascontiguousarray(ys, np.int64), np.ascontiguousarray(xs, np.int64)
+    py = ys if py is None else np.ascontiguousarray(py, np.int64)
+    px = xs if px is None else np.ascontiguousarray(px, np.int64)
+    return _grids(np.ascontiguousarray(integrals), ys, xs, py, px)
 
 
 def window_grids(integrals: np.ndarray, windows: np.ndarray, cells: tuple[int, int], *, pad: int = 0,
@@ -211,13 +244,13 @@ def window_grids(integrals: np.ndarray, windows: np.ndarray, cells: tuple[int, i
 
 
 @numba.njit(cache=True, nogil=True)
-def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
+def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray, px: np.ndarray) -> np.ndarray:
     """The cell means of every window from its cell edges, normalised per window (one compiled
     pass: the numpy gather of the same was 5x slower and held the whole (n, R, C, ch) corner array).
 
     Each window's (R + 1) x (C + 1) cell corners are read from the integral once and shared by the
-    up to four cells that meet there (a quarter of the scattered reads of four per cell), then the
-    cells are the same four-term differences in the same order as before."""
+    up to four cells that meet there (a quarter of the scattered reads of four per cell); a cell's
+    area comes from its edges' pixel positions ``py``, ``px``."""
     n, nr1 = ys.shape
     nc1 = xs.shape[1]
     ch = integ.shape[2]
@@ -232,10 +265,9 @@ def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
                     corner[r, c, k] = integ[y, x, k]
         total = 0.0
         for r in range(nr1 - 1):
-            ya, yb = ys[i, r], ys[i, r + 1]
+            h = py[i, r + 1] - py[i, r]
             for c in range(nc1 - 1):
-                xa, xb = xs[i, c], xs[i, c + 1]
-                area = max((yb - ya) * (xb - xa), 1)
+                area = max(h * (px[i, c + 1] - px[i, c]), 1)
                 for k in range(ch):
                     v = (corner[r + 1, c + 1, k] - corner[r, c + 1, k] - corner[r + 1, c, k] + corner[r, c, k]) / area
                     out[i, r, c, k] = v

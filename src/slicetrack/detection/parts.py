@@ -10,7 +10,7 @@ Training is the latent SVM of DPM: a root filter first, parts initialised from t
 interpolated to the finer grid, then rounds in which every positive takes its best part placement,
 every negative its highest-scoring one (the hard placements), and one linear SVM learns root,
 parts and deformation weights together. It is an estimator on precomputed feature arrays
-(:func:`window_features`), so it never sees images.
+(:func:`~slicetrack.detection.tiles.window_descriptors`), so it never sees images.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from slicetrack.detection.hog import CHANNELS, window_grids
+from slicetrack.detection.hog import CHANNELS
 from slicetrack.errors import ParameterError
 
-__all__ = ["PartLayout", "PartModel", "window_features"]
+__all__ = ["PartLayout", "PartModel"]
 
 
 @dataclass(frozen=True)
@@ -65,14 +65,6 @@ class PartLayout:
         r = np.arange(-self.max_shift, self.max_shift + 1)
         dy, dx = np.meshgrid(r, r, indexing="ij")
         return np.stack([dy.ravel(), dx.ravel()], axis=1)
-
-
-def window_features(integrals: np.ndarray, windows: np.ndarray, layout: PartLayout, *,
-                    offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray]:
-    """Root grids (n, R, C, ch) and padded fine grids (n, 2R + 2 s, 2C + 2 s, ch) of windows."""
-    root = window_grids(integrals, windows, layout.root, offset=offset)
-    fine = window_grids(integrals, windows, layout.fine, pad=layout.max_shift, offset=offset)
-    return root, fine
 
 
 def _part_blocks(fine: np.ndarray, layout: PartLayout, m: int) -> np.ndarray:

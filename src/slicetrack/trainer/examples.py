@@ -16,9 +16,9 @@ import cv2
 import numpy as np
 
 from slicetrack.datasets.sequence import SequenceFolder
-from slicetrack.detection.ferns import image_integral, patch_grid
-from slicetrack.detection.hog import CHANNELS, channel_integrals
-from slicetrack.detection.parts import PartLayout, window_features
+from slicetrack.detection.hog import CHANNELS, channels
+from slicetrack.detection.parts import PartLayout
+from slicetrack.detection.tiles import window_descriptors
 from slicetrack.detection.windows import WindowParams, feature_crop, grow_windows, occupancy_integral, \
     region_windows, window_counts
 from slicetrack.errors import ModelError, SequenceError
@@ -59,11 +59,7 @@ def _features(img: np.ndarray, windows: np.ndarray, layout: PartLayout, fern_siz
               offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Features of windows as the cascade computes them: on the windows grown by ``context``."""
     seen = grow_windows(windows, context)
-    root, fine = window_features(channel_integrals(img), seen, layout, offset=offset)
-    local = seen.copy()
-    local[:, 0] -= offset[0]
-    local[:, 1] -= offset[1]
-    fern = patch_grid(image_integral(img), local, fern_size)
+    root, fine, fern = window_descriptors(channels(img), seen, layout, fern_size, offset=offset)
     own = np.asarray(windows, float).copy()
     own[:, 0] -= offset[0]
     own[:, 1] -= offset[1]

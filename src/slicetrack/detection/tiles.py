@@ -1,0 +1,255 @@
+"""Window features a tile at a time, from integral images kept at the lines each window reads.
+
+The features of a window (its root and part grids, its fern patch) are cell sums over grids laid on
+it, read from integral images at the cells' edges only. A window whose grid spans ``s`` pixels is
+given a *level* ``l``: the smallest with ``s <= LEVEL_SPAN * 2**l``. At level ``l`` the cell edges are
+snapped to the slice's lines at multiples of ``2**l`` pixels (DPM's feature pyramid, with the sums
+pooled exactly: a coarse cell is the sum of its pixels, its mean divides by its true area). At
+level 0, every window up to 256 px, nothing is snapped.
+
+Windows are grouped into tiles by level and place (a square of ``TILE * 2**l`` pixels holds the
+windows starting in it). A tile's integrals are kept only at the rows and columns its windows read:
+at most ``TILE + LEVEL_SPAN`` of each, so the memory of a tile is bounded (about 25 MB at 88
+bytes a kept point) however large the region, the slice or the windows. The whole slice's integrals
+of a pipe rack (1900 x 1500 px, 10 channels in float64) were 230 MB.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from slicetrack.detection.hog import CHANNELS, ORIENTATIONS, Channels, grid_edges, grids_at
+from slicetrack.detection.parts import PartLayout
+
+__all__ = ["LEVEL_SPAN", "TILE", "window_levels", "plan_tiles", "TileFeatures", "window_descriptors"]
+
+#: the grid span (pixels) of the largest window read at full resolution; twice that is level 1, ...
+LEVEL_SPAN = 256
+
+#: side of the square (in pixels of its level) that groups the windows of one tile
+TILE = 256
+
+
+def _spans(fw: np.ndarray, layout: PartLayout) -> np.ndarray:
+    fr, fc = layout.fine
+    s = layout.max_shift
+    return np.maximum(fw[:, 2] * (fc + 2 * s) / fc, fw[:, 3] * (fr + 2 * s) / fr)
+
+
+def window_levels(fw: np.ndarray, layout: PartLayout) -> np.ndarray:
+    """(n,) int64 level of each window (as its features see it: grown by the context), from the span
+    of its padded part grid."""
+    fw = np.asarray(fw, float).reshape(-1, 4)
+    span = np.maximum(_spans(fw, layout), 1.0)
+    return np.maximum(0, np.ceil(np.log2(span / LEVEL_SPAN) - 1e-9)).astype(np.int64)
+
+
+def plan_tiles(fw: np.ndarray, levels: np.ndarray, *, offset: tuple[int, int] = (0, 0)) -> list[tuple[int, np.ndarray]]:
+    """``[(level, index)]``: the windows of each tile, in a fixed order (by level, then by row and
+    column of the tile their top-left corner lies in).
+
+    Parameters
+    ----------
+    fw : (n, 4)
+        The windows as the features see them (grown by the context), MOT boxes in the slice.
+    levels : (n,) int
+        :func:`window_levels`.
+    offset : (x, y)
+        Where the crop the features are computed on starts in the slice.
+    """
+    fw = np.asarray(fw, float).reshape(-1, 4)
+    if not len(fw):
+        return []
+    levels = np.asarray(levels, np.int64)
+    cell = TILE * (1 << levels)
+    kx = np.floor(np.maximum(fw[:, 0] - 1 - offset[0], 0) / cell).astype(np.int64)
+    ky = np.floor(np.maximum(fw[:, 1] - 1 - offset[1], 0) / cell).astype(np.int64)
+    order = np.lexsort((kx, ky, levels))
+    keys = np.stack([levels[order], ky[order], kx[order]], axis=1)
+    cut = np.flatnonzero((np.diff(keys, axis=0) != 0).any(axis=1)) + 1
+    return [(int(levels[idx[0]]), idx) for idx in np.split(order, cut)]
+
+
+def _snap(e: np.ndarray, level: int, origin: int, limit: int) -> np.ndarray:
+    """Crop edges snapped to the slice's lines at multiples of ``2**level`` (half up), in the crop."""
+    if level == 0:
+        return e
+    a = e + origin
+    return np.clip(((a + (1 << (level - 1))) >> level << level) - origin, 0, limit)
+
+
+@numba.njit(cache=True, nogil=True)
+def _integrals_at(mag, frac, b0, sm, image, y0, x0, rows, cols):  # pragma: no cover - compiled
+    """The integral images of the orientation channels and of the raw grey level over the box from
+    (y0, x0) to (y0 + rows[-1], x0 + cols[-1]), kept at the given rows and columns (relative, sorted,
+    from 0). The running sums are those of the full integrals (float32 products, float64 sums)."""
+    nr, nc = len(rows), len(cols)
+    h, w = rows[-1], cols[-1]
+    out = np.zeros((nr, nc, CHANNELS), np.float64)
+    grey = np.zeros((nr, nc), np.float64)
+    col = np.zeros((w, CHANNELS), np.float64)
+    gcol = np.zeros(w, np.float64)
+    acc = np.zeros(CHANNELS, np.float64)
+    one = np.float32(1.0)
+    vals = np.zeros(CHANNELS, np.float32)
+    r = 0
+    while r < nr and rows[r] == 0:
+        r += 1
+    for i in range(h):
+        keep = rows[r] == i + 1
+        c = 0
+        while c < nc and cols[c] == 0:
+            c += 1
+        gacc = 0.0
+        for k in range(CHANNELS):
+            acc[k] = 0.0
+        for j in range(w):
+            for k in range(CHANNELS):
+                vals[k] = np.float32(0.0)
+            m, f = mag[y0 + i, x0 + j], frac[y0 + i, x0 + j]
+            k0 = b0[y0 + i, x0 + j]
+            vals[k0] = m * (one - f)
+            vals[(k0 + 1) % ORIENTATIONS] = vals[(k0 + 1) % ORIENTATIONS] + m * f
+            vals[ORIENTATIONS] = sm[y0 + i, x0 + j]
+            gcol[j] += np.float64(image[y0 + i, x0 + j])
+            for k in range(CHANNELS):
+                col[j, k] = col[j, k] + np.float64(vals[k])
+            if keep:
+                gacc += gcol[j]
+                for k in range(CHANNELS):
+                    acc[k] = acc[k] + col[j, k]
+                if cols[c] == j + 1:
+                    for k in range(CHANNELS):
+                        out[r, c, k] = acc[k]
+                    grey[r, c] = gacc
+                    c += 1
+        if keep:
+            r += 1
+            if r == nr:
+                break
+    return out, grey
+
+
+@dataclass(frozen=True, eq=False)
+class _Grid:
+    """A grid's edges: lookup indices into the tile's kept lines and crop positions (for areas)."""
+
+    yi: np.ndarray
+    xi: np.ndarray
+    py: np.ndarray
+    px: np.ndarray
+
+
+class TileFeatures:
+    """The integrals of one tile, and the features of any of its windows.
+
+    Parameters
+    ----------
+    channels : Channels
+        Of the crop the features are computed on (with its raw ``image``).
+    fw : (n, 4)
+        The tile's windows as the features see them (grown by the context), MOT boxes in the slice.
+    level : int
+    layout : PartLayout
+    patch_size : int
+        Side of the fern patch.
+    offset : (x, y)
+        Where the crop starts in the slice.
+    chunk : int
+        Windows whose edges are computed at once while finding the lines (bounds that memory).
+    """
+
+    def __init__(self, channels: Channels, fw: np.ndarray, level: int, layout: PartLayout, patch_size: int, *,
+                 offset: tuple[int, int] = (0, 0), chunk: int = 4096) -> None:
+        self.ch = channels
+        self.level = int(level)
+        self.layout = layout
+        self.patch_size = int(patch_size)
+        self.offset = (int(offset[0]), int(offset[1]))
+        H, W = channels.shape
+        use_r = np.zeros(H + 1, bool)
+        use_c = np.zeros(W + 1, bool)
+        for a in range(0, len(fw), chunk):
+            part = fw[a:a + chunk]
+            for cells, pad in self._grids():
+                py, px = self._edges(part, cells, pad)
+                use_r[py.ravel()] = True
+                use_c[px.ravel()] = True
+        self.rows = np.flatnonzero(use_r)
+        self.cols = np.flatnonzero(use_c)
+        y0, x0 = int(self.rows[0]), int(self.cols[0])
+        self.hog, self.grey = _integrals_at(channels.magnitude, channels.fraction, channels.bin, channels.grey,
+                                            channels.image, y0, x0, self.rows - y0, self.cols - x0)
+
+    @property
+    def nbytes(self) -> int:
+        return self.hog.nbytes + self.grey.nbytes
+
+    def _grids(self) -> list[tuple[tuple[int, int], int]]:
+        L = self.layout
+        return [(L.root, 0), (L.fine, L.max_shift), ((self.patch_size, self.patch_size), 0)]
+
+    def _edges(self, fw: np.ndarray, cells: tuple[int, int], pad: int) -> tuple[np.ndarray, np.ndarray]:
+        H, W = self.ch.shape
+        ys, xs = grid_edges(fw, cells, shape=(H, W), pad=pad, offset=self.offset)
+        return _snap(ys, self.level, self.offset[1], H), _snap(xs, self.level, self.offset[0], W)
+
+    def _grid(self, fw: np.ndarray, cells: tuple[int, int], pad: int) -> _Grid:
+        py, px = self._edges(fw, cells, pad)
+        return _Grid(np.searchsorted(self.rows, py), np.searchsorted(self.cols, px), py, px)
+
+    def root(self, fw: np.ndarray) -> np.ndarray:
+        """(n, R, C, CHANNELS) float32 normalised root grids."""
+        g = self._grid(fw, self.layout.root, 0)
+        return grids_at(self.hog, g.yi, g.xi, g.py, g.px)
+
+    def fine(self, fw: np.ndarray) -> np.ndarray:
+        """(n, 2R + 2 s, 2C + 2 s, CHANNELS) float32 normalised part grids (padded)."""
+        L = self.layout
+        g = self._grid(fw, L.fine, L.max_shift)
+        return grids_at(self.hog, g.yi, g.xi, g.py, g.px)
+
+    def patches(self, fw: np.ndarray) -> np.ndarray:
+        """(n, size, size) float32 mean grey level of each cell of the fern patch."""
+        g = self._grid(fw, (self.patch_size, self.patch_size), 0)
+        c = self.grey[g.yi[:, :, None], g.xi[:, None, :]]
+        sums = c[:, 1:, 1:] - c[:, :-1, 1:] - c[:, 1:, :-1] + c[:, :-1, :-1]
+        area = (np.diff(g.py, axis=1)[:, :, None] * np.diff(g.px, axis=1)[:, None, :]).astype(np.float64)
+        return (sums / np.maximum(area, 1.0)).astype(np.float32)
+
+
+def tiles_of(channels: Channels, fw: np.ndarray, layout: PartLayout, patch_size: int, *,
+             offset: tuple[int, int] = (0, 0)) -> Iterator[tuple[np.ndarray, TileFeatures]]:
+    """``(index, TileFeatures)`` of every tile of windows ``fw``, one tile's integrals alive at a time."""
+    fw = np.asarray(fw, float).reshape(-1, 4)
+    for level, idx in plan_tiles(fw, window_levels(fw, layout), offset=offset):
+        yield idx, TileFeatures(channels, fw[idx], level, layout, patch_size, offset=offset)
+
+
+def window_descriptors(channels: Channels, fw: np.ndarray, layout: PartLayout, patch_size: int, *,
+                       offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Root grids, padded part grids and fern patches of windows, in their order, as the cascade
+    computes them (the trainer's examples).
+
+    Parameters
+    ----------
+    channels : Channels
+        Of the crop the windows lie in.
+    fw : (n, 4)
+        The windows as the features see them (grown by the context), MOT boxes in the slice.
+    offset : (x, y)
+        Where the crop starts in the slice.
+    """
+    fw = np.asarray(fw, float).reshape(-1, 4)
+    fr, fc = layout.fine
+    s = layout.max_shift
+    root = np.zeros((len(fw), *layout.root, CHANNELS), np.float32)
+    fine = np.zeros((len(fw), fr + 2 * s, fc + 2 * s, CHANNELS), np.float32)
+    patch = np.zeros((len(fw), patch_size, patch_size), np.float32)
+    for idx, t in tiles_of(channels, fw, layout, patch_size, offset=offset):
+        root[idx], fine[idx], patch[idx] = t.root(fw[idx]), t.fine(fw[idx]), t.patches(fw[idx])
+    return root, fine, patch
