@@ -10,7 +10,9 @@
   of DESIGN.md section 5 (our own implementation in ``benchmarks/baselines``; z only and x+y+z);
 * **speed**: per-stage and end-to-end time with file reading on one plant (target <= 0.03 s per
   1e5 points), and the peak resident set over the loaded interpreter against the xyz array
-  (target: under 2x);
+  (target: under 2x; "loaded" is after a warm-up detection on the small plant, whose freed heap is
+  given back first: the compiled kernels and the model are the interpreter's, not the cloud's;
+  ``--cold`` measures from the bare import);
 * **density**: time against point density (paper Table 5: nearly flat).
 
 Scenes are made here from their seed when missing (``datasets/generated/bench/``). Figures go to
@@ -70,12 +72,27 @@ class PeakRSS:
         self._t.join()
 
 
-def run_detect(cloud: Path, out: Path, axes: tuple[str, ...]) -> dict:
+def trim_heap() -> None:
+    """Give freed heap memory back to the system (glibc keeps it otherwise, and a later peak would
+    reuse it unseen)."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):     # pragma: no cover - not glibc
+        pass
+
+
+def run_detect(cloud: Path, out: Path, axes: tuple[str, ...], *, model: str | None = None,
+               workers: int | None = None) -> dict:
     from slicetrack.detection.pipeline import DetectParams, detect_cloud
 
+    trim_heap()
     base = PeakRSS.now()
     with PeakRSS() as rss:
-        run = detect_cloud(cloud, out, params=DetectParams(axes=axes))
+        run = detect_cloud(cloud, out, model=model, params=DetectParams(axes=axes, workers=workers))
     return {"cylinders": run.cylinders, "timings": run.timings, "points": run.run["input"]["points"],
             "peak_over_base": rss.peak - base}
 
@@ -121,7 +138,7 @@ def accuracy(args) -> None:
     print(f"{'noise %':>8} {'method':<22} {'strict R':>9} {'R all':>7} {'prec':>7} {'s':>8} {'s/1e5':>7}")
     for noise in args.noise:
         d = scene("medium", args.seed, noise)
-        res = run_detect(d / "cloud.ply", d / f"detect-{'+'.join(args.axes)}", tuple(args.axes))
+        res = run_detect(d / "cloud.ply", d / f"detect-{'+'.join(args.axes)}", tuple(args.axes), model=args.model)
         ev = evaluate(res["cylinders"], d / "scene.json", tuple(args.axes))
         tot = res["timings"]["total"]
         row = {"noise": noise, "method": f"slicetrack {'+'.join(args.axes)}", **ev, "seconds": tot,
@@ -142,7 +159,14 @@ def accuracy(args) -> None:
 
 def speed(args) -> None:
     d = scene(args.preset, args.seed, 1.0)
-    res = run_detect(d / "cloud.ply", d / "detect-z", ("z",))
+    cold = PeakRSS.now()
+    if args.warm:
+        # the loaded interpreter: slicetrack's compiled kernels and the model in memory, from a
+        # detection on the small plant (its freed heap given back before the measured run)
+        w = scene("small", args.seed, 1.0)
+        run_detect(w / "cloud.ply", w / "detect-z", ("z",), model=args.model, workers=args.workers)
+        print(f"  warm-up on the small plant: +{(PeakRSS.now() - cold) / 2**20:,.0f} MiB resident after it")
+    res = run_detect(d / "cloud.ply", d / "detect-z", ("z",), model=args.model, workers=args.workers)
     n = res["points"]
     xyz_bytes = n * 3 * 4
     print(f"{args.preset} seed {args.seed}: {n:,} points")
@@ -150,17 +174,19 @@ def speed(args) -> None:
         print(f"  {k:<16} {v:8.2f} s")
     tot = res["timings"]["total"]
     print(f"  end to end {tot / n * 1e5:.4f} s per 1e5 points (target 0.03)")
-    print(f"  peak resident set over the loaded interpreter {res['peak_over_base'] / 2**20:,.0f} MiB "
-          f"= {res['peak_over_base'] / xyz_bytes:.2f} x the xyz array (target < 2)")
+    print(f"  peak resident set over the {'warm' if args.warm else 'freshly imported'} interpreter "
+          f"{res['peak_over_base'] / 2**20:,.0f} MiB = {res['peak_over_base'] / xyz_bytes:.2f} x the xyz array "
+          f"(target < 2)")
     write(f"speed-{args.preset}", {"points": n, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
-                                   "peak_over_base": res["peak_over_base"], "xyz_bytes": xyz_bytes})
+                                   "peak_over_base": res["peak_over_base"], "warm": args.warm,
+                                   "workers": args.workers, "xyz_bytes": xyz_bytes})
 
 
 def density(args) -> None:
     rows = []
     for dens in args.density:
         d = scene(args.preset, args.seed, 1.0, dens)
-        res = run_detect(d / "cloud.ply", d / "detect-z", ("z",))
+        res = run_detect(d / "cloud.ply", d / "detect-z", ("z",), model=args.model)
         rows.append({"density": dens, "points": res["points"], "timings": res["timings"]})
         print(f"density {dens:g}x: {res['points']:,} points, {res['timings']['total']:.1f} s "
               f"(proposals {res['timings'].get('proposals z', 0):.1f} s)", flush=True)
@@ -186,10 +212,15 @@ def main() -> int:
     p = sub.add_parser("speed")
     p.add_argument("--preset", default="large")
     p.add_argument("--seed", type=int, default=12)
+    p.add_argument("--workers", type=int, default=None, help="proposal threads (default: up to 2)")
+    p.add_argument("--cold", dest="warm", action="store_false",
+                   help="measure memory over the freshly imported interpreter, without a warm-up run")
     p = sub.add_parser("density")
     p.add_argument("--preset", default="small")
     p.add_argument("--seed", type=int, default=12)
     p.add_argument("--density", type=float, nargs="+", default=[1, 2, 3, 5])
+    for q in sub.choices.values():
+        q.add_argument("--model", default=None, help="model folder (default: the shipped one)")
     args = ap.parse_args()
     {"accuracy": accuracy, "speed": speed, "density": density}[args.what](args)
     return 0

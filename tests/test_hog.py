@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from slicetrack.detection.hog import CHANNELS, channel_integrals, channels, grid_edges, grids_at, window_grids
+from slicetrack.detection.hog import CHANNELS, channel_integrals, channels, grid_edges, grids_at
 
 
 @pytest.fixture
@@ -39,28 +39,30 @@ def test_integral_is_the_running_sum_of_the_channels(image):
     np.testing.assert_allclose(integ, ref, rtol=1e-5, atol=1e-4)
 
 
-def test_integral_rows_and_boxes_are_those_of_the_full_integral(image):
+def test_integrals_at_some_lines_are_those_of_the_full_integral(image):
     ch = channels(image)
-    full = ch.integral()
-    rows = np.array([0, 1, 7, 40, 90])
-    np.testing.assert_array_equal(ch.integral(rows=rows), full[rows])      # bit for bit
-    box = (10, 20, 100, 80)
-    sub = ch.integral(box)
-    assert sub.shape == (61, 91, CHANNELS)
-    # a box's integral holds the same rectangle sums as the whole image's
-    x0, y0 = box[:2]
-    np.testing.assert_allclose(sub[-1, -1], full[80, 100] - full[y0, 100] - full[80, x0] + full[y0, x0],
-                               rtol=1e-9)
-    np.testing.assert_array_equal(ch.integral(box, rows=np.array([0, 5, 60])), sub[[0, 5, 60]])
-    with pytest.raises(ValueError):
-        ch.integral(rows=np.array([3, 2]))
+    full, grey = ch.integrals()
+    assert full.shape == (91, 131, CHANNELS)
+    np.testing.assert_array_equal(grey[1:, 1:], image.astype(float).cumsum(0).cumsum(1))
+    rows, cols = np.array([0, 1, 7, 40, 90]), np.array([0, 3, 130])
+    hog, g = ch.integrals(rows=rows, cols=cols)
+    np.testing.assert_array_equal(hog, full[np.ix_(rows, cols)])        # bit for bit
+    np.testing.assert_array_equal(g, grey[np.ix_(rows, cols)])
+    # from another origin: the same rectangle sums
+    sub, _ = ch.integrals((10, 20))
+    assert sub.shape == (71, 121, CHANNELS)
+    np.testing.assert_allclose(sub[60, 90], full[80, 100] - full[20, 100] - full[80, 10] + full[20, 10], rtol=1e-9)
+    np.testing.assert_array_equal(ch.integrals((10, 20), rows=np.array([0, 5, 60]))[0], sub[[0, 5, 60]])
+    for bad in (np.array([3, 2]), np.array([1, 4]), np.array([0, 91])):
+        with pytest.raises(ValueError):
+            ch.integrals(rows=bad)
 
 
 def test_window_grids_are_normalised_cell_means(image):
     windows = np.array([[30, 15, 61, 61], [5, 60, 120, 21], [100, 2, 9, 5]], float)
-    grids = window_grids(channel_integrals(image), windows, (6, 6), pad=1)
-    vals = channel_images(image)
     ys, xs = grid_edges(windows, (6, 6), shape=image.shape, pad=1)
+    grids = grids_at(channel_integrals(image), ys, xs)
+    vals = channel_images(image)
     for i in range(len(windows)):
         ref = np.zeros((8, 8, CHANNELS))
         for r in range(8):
@@ -69,5 +71,6 @@ def test_window_grids_are_normalised_cell_means(image):
                 ref[r, c] = cell.sum(axis=(0, 1)) / max(cell.shape[0] * cell.shape[1], 1)
         ref /= np.sqrt((ref ** 2).sum()) + 1e-6
         np.testing.assert_allclose(grids[i], ref, rtol=1e-4, atol=1e-6)
-    # the edges and the gather are the two halves of window_grids
-    np.testing.assert_array_equal(grids_at(channel_integrals(image), ys, xs), grids)
+    # areas from other pixel positions than the lookups: the same cells, halved areas, same grid
+    # (each window's grid is normalised by its own energy)
+    np.testing.assert_allclose(grids_at(channel_integrals(image), ys, xs, ys, xs * 2 - xs[:, :1]), grids, rtol=1e-5)

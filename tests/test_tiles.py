@@ -127,8 +127,9 @@ def test_tiles_are_bounded_and_cover_every_window_once(seed):
         # kept lines: at most a tile and a span of its level's lines, whatever the windows
         assert len(t.rows) <= TILE + LEVEL_SPAN + 2 and len(t.cols) <= TILE + LEVEL_SPAN + 2
         biggest = max(biggest, t.nbytes)
-        full = channels(img).integral((int(t.cols[0]), int(t.rows[0]), int(t.cols[-1]), int(t.rows[-1])))
+        full, grey = ch.integrals((int(t.cols[0]), int(t.rows[0])))
         np.testing.assert_array_equal(t.hog, full[np.ix_(t.rows - t.rows[0], t.cols - t.cols[0])])
+        np.testing.assert_array_equal(t.grey, grey[np.ix_(t.rows - t.rows[0], t.cols - t.cols[0])])
     assert biggest < 60 * 2**20
     # the whole image's integrals would be (1501 x 1901 x 10) float64 = 228 MB
     assert channel_integrals(img[:10]).shape[2] == CHANNELS

@@ -22,7 +22,7 @@ __all__ = ["CloudReader", "DEFAULT_CHUNK_POINTS"]
 DEFAULT_CHUNK_POINTS = 4_000_000
 
 #: chunk of :meth:`CloudReader.read_xyz`, smaller: its decoded chunk is the only memory beside the result
-XYZ_CHUNK_POINTS = 1 << 20
+XYZ_CHUNK_POINTS = 1 << 18
 
 
 class CloudReader:

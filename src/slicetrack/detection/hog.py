@@ -5,7 +5,9 @@ A slice (or a crop of it around a candidate region) is blurred, its gradients ar
 level itself (slices are sparse: where the points are matters as much as their edges). The
 integral image of each channel turns the feature of any cell of any window into four look-ups, so
 a window's feature grid at any size costs the same. Each window's grid is normalised by its own
-energy (a window-level version of HOG's block normalisation).
+energy (a window-level version of HOG's block normalisation). The integrals can be kept at chosen
+lines only (:meth:`Channels.integrals`): :mod:`~slicetrack.detection.tiles` keeps those a tile of
+windows reads.
 """
 
 from __future__ import annotations
@@ -16,8 +18,7 @@ import cv2
 import numba
 import numpy as np
 
-__all__ = ["ORIENTATIONS", "CHANNELS", "Channels", "channels", "channel_integrals", "grid_edges", "window_grids",
-           "grids_at"]
+__all__ = ["ORIENTATIONS", "CHANNELS", "Channels", "channels", "channel_integrals", "grid_edges", "grids_at"]
 
 ORIENTATIONS = 9
 CHANNELS = ORIENTATIONS + 1
@@ -49,26 +50,29 @@ class Channels:
     def shape(self) -> tuple[int, int]:
         return self.magnitude.shape
 
-    def integral(self, box: tuple[int, int, int, int] | None = None, *, rows: np.ndarray | None = None
-                 ) -> np.ndarray:
-        """Integral images of the channels over ``box`` = ``(x0, y0, x1, y1)`` (all the image when
-        None), at every row, or at the integral rows ``rows`` only (sorted, within 0..y1 - y0).
+    def integrals(self, origin: tuple[int, int] = (0, 0), *, rows: np.ndarray | None = None,
+                  cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Integral images of the channels and of the raw grey level from ``origin`` = ``(x, y)``,
+        at every row and column to the image's end, or at the lines ``rows`` and ``cols`` only
+        (relative to the origin, increasing, from 0).
 
         Returns
         -------
-        (h + 1, w + 1, CHANNELS) float64, or (len(rows), w + 1, CHANNELS) with ``rows``
-            The rows given are those of the full integral, bit for bit: the running sums are the
-            same; only the rows nobody reads are not kept (a strip 1900 px wide needs 24 of them
-            per window, not 1500).
+        hog : (len(rows), len(cols), CHANNELS) float64
+        grey : (len(rows), len(cols)) float64
+            The values at the lines given are those of the full integrals, bit for bit (the running
+            sums are the same); only the lines nobody reads are not kept (the grid of a strip 1900 px
+            wide reads 24 rows of them, not 1500).
         """
         h, w = self.shape
-        x0, y0, x1, y1 = (0, 0, w, h) if box is None else (int(v) for v in box)
-        if rows is None:
-            rows = np.arange(y1 - y0 + 1, dtype=np.int64)
-        rows = np.ascontiguousarray(rows, dtype=np.int64)
-        if len(rows) and (rows[0] < 0 or rows[-1] > y1 - y0 or (np.diff(rows) <= 0).any()):
-            raise ValueError("integral rows must be increasing and within the box")
-        return _integral_rows(self.magnitude, self.fraction, self.bin, self.grey, y0, x0, y1, x1, rows)
+        x0, y0 = int(origin[0]), int(origin[1])
+        rows = np.arange(h - y0 + 1) if rows is None else rows
+        cols = np.arange(w - x0 + 1) if cols is None else cols
+        rows, cols = np.ascontiguousarray(rows, np.int64), np.ascontiguousarray(cols, np.int64)
+        for lines, n in ((rows, h - y0), (cols, w - x0)):
+            if not len(lines) or lines[0] != 0 or lines[-1] > n or (np.diff(lines) <= 0).any():
+                raise ValueError("integral lines must start at 0, increase and stay within the image")
+        return _integrals_at(self.magnitude, self.fraction, self.bin, self.grey, self.image, y0, x0, rows, cols)
 
 
 def channels(image: np.ndarray, *, blur: float = 1.0, band: int = 256) -> Channels:
@@ -122,25 +126,30 @@ def channel_integrals(image: np.ndarray, *, blur: float = 1.0) -> np.ndarray:
     blur : float
         Gaussian sigma before the gradients (points of a ring are a pixel apart).
     """
-    return channels(image, blur=blur).integral()
+    return channels(image, blur=blur).integrals()[0]
 
 
 @numba.njit(cache=True, nogil=True)
-def _integral_rows(mag, frac, b0, sm, y0, x0, y1, x1, rows):  # pragma: no cover - compiled
-    """Soft binning between the two nearest orientation bins, then the integral images over the box,
-    in one compiled pass (float32 products, float64 running sums), keeping the rows asked for."""
-    h, w = y1 - y0, x1 - x0
-    out = np.zeros((len(rows), w + 1, CHANNELS), np.float64)   # float64: sums of large crops stay exact
-    col = np.zeros((w, CHANNELS), np.float64)                   # running sums down each column
+def _integrals_at(mag, frac, b0, sm, image, y0, x0, rows, cols):  # pragma: no cover - compiled
+    """Soft binning between the two nearest orientation bins, then the integral images of the
+    channels and of the raw grey level from (y0, x0), in one compiled pass (float32 products,
+    float64 running sums), kept at the given rows and columns (relative, increasing, from 0)."""
+    nr, nc = len(rows), len(cols)
+    h, w = rows[-1], cols[-1]
+    out = np.zeros((nr, nc, CHANNELS), np.float64)   # float64: sums of large crops stay exact
+    grey = np.zeros((nr, nc), np.float64)
+    col = np.zeros((w, CHANNELS), np.float64)        # running sums down each column
+    gcol = np.zeros(w, np.float64)
+    acc = np.zeros(CHANNELS, np.float64)
     one = np.float32(1.0)
     vals = np.zeros(CHANNELS, np.float32)
-    r = 0
-    while r < len(rows) and rows[r] == 0:                       # row 0 of an integral is zeros
-        r += 1
+    r = 1                                            # row 0 of an integral is zeros
     for i in range(h):
-        if r == len(rows):
-            break
         keep = rows[r] == i + 1
+        c = 1
+        gacc = 0.0
+        for k in range(CHANNELS):
+            acc[k] = 0.0
         for j in range(w):
             for k in range(CHANNELS):
                 vals[k] = np.float32(0.0)
@@ -149,13 +158,23 @@ def _integral_rows(mag, frac, b0, sm, y0, x0, y1, x1, rows):  # pragma: no cover
             vals[k0] = m * (one - f)
             vals[(k0 + 1) % ORIENTATIONS] = vals[(k0 + 1) % ORIENTATIONS] + m * f
             vals[ORIENTATIONS] = sm[y0 + i, x0 + j]
+            gcol[j] += np.float64(image[y0 + i, x0 + j])
             for k in range(CHANNELS):
                 col[j, k] = col[j, k] + np.float64(vals[k])
-                if keep:
-                    out[r, j + 1, k] = out[r, j, k] + col[j, k]
+            if keep:
+                gacc += gcol[j]
+                for k in range(CHANNELS):
+                    acc[k] = acc[k] + col[j, k]
+                if cols[c] == j + 1:
+                    for k in range(CHANNELS):
+                        out[r, c, k] = acc[k]
+                    grey[r, c] = gacc
+                    c += 1
         if keep:
             r += 1
-    return out
+            if r == nr:
+                break
+    return out, grey
 
 
 def grid_edges(windows: np.ndarray, cells: tuple[int, int], *, shape: tuple[int, int], pad: int = 0,
@@ -215,32 +234,6 @@ def grids_at(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarr
     py = ys if py is None else np.ascontiguousarray(py, np.int64)
     px = xs if px is None else np.ascontiguousarray(px, np.int64)
     return _grids(np.ascontiguousarray(integrals), ys, xs, py, px)
-
-
-def window_grids(integrals: np.ndarray, windows: np.ndarray, cells: tuple[int, int], *, pad: int = 0,
-                 offset: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """Per-cell channel sums of every window on a ``cells`` grid, normalised per window.
-
-    Parameters
-    ----------
-    integrals : (h + 1, w + 1, C)
-        :func:`channel_integrals` of the image (or of a crop).
-    windows : (n, 4)
-        MOT boxes in the full slice.
-    cells : (rows, cols)
-        Grid over the window.
-    pad : int
-        Extra cells on every side (parts may move beyond the window).
-    offset : (x, y)
-        Where the crop the integrals were made of starts in the slice (0-based).
-
-    Returns
-    -------
-    (n, rows + 2 pad, cols + 2 pad, C) float32
-    """
-    shape = (integrals.shape[0] - 1, integrals.shape[1] - 1)
-    ys, xs = grid_edges(windows, cells, shape=shape, pad=pad, offset=offset)
-    return grids_at(integrals, ys, xs)
 
 
 @numba.njit(cache=True, nogil=True)

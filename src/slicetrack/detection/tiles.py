@@ -19,10 +19,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from slicetrack.detection.hog import CHANNELS, ORIENTATIONS, Channels, grid_edges, grids_at
+from slicetrack.detection.hog import CHANNELS, Channels, grid_edges, grids_at
 from slicetrack.detection.parts import PartLayout
 
 __all__ = ["LEVEL_SPAN", "TILE", "window_levels", "plan_tiles", "TileFeatures", "window_descriptors"]
@@ -82,58 +81,6 @@ def _snap(e: np.ndarray, level: int, origin: int, limit: int) -> np.ndarray:
     return np.clip(((a + (1 << (level - 1))) >> level << level) - origin, 0, limit)
 
 
-@numba.njit(cache=True, nogil=True)
-def _integrals_at(mag, frac, b0, sm, image, y0, x0, rows, cols):  # pragma: no cover - compiled
-    """The integral images of the orientation channels and of the raw grey level over the box from
-    (y0, x0) to (y0 + rows[-1], x0 + cols[-1]), kept at the given rows and columns (relative, sorted,
-    from 0). The running sums are those of the full integrals (float32 products, float64 sums)."""
-    nr, nc = len(rows), len(cols)
-    h, w = rows[-1], cols[-1]
-    out = np.zeros((nr, nc, CHANNELS), np.float64)
-    grey = np.zeros((nr, nc), np.float64)
-    col = np.zeros((w, CHANNELS), np.float64)
-    gcol = np.zeros(w, np.float64)
-    acc = np.zeros(CHANNELS, np.float64)
-    one = np.float32(1.0)
-    vals = np.zeros(CHANNELS, np.float32)
-    r = 0
-    while r < nr and rows[r] == 0:
-        r += 1
-    for i in range(h):
-        keep = rows[r] == i + 1
-        c = 0
-        while c < nc and cols[c] == 0:
-            c += 1
-        gacc = 0.0
-        for k in range(CHANNELS):
-            acc[k] = 0.0
-        for j in range(w):
-            for k in range(CHANNELS):
-                vals[k] = np.float32(0.0)
-            m, f = mag[y0 + i, x0 + j], frac[y0 + i, x0 + j]
-            k0 = b0[y0 + i, x0 + j]
-            vals[k0] = m * (one - f)
-            vals[(k0 + 1) % ORIENTATIONS] = vals[(k0 + 1) % ORIENTATIONS] + m * f
-            vals[ORIENTATIONS] = sm[y0 + i, x0 + j]
-            gcol[j] += np.float64(image[y0 + i, x0 + j])
-            for k in range(CHANNELS):
-                col[j, k] = col[j, k] + np.float64(vals[k])
-            if keep:
-                gacc += gcol[j]
-                for k in range(CHANNELS):
-                    acc[k] = acc[k] + col[j, k]
-                if cols[c] == j + 1:
-                    for k in range(CHANNELS):
-                        out[r, c, k] = acc[k]
-                    grey[r, c] = gacc
-                    c += 1
-        if keep:
-            r += 1
-            if r == nr:
-                break
-    return out, grey
-
-
 @dataclass(frozen=True, eq=False)
 class _Grid:
     """A grid's edges: lookup indices into the tile's kept lines and crop positions (for areas)."""
@@ -182,8 +129,7 @@ class TileFeatures:
         self.rows = np.flatnonzero(use_r)
         self.cols = np.flatnonzero(use_c)
         y0, x0 = int(self.rows[0]), int(self.cols[0])
-        self.hog, self.grey = _integrals_at(channels.magnitude, channels.fraction, channels.bin, channels.grey,
-                                            channels.image, y0, x0, self.rows - y0, self.cols - x0)
+        self.hog, self.grey = channels.integrals((x0, y0), rows=self.rows - y0, cols=self.cols - x0)
 
     @property
     def nbytes(self) -> int:
