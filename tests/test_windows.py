@@ -111,3 +111,24 @@ def test_a_strip_broken_by_occlusion_and_strips_in_a_rack_are_each_covered():
     # without the wide links and snapping (windows only inside groups of pixels 3 px apart) they are not
     plain = scan_windows(img, WindowParams(link=3, links=(), snap=False))
     assert not len(plain) or (iou_matrix(np.asarray(truths, float), plain).max(axis=1) < 0.5).all()
+
+
+def test_windows_placed_in_batches_are_those_placed_at_once(monkeypatch):
+    """Placement runs a batch of jobs at a time, snapping and deduplicating each before the next
+    (memory follows the distinct windows, not the millions placed): the windows are the same."""
+    import slicetrack.detection.windows as W
+
+    img = np.zeros((200, 300), np.uint8)
+    ring(img, 60, 60, 20)
+    ring(img, 200, 80, 6)
+    img[150:153, 10:290] = 200                      # a long strip: many windows snap onto it
+    at_once_stats, batched_stats = {}, {}
+    monkeypatch.setattr(W, "PLACE_BATCH", 1 << 40)
+    at_once = W.region_windows(img, WindowParams(), stats=at_once_stats)
+    monkeypatch.setattr(W, "PLACE_BATCH", 500)
+    assert len(W._job_batches(np.array([[0, 0, 300, 200, 5, 5, 0.25]] * 3), 500)) == 3
+    batched = W.region_windows(img, WindowParams(), stats=batched_stats)
+    assert [c for c, _ in at_once] == [c for c, _ in batched]
+    for (_, a), (_, b) in zip(at_once, batched):
+        np.testing.assert_array_equal(a, b)
+    assert at_once_stats == batched_stats and at_once_stats["placed"] > 4 * sum(len(w) for _, w in at_once)

@@ -383,6 +383,29 @@ def place_occupied(jobs: np.ndarray, integral: np.ndarray, min_occupied: int) ->
     return out[:kept], int(placed)
 
 
+#: windows placed (before the occupancy test) per compiled pass of :func:`region_windows`
+PLACE_BATCH = 1 << 18
+
+
+def _job_batches(jobs: np.ndarray, limit: int) -> list[np.ndarray]:
+    """Consecutive groups of placement jobs of at most ``limit`` placed windows each (a job larger
+    than that is a group of its own)."""
+    if not len(jobs):
+        return []
+    ww, wh, shift = jobs[:, 4], jobs[:, 5], jobs[:, 6]
+    span_x, span_y = jobs[:, 2] - jobs[:, 0] - ww, jobs[:, 3] - jobs[:, 1] - wh
+    nx = np.where(span_x > 0, np.ceil((span_x + 1e-9) / np.maximum(1.0, shift * ww)), 1)
+    ny = np.where(span_y > 0, np.ceil((span_y + 1e-9) / np.maximum(1.0, shift * wh)), 1)
+    out, start, total = [], 0, 0.0
+    for j, n in enumerate((nx * ny).tolist()):
+        if total and total + n > limit:
+            out.append(jobs[start:j])
+            start, total = j, 0.0
+        total += n
+    out.append(jobs[start:])
+    return out
+
+
 def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None
                    ) -> list[tuple[tuple[int, int, int, int], np.ndarray]]:
     """Windows grouped by the crop their features are computed on: ``[((x0, y0, x1, y1), windows)]``.
@@ -432,25 +455,32 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
                         continue
                     jobs.append((bx0, by0, bx1, by1, ww, wh, params.shift))
         placed = 0
-        if jobs:          # placed and tested in one compiled pass: most windows hold nothing
-            got, placed = place_occupied(np.asarray(jobs, np.float64), occ, params.min_occupied)
-            parts.append(got)
+
+        def distinct(wins: np.ndarray) -> np.ndarray:
+            wins = dedupe_windows(wins)
+            return dedupe_windows(snap_windows(occ, wins)[0]) if params.snap and len(wins) else wins
+
+        # placed and tested in compiled passes (most windows hold nothing), a batch of jobs at a
+        # time: a batch's windows are snapped and deduplicated before the next is placed, so the
+        # memory is the distinct windows', not the millions placed (the set is the same)
+        for batch in _job_batches(np.asarray(jobs, np.float64).reshape(-1, 7), PLACE_BATCH):
+            got, n = place_occupied(batch, occ, params.min_occupied)
+            placed += n
+            parts.append(distinct(got))
         c = comps[within(comps)]
         if len(c):   # the joined groups' own boxes are windows too
             own_boxes = np.stack([c[:, 0] + 1, c[:, 1] + 1, c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]], axis=1)
             placed += len(own_boxes)
             if params.min_occupied > 0:
                 own_boxes = own_boxes[window_counts(occ, own_boxes) >= params.min_occupied]
-            parts.append(own_boxes.astype(np.float64))
+            parts.append(distinct(own_boxes.astype(np.float64)))
         if stats is not None:
             stats["placed"] = stats.get("placed", 0) + placed
         if not parts:
             continue
         wins = dedupe_windows(np.concatenate(parts))
-        if params.snap and len(wins):
-            wins = dedupe_windows(snap_windows(occ, wins)[0])
-            if params.min_occupied > 0:
-                wins = wins[window_counts(occ, wins) >= params.min_occupied]
+        if params.snap and len(wins) and params.min_occupied > 0:
+            wins = wins[window_counts(occ, wins) >= params.min_occupied]
         wins = wins[np.minimum(wins[:, 2], wins[:, 3]) >= min(MIN_SIDE, params.min_size)] if len(wins) else wins
         if not len(wins):
             continue
