@@ -117,7 +117,8 @@ def test_correct_a_track_and_its_cylinder_is_recovered_again(qtbot, tmp_path, ou
     w, mode = _window(qtbot, tmp_path, out)
     r = mode.review
     # the longest vertical pipe: end its track half way (E) and its cylinder gets half as long
-    cid = max((c for c in r.ids() if r.cylinder(c).orientation == "invariant"), key=lambda c: r.cylinder(c).length)
+    cid = max((c for c in r.ids() if r.cylinder(c).orientation == "invariant" and abs(r.cylinder(c).axis[2]) > 0.99
+               and len(r.tracks_of(c, "z")) == 1), key=lambda c: r.cylinder(c).length)   # one track, not a fused run
     before = r.cylinder(cid)
     _click_row(mode, cid)
     tid = w.session.selected

@@ -70,7 +70,8 @@ def test_scan_detect_review_correct_save_retrain(qtbot, tmp_path):
     assert r.counts()["accepted"] == n
 
     # 3. correct: the longest vertical pipe's track ends half way (E); its cylinder is recovered again
-    cid = max((c for c in r.ids() if r.cylinder(c).orientation == "invariant"), key=lambda c: r.cylinder(c).length)
+    cid = max((c for c in r.ids() if r.cylinder(c).orientation == "invariant" and abs(r.cylinder(c).axis[2]) > 0.99
+               and len(r.tracks_of(c, "z")) == 1), key=lambda c: r.cylinder(c).length)   # one track, not a fused run
     before = r.cylinder(cid).length
     _click(table.viewport(), table.visualRect(mode.table.proxy.index(mode.table.row_of(cid), 0)).center())
     tid = w.session.selected
