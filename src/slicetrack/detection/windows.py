@@ -208,7 +208,7 @@ def snap_windows(integral: np.ndarray, windows: np.ndarray, *, offset: tuple[int
     keep = _block(integral, y0, y1, x0, x1) > 0
     x0, y0, x1, y1 = x0[keep], y0[keep], x1[keep], y1[keep]
     steps = int(np.ceil(np.log2(max(W, H, 2)))) + 1
-    ii = np.ascontiguousarray(integral, dtype=np.int64)
+    ii = np.ascontiguousarray(integral)           # int32 as it is: a slice's count fits, no copy
     left, top, right, bottom = _snap_kernel(ii, x0, y0, x1, y1, steps)
     out = np.stack([left + 1 + offset[0], top + 1 + offset[1], right - left + 1, bottom - top + 1], axis=1)
     return out.astype(np.float64), keep
@@ -457,8 +457,10 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
         placed = 0
 
         def distinct(wins: np.ndarray) -> np.ndarray:
-            wins = dedupe_windows(wins)
-            return dedupe_windows(snap_windows(occ, wins)[0]) if params.snap and len(wins) else wins
+            """The sorted keys of the distinct (snapped) windows: 8 bytes a window, not 32."""
+            if params.snap and len(wins):
+                wins = snap_windows(occ, dedupe_windows(wins))[0]
+            return _window_keys(wins)
 
         # placed and tested in compiled passes (most windows hold nothing), a batch of jobs at a
         # time: a batch's windows are snapped and deduplicated before the next is placed, so the
@@ -478,7 +480,7 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
             stats["placed"] = stats.get("placed", 0) + placed
         if not parts:
             continue
-        wins = dedupe_windows(np.concatenate(parts))
+        wins = _from_keys(_distinct_keys(np.concatenate(parts)))
         if params.snap and len(wins) and params.min_occupied > 0:
             wins = wins[window_counts(occ, wins) >= params.min_occupied]
         wins = wins[np.minimum(wins[:, 2], wins[:, 3]) >= min(MIN_SIDE, params.min_size)] if len(wins) else wins
@@ -525,12 +527,27 @@ def scan_windows(image: np.ndarray, params: WindowParams | None = None) -> np.nd
 def dedupe_windows(windows: np.ndarray) -> np.ndarray:
     """Distinct windows in (left, top, width, height) order: one sort of a packed key (np.unique on
     rows is several times slower)."""
+    return _from_keys(_window_keys(windows))
+
+
+def _window_keys(windows: np.ndarray) -> np.ndarray:
+    """(m,) int64 sorted distinct keys of integer windows (16 bits a coordinate)."""
     if not len(windows):
-        return np.zeros((0, 4))
+        return np.zeros(0, np.int64)
     v = windows.astype(np.int64)
-    key = (((v[:, 0] << 16) | v[:, 1]) << 16 | v[:, 2]) << 16 | v[:, 3]
+    return _distinct_keys((((v[:, 0] << 16) | v[:, 1]) << 16 | v[:, 2]) << 16 | v[:, 3])
+
+
+def _distinct_keys(key: np.ndarray) -> np.ndarray:
     key = np.sort(key)
-    key = key[np.r_[True, key[1:] != key[:-1]]]
+    return key[np.r_[True, key[1:] != key[:-1]]] if len(key) else key
+
+
+def _from_keys(key: np.ndarray) -> np.ndarray:
+    if not len(key):
+        return np.zeros((0, 4))
     mask = (1 << 16) - 1
     return np.stack([(key >> 48) & mask, (key >> 32) & mask, (key >> 16) & mask, key & mask], axis=1).astype(
         np.float64)
+
+
