@@ -84,3 +84,20 @@ def write_pcd(path: Path, columns: dict[str, np.ndarray], *, data: str, width: i
         body = struct.pack("<II", len(comp), len(raw)) + comp
     path.write_bytes(header.encode() + body)
     return path
+
+
+@pytest.fixture()
+def recorded_detector_training(monkeypatch) -> list[dict]:
+    """``train_detector`` replaced by a stand-in that records the keyword arguments it is handed
+    and ends the job at once (with a ParameterError saying "recorded")."""
+    import slicetrack.trainer.detector as trainer
+    from slicetrack.errors import ParameterError
+
+    calls: list[dict] = []
+
+    def stand_in(out, **kw):
+        calls.append(kw)
+        raise ParameterError("recorded")
+
+    monkeypatch.setattr(trainer, "train_detector", stand_in)
+    return calls

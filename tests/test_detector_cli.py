@@ -163,19 +163,12 @@ def test_the_shipped_model_is_used_when_none_is_named(data, tmp_path):
     assert len(SequenceFolder(seq).read_proposals()) > 0
 
 
-def test_faithful_training_is_the_papers_cascade(tmp_path, monkeypatch, capsys):
+def test_faithful_training_is_the_papers_cascade(tmp_path, capsys, recorded_detector_training):
     """``--faithful`` hands the trainer the 7.1 windows, no verifier and no growing of arcs."""
     import slicetrack.trainer.detector as trainer
     from slicetrack.detection.windows import FAITHFUL_WINDOWS
-    from slicetrack.errors import ParameterError
 
-    calls = []
-
-    def stand_in(out, **kw):
-        calls.append(kw)
-        raise ParameterError("recorded")
-
-    monkeypatch.setattr(trainer, "train_detector", stand_in)
+    calls = recorded_detector_training
     for extra in ([], ["--faithful"]):
         assert main(["train", "detector", "--sequences", str(tmp_path / "s"), "-o", str(tmp_path / "m"), "-q",
                      *extra]) == 2

@@ -208,18 +208,12 @@ def test_synth_can_be_cancelled(qtbot, tmp_path):
 
 
 # ---------------------------------------------------------------------- train
-def test_train_detector_passes_verifier_sequences_and_the_faithful_cascade(qtbot, tmp_path, monkeypatch):
+def test_train_detector_passes_verifier_sequences_and_the_faithful_cascade(qtbot, tmp_path,
+                                                                         recorded_detector_training):
     """What the Detector tab hands the trainer (recorded by a stand-in that ends the job at once)."""
-    import slicetrack.trainer.detector as trainer
     from slicetrack.detection.windows import FAITHFUL_WINDOWS
 
-    calls = []
-
-    def stand_in(out, **kw):
-        calls.append(kw)
-        raise ValueError("recorded")
-
-    monkeypatch.setattr(trainer, "train_detector", stand_in)
+    calls = recorded_detector_training
     dlg = TrainDialog(base_dir=tmp_path)
     qtbot.addWidget(dlg)
     dlg.set_mode("detector")

@@ -10,6 +10,7 @@ import pytest
 from slicetrack.detection.hog import CHANNELS, channel_integrals, channels, grid_edges, grids_at
 from slicetrack.detection.parts import PartLayout
 from slicetrack.detection.tiles import LEVEL_SPAN, TILE, TileFeatures, plan_tiles, window_descriptors, window_levels
+from test_hog import channel_images
 
 LAYOUT = PartLayout()
 
@@ -34,18 +35,6 @@ def random_windows(rng, n, shape, sizes=(4, 700)) -> np.ndarray:
     w = np.exp(rng.uniform(*np.log(sizes), n))
     h = w * np.exp(rng.uniform(-1.5, 1.5, n))
     return np.stack([rng.uniform(-20, shape[1], n), rng.uniform(-20, shape[0], n), w, h], axis=1)
-
-
-def channel_images(img: np.ndarray) -> np.ndarray:
-    ch = channels(img)
-    out = np.zeros(ch.shape + (CHANNELS,))
-    ii, jj = np.indices(ch.shape)
-    k0 = ch.bin.astype(int)
-    m, f = ch.magnitude.astype(np.float64), ch.fraction.astype(np.float64)
-    np.add.at(out, (ii, jj, k0), m * (1 - f))
-    np.add.at(out, (ii, jj, (k0 + 1) % (CHANNELS - 1)), m * f)
-    out[..., -1] = ch.grey
-    return out
 
 
 def test_levels_follow_the_span_of_the_part_grid():
