@@ -187,41 +187,12 @@ class CascadeDetector:
             for index, tile in tiles_of(ch, fw_all, L, self.ferns.patch_size, offset=(x0, y0)):
                 for c in range(0, len(index), self.CHUNK):
                     ii = index[c:c + self.CHUNK]
-                    w, fw = wins[ii], fw_all[ii]
-                    root = tile.root(fw)
-                    rs = self.parts.root_scores(root)
-                    ps = np.full(len(w), np.nan)
-                    fs = np.full(len(w), np.nan)
-                    vs = np.full(len(w), np.nan)
-                    reached = np.zeros(len(w), bool)
-                    stage = np.ones(len(w), bool) if keep_all else rs >= t.root
-                    if stage.any():
-                        fine = tile.fine(fw[stage])
-                        ps[stage] = rs[stage] + self.parts.part_responses(fine).max(axis=2).sum(axis=1)
-                        stage2 = stage & ((ps >= t.parts) | keep_all)
-                        if stage2.any():
-                            patches = tile.patches(fw[stage2])
-                            fs[stage2] = self.ferns.predict_proba(patches)
-                            stage3 = stage2.copy()
-                            if not keep_all:
-                                stage3[stage2] = fs[stage2] >= t.ferns
-                            if verify and stage3.any():
-                                X = verifier_features(context_features(occ, w[stage3], profiles=self.profiles),
-                                                      ps[stage3], fs[stage3],
-                                                      root[stage3], patches[stage3[stage2]])
-                                if features:
-                                    rows.append(X)
-                                    rows_of.append(ii[stage3])
-                                if self.verifier is not None:
-                                    vs[stage3] = self.verifier.predict_proba(X)
-                                reached |= stage3
-                    # the orientation label is only read for proposals, all of which reached the verifier
-                    label = np.ones(len(w), bool) if keep_all or not verify else reached
-                    if label.any():
-                        z = orientation_features(root[label], w[label]) @ self.orientation[:-1] + self.orientation[-1]
-                        region["variant"][ii[label]] = 1 / (1 + np.exp(-np.clip(z, -50, 50)))
-                    region["root"][ii], region["parts"][ii], region["ferns"][ii] = rs, ps, fs
-                    region["verifier"][ii], region["reached"][ii] = vs, reached
+                    got, X = self._score_chunk(tile, wins[ii], fw_all[ii], occ, keep_all=keep_all, verify=verify)
+                    for k, v in got.items():
+                        region[k][ii] = v
+                    if features and X is not None:
+                        rows.append(X)
+                        rows_of.append(ii[got["reached"]])
             outs["windows"].append(wins)
             for k, v in region.items():
                 outs[k].append(v)
@@ -234,6 +205,41 @@ class CascadeDetector:
             return {"windows": np.zeros((0, 4)), "reached": np.zeros(0, bool), **extra,
                     **{k: np.zeros(0) for k in ("root", "parts", "ferns", "verifier", "variant")}}
         return {**{k: np.concatenate(v) for k, v in outs.items()}, **extra}
+
+    def _score_chunk(self, tile, w: np.ndarray, fw: np.ndarray, occ: np.ndarray, *, keep_all: bool,
+                     verify: bool) -> tuple[dict, np.ndarray | None]:
+        """The stages on some windows of one tile, cheapest first, each on the survivors of the one
+        before: ``({root, parts, ferns, verifier, variant, reached}, verifier rows or None)``."""
+        t = self.thresholds
+        root = tile.root(fw)
+        rs = self.parts.root_scores(root)
+        ps, fs, vs = (np.full(len(w), np.nan) for _ in range(3))
+        reached = np.zeros(len(w), bool)
+        X = None
+        stage = np.ones(len(w), bool) if keep_all else rs >= t.root
+        if stage.any():
+            fine = tile.fine(fw[stage])
+            ps[stage] = rs[stage] + self.parts.part_responses(fine).max(axis=2).sum(axis=1)
+            stage2 = stage & ((ps >= t.parts) | keep_all)
+            if stage2.any():
+                patches = tile.patches(fw[stage2])
+                fs[stage2] = self.ferns.predict_proba(patches)
+                stage3 = stage2.copy()
+                if not keep_all:
+                    stage3[stage2] = fs[stage2] >= t.ferns
+                if verify and stage3.any():
+                    X = verifier_features(context_features(occ, w[stage3], profiles=self.profiles),
+                                          ps[stage3], fs[stage3], root[stage3], patches[stage3[stage2]])
+                    if self.verifier is not None:
+                        vs[stage3] = self.verifier.predict_proba(X)
+                    reached |= stage3
+        # the orientation label is only read for proposals, all of which reached the verifier
+        variant = np.full(len(w), np.nan)
+        label = np.ones(len(w), bool) if keep_all or not verify else reached
+        if label.any():
+            z = orientation_features(root[label], w[label]) @ self.orientation[:-1] + self.orientation[-1]
+            variant[label] = 1 / (1 + np.exp(-np.clip(z, -50, 50)))
+        return {"root": rs, "parts": ps, "ferns": fs, "verifier": vs, "variant": variant, "reached": reached}, X
 
     @property
     def final_threshold(self) -> float:
