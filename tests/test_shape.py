@@ -54,6 +54,24 @@ def test_boxes_that_hold_no_arc_stay():
     np.testing.assert_array_equal(out, boxes)
 
 
+def test_a_strip_among_parallel_strips_stays():
+    # a strip of a pipe rack, bowed a little: a circle of radius 2900 px passes through its pixels
+    # within the inlier band (4 % of the radius, 116 px), and so it does through the strips beside it
+    img = np.zeros((700, 1700), np.uint8)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(50, 1550, 8000)
+    for off in (0, 108, 216):
+        y = 100 + off + 2900 - np.sqrt(2900.0 ** 2 - (x - 800) ** 2) + rng.normal(0, 1, len(x))
+        img[np.clip(np.round(y).astype(int), 0, 699), x.astype(int)] = 255
+        if off == 0:
+            ys, xs = np.round(y).astype(int), x.astype(int)
+    strip = _box(ys, xs)
+    assert _fit(xs + 0.5, ys + 0.5)[2] < 2 * strip[2]        # the fit alone would take the rack
+    out, changed = extend_arcs(img, strip[None])
+    assert not changed[0]
+    np.testing.assert_array_equal(out[0], strip)
+
+
 def test_a_ring_beside_another_object_grows_only_along_its_circle():
     img = np.zeros((200, 300), np.uint8)
     cv2.ellipse(img, (100, 100), (50, 50), 0, -60, 60, 255, 1)      # the arc seen

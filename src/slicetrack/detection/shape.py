@@ -12,7 +12,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["extend_arcs"]
+__all__ = ["extend_arcs", "ARC_MIN_BANDS"]
+
+#: a box holds an arc only if its short side spans this many inlier bands (2.5: arcs of >= 52 degrees;
+#: the sagitta of an arc of angle a is r (1 - cos(a/2)), the band 0.04 r)
+ARC_MIN_BANDS = 2.5
 
 
 @numba.njit(cache=True, nogil=True)
@@ -95,6 +99,10 @@ def _extend_kernel(mask, boxes, min_inliers, out, changed):  # pragma: no cover 
         if r < 2 or r > 2.0 * side:
             continue
         tol = max(1.5, 0.04 * r)
+        # a box no thicker than a few inlier bands shows no curvature: a long strip fits any circle
+        # large enough, and growing it along that circle would take in whatever lies beside it
+        if min(x1 - x0, y1 - y0) < ARC_MIN_BANDS * tol:
+            continue
         inl = 0
         for i in range(n):
             if abs(np.sqrt((xs[i] - cx) ** 2 + (ys[i] - cy) ** 2) - r) <= tol:
@@ -122,7 +130,9 @@ def extend_arcs(mask: np.ndarray, boxes: np.ndarray, *, min_inliers: float = 0.8
     A ground-truth box is the extent of all its cylinder's points in the slice, the sparse far side
     of a large vessel included; a window on the dense arc alone misses that box by IoU. A box whose
     pixels fit one circle (``min_inliers`` of them within max(1.5 px, 4 % of the radius)) is grown
-    to the extent of the occupied pixels anywhere on that circle.
+    to the extent of the occupied pixels anywhere on that circle. A box thinner than
+    :data:`ARC_MIN_BANDS` inlier bands stays: its pixels show no curvature (a long strip fits any
+    circle large enough).
 
     Parameters
     ----------
