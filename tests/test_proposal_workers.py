@@ -1,4 +1,5 @@
-"""The proposal stage scores several slices at once on threads; the result must not depend on it."""
+"""The proposal stage scores several slices at once on threads and keeps only the scores a decision
+reads; the proposals must not depend on either."""
 
 from __future__ import annotations
 
@@ -12,9 +13,15 @@ from slicetrack.detection.proposals import propose_sequence, sequence_detector
 from slicetrack.errors import ParameterError
 
 
-def test_proposals_on_two_threads_are_the_proposals_on_one(tmp_path):
-    assert main(["demo", "--slice-only", "-q", "-o", str(tmp_path)]) == 0
-    folder = SequenceFolder(tmp_path / "seq-z")
+@pytest.fixture(scope="module")
+def demo_slices(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--slice-only", "-q", "-o", str(out)]) == 0
+    return SequenceFolder(out / "seq-z")
+
+
+def test_proposals_on_two_threads_are_the_proposals_on_one(demo_slices):
+    folder = demo_slices
     det, _ = sequence_detector(folder, None)
     frames = list(range(1, 13))
     a, sa = propose_sequence(folder, det, frames=frames, workers=1)
@@ -27,3 +34,22 @@ def test_proposals_on_two_threads_are_the_proposals_on_one(tmp_path):
         propose_sequence(folder, det, frames=frames, workers=0)
     with pytest.raises(ParameterError, match="workers 0"):
         DetectParams(workers=0)
+
+
+def test_compact_scores_decide_as_all_scores(demo_slices):
+    det, _ = sequence_detector(demo_slices, None)
+    seen = 0
+    for f in range(1, demo_slices.frames + 1, 3):
+        img = demo_slices.read_image(f)
+        full = det.score_windows(img)
+        small = det.score_windows(img, compact=True)
+        assert len(small["windows"]) <= len(full["windows"])
+        seen += len(full["windows"]) - len(small["windows"])
+        for floor in (None, 0.0):
+            a, b = det.decide(full, ferns_floor=floor), det.decide(small, ferns_floor=floor)
+            assert a.stages == b.stages and a.orientation == b.orientation
+            np.testing.assert_array_equal(a.boxes, b.boxes)
+            np.testing.assert_array_equal(a.scores, b.scores)
+    assert seen > 1000                                      # the compact scores did drop windows
+    with pytest.raises(ParameterError, match="compact"):
+        det.score_windows(img, compact=True, keep_all=True)

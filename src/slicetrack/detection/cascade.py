@@ -26,6 +26,7 @@ from slicetrack.detection.tiles import tiles_of
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import WindowParams, edge_support, grow_windows, occupancy_integral, \
     region_windows, window_counts
+from slicetrack.errors import ParameterError
 from slicetrack.geometry.boxes import iou_matrix, nms
 
 __all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features", "verifier_features"]
@@ -130,7 +131,7 @@ class CascadeDetector:
     CHUNK = 4096
 
     def score_windows(self, image: np.ndarray, *, keep_all: bool = False, near: np.ndarray | None = None,
-                      features: bool = False) -> dict:
+                      features: bool = False, compact: bool = False) -> dict:
         """Every window's stage scores (for calibration and for the stage table).
 
         Parameters
@@ -144,6 +145,11 @@ class CascadeDetector:
         features : bool
             Also return ``features``: the verifier's feature rows of the windows that reach it (those
             passing the fern threshold), and ``reached`` (n,) bool, which those are.
+        compact : bool
+            Keep only the windows that pass the part stage, all that :meth:`decide` reads (the others
+            have no fern score), and count the rest in ``counts`` (``edges``, ``root``): a pipe-rack
+            slice places half a million windows, and their scores would otherwise be held until the
+            slice is decided. Not with ``keep_all`` or ``features``.
 
         Returns
         -------
@@ -152,9 +158,12 @@ class CascadeDetector:
         windows that reached the verifier, NaN elsewhere; of all with ``keep_all`` or no verifier), and
         ``image``, the slice itself (what :meth:`decide` grows arcs on).
         """
+        if compact and (keep_all or features):
+            raise ParameterError("compact scores keep only the windows a decision reads: not with keep_all or features")
         img = np.asarray(image)
         t = self.thresholds
         L = self.parts.layout
+        counts = {"edges": 0, "root": 0}
         outs = {k: [] for k in ("windows", "root", "parts", "ferns", "verifier", "variant", "reached")}
         feats_out = []
         verify = self.verifier is not None or features
@@ -193,12 +202,19 @@ class CascadeDetector:
                     if features and X is not None:
                         rows.append(X)
                         rows_of.append(ii[got["reached"]])
+            if compact:
+                counts["edges"] += n
+                counts["root"] += int((region["root"] >= t.root).sum())
+                kept = ~np.isnan(region["ferns"])
+                wins, region = wins[kept], {k: v[kept] for k, v in region.items()}
             outs["windows"].append(wins)
             for k, v in region.items():
                 outs[k].append(v)
             if rows:                                   # the verifier's rows in the windows' order
                 feats_out.append(np.concatenate(rows)[np.argsort(np.concatenate(rows_of), kind="stable")])
         extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img}
+        if compact:
+            extra["counts"] = counts
         if features:
             extra["features"] = np.concatenate(feats_out) if feats_out else np.zeros((0, self.n_verifier_features))
         if not outs["windows"]:
@@ -258,11 +274,13 @@ class CascadeDetector:
         threshold runs once at the floor and cuts the result (NMS is greedy in score order, so the
         proposals at a higher threshold are those at the floor with a score above it).
         """
-        return self.decide(self.score_windows(image), ferns_floor=ferns_floor)
+        return self.decide(self.score_windows(image, compact=True), ferns_floor=ferns_floor)
 
-    def detect_with_scores(self, image: np.ndarray, *, ferns_floor: float | None = None) -> tuple[Detections, dict]:
-        """:meth:`detect` and the stage scores it decided on (for stage-by-stage evaluation)."""
-        s = self.score_windows(image)
+    def detect_with_scores(self, image: np.ndarray, *, ferns_floor: float | None = None,
+                           compact: bool = False) -> tuple[Detections, dict]:
+        """:meth:`detect` and the stage scores it decided on (every scored window, for stage-by-stage
+        evaluation; with ``compact`` only those :meth:`decide` reads)."""
+        s = self.score_windows(image, compact=compact)
         return self.decide(s, ferns_floor=ferns_floor), s
 
     def score(self, s: dict) -> np.ndarray:
@@ -307,8 +325,9 @@ class CascadeDetector:
             again = nms(boxes, score[keep], threshold=t.nms_iou)
             keep, boxes = keep[again], boxes[again]
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
-        stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": n,
-                  "root": int(pass_root.sum()), "parts": int(pass_parts.sum()),
+        counts = s.get("counts", {"edges": n, "root": int(pass_root.sum())})    # compact scores count apart
+        stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": counts["edges"],
+                  "root": counts["root"], "parts": int(pass_parts.sum()),
                   "ferns": int(pass_ferns.sum()), **({"verifier": int(final.sum())} if self.verifier is not None
                                                       else {}), "nms": len(keep)}
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
