@@ -81,3 +81,26 @@ def test_bad_tracker_models_fail_clearly(data, tmp_path):
     np.savez(tmp_path / "short" / "tracker" / "arrays.npz", **arrays)
     with pytest.raises(ModelError, match="arrays.npz"):
         load_tracker(tmp_path / "short")
+
+
+def test_the_positive_stage_accepts_the_true_proposals_of_every_size():
+    # a Positive SVM that learnt "big is false": the one threshold for all sizes would turn every
+    # big true proposal away (vessels never start a track); calibrated per size band it keeps them
+    from slicetrack.trainer.tracker import POSITIVE_BAND_MIN, _calibrate_positive
+
+    rng = np.random.default_rng(0)
+    max_size = (400.0, 400.0)
+    n_small, n_big = 400, POSITIVE_BAND_MIN + 10
+    side = np.r_[rng.uniform(8, 60, n_small), rng.uniform(300, 390, n_big), rng.uniform(8, 390, 200)]
+    x = np.zeros((len(side), 6))
+    x[:, 2] = x[:, 3] = side / max_size[0]
+    x[:, 4] = np.r_[rng.uniform(0.9, 1.0, n_small + n_big), rng.uniform(0.3, 0.9, 200)]
+    y = np.r_[np.ones(n_small + n_big, int), -np.ones(200, int)]
+    w, b = np.array([0.0, 0.0, -2.0, -2.0, 10.0, 0.0]), -8.0
+    big = (y == 1) & (side >= 256)
+    ws, bs, _ = _calibrate_positive(w, b, x, y, 0.95)                     # one band: all sizes together
+    wb, bb, shifts = _calibrate_positive(w, b, x, y, 0.95, max_size)       # per size band
+    assert np.mean(x[big] @ ws + bs > 0) < 0.5
+    # (the 5 % quantile of 30 scores: 28 of them above it)
+    assert np.mean(x[big] @ wb + bb > 0) >= 0.9 and np.mean(x[y == 1] @ wb + bb > 0) >= 0.95
+    assert shifts["invariant"] > 0 and bb >= bs

@@ -58,7 +58,8 @@ class TrackerTrainingParams:
         Every n-th frame of each gt track gives bootstrap pairs.
     positive_recall : float
         The Positive SVM's threshold for each orientation is lowered (never raised) until it
-        accepts this share of that orientation's true training proposals.
+        accepts this share of that orientation's true training proposals in every size band
+        (:data:`POSITIVE_BANDS`).
     K : int
         Templates kept (MDP_Tracking: 10).
     seed : int
@@ -236,29 +237,55 @@ def _positive_examples(seqs, truths, tp: TrackerTrainingParams, max_size, max_sc
     return np.concatenate(xs) if xs else np.zeros((0, 6)), np.concatenate(ys) if ys else np.zeros(0, int)
 
 
-def _calibrate_positive(w: np.ndarray, b: float, x: np.ndarray, y: np.ndarray, recall: float
-                        ) -> tuple[np.ndarray, float, dict]:
+#: the size bands (the box's longer side, pixels: octaves from 16 to 256) in each of which the
+#: Positive stage accepts ``positive_recall`` of the true training proposals, when a band holds at
+#: least POSITIVE_BAND_MIN of them
+POSITIVE_BANDS = (16.0, 32.0, 64.0, 128.0, 256.0)
+POSITIVE_BAND_MIN = 20
+
+
+def _recall_by_size(model: TrackerModel, x: np.ndarray, y: np.ndarray, max_size: tuple[float, float]) -> dict:
+    """Share of the true training proposals the Positive stage accepts, per size band (longer side)."""
+    band = np.digitize(np.maximum(x[:, 2] * max_size[0], x[:, 3] * max_size[1]), POSITIVE_BANDS)
+    edges = (0.0, *POSITIVE_BANDS, np.inf)
+    ok = model.positive_score(x) > 0
+    return {f"{edges[k]:g}-{edges[k + 1]:g} px": round(float(ok[(y == 1) & (band == k)].mean()), 4)
+            for k in range(len(edges) - 1) if ((y == 1) & (band == k)).any()}
+
+
+def _calibrate_positive(w: np.ndarray, b: float, x: np.ndarray, y: np.ndarray, recall: float,
+                        max_size: tuple[float, float] | None = None) -> tuple[np.ndarray, float, dict]:
     """Shift the Positive SVM's decision for each orientation so that it accepts ``recall`` of that
-    orientation's true proposals (never raising the SVM's own threshold).
+    orientation's true proposals in every size band (never raising the SVM's own threshold).
 
     The SVM's last weight multiplies the orientation label (0 invariant, 1 variant), so the two
     thresholds are ``b`` and ``b + w[5]``. Fitted alone the SVM learns that most variant proposals
     are false and sets the variant threshold above every score: no strip would ever start a track.
     Whether a track is a cylinder is decided again in 3D (the fit), so the Positive stage is tuned
-    for recall here, per orientation.
+    for recall here, per orientation, and per size: the SVM's weights on width and height are negative (most
+    big proposals are false: windows over several objects), and one threshold for all sizes
+    turned a third of the true proposals over 256 px away (vessels, tanks), so those never
+    started a track. With ``max_size`` (the features' size scale) the shift is the largest that
+    any band of :data:`POSITIVE_BANDS` needs.
     """
     w = np.asarray(w, dtype=np.float64).copy()
     score = x @ w + b
     variant = x[:, 5] > 0.5
     shifts = {}
+    if max_size is None:
+        band = np.zeros(len(x), np.int64)
+    else:
+        band = np.digitize(np.maximum(x[:, 2] * max_size[0], x[:, 3] * max_size[1]), POSITIVE_BANDS)
     for name, m in (("invariant", ~variant), ("variant", variant)):
-        pos = score[m & (y == 1)]
-        if not len(pos):
-            shifts[name] = 0.0
-            continue
-        # the shift that puts the (1 - recall) quantile of the true proposals' scores just above 0
-        need = -float(np.quantile(pos, 1 - recall)) + 1e-6
-        shifts[name] = max(0.0, need)
+        shifts[name] = 0.0
+        pos_all = score[m & (y == 1)]
+        for k in np.unique(band[m & (y == 1)]):
+            pos = score[m & (y == 1) & (band == k)]
+            if len(pos) < POSITIVE_BAND_MIN and len(pos) < len(pos_all):
+                continue                      # too few to set a quantile on (unless it is all there is)
+            # the shift that puts the (1 - recall) quantile of the true proposals' scores just above 0
+            need = -float(np.quantile(pos, 1 - recall)) + 1e-6
+            shifts[name] = max(shifts[name], need)
     b2 = b + shifts["invariant"]
     w[5] = w[5] + shifts["variant"] - shifts["invariant"]
     return w, b2, shifts
@@ -391,7 +418,7 @@ def train_tracker(seqs: list[TrainingSequence], *, params: TrackerTrainingParams
                             K=tp.K)
     xp, yp = _positive_examples(seqs, truths, tp, max_size, max_score)
     pw, pb = fit_linear_svm(xp, yp, C=tp.C, balanced=True, seed=tp.seed)
-    pw, pb, offsets = _calibrate_positive(pw, pb, xp, yp, tp.positive_recall)
+    pw, pb, offsets = _calibrate_positive(pw, pb, xp, yp, tp.positive_recall, max_size)
     xo, yo = _bootstrap_examples(seqs, truths, tp, lk_tracker, tparams, max_score, progress)
     ow, ob = fit_linear_svm(xo, yo, C=tp.C, balanced=False, seed=tp.seed)
     model = TrackerModel(pw, pb, ow, ob, max_size, max_score, tparams, lk_tracker.params)
@@ -424,7 +451,8 @@ def train_tracker(seqs: list[TrainingSequence], *, params: TrackerTrainingParams
                               "threshold_shift": {k: round(v, 4) for k, v in offsets.items()},
                               "recall": {o: round(float(np.mean(model.positive_score(xp[(yp == 1) & m]) > 0)), 4)
                                          for o, m in (("invariant", xp[:, 5] < 0.5), ("variant", xp[:, 5] > 0.5))
-                                         if ((yp == 1) & m).any()}},
+                                         if ((yp == 1) & m).any()},
+                              "recall_by_size": _recall_by_size(model, xp, yp, max_size)},
         "offline_examples": {"bootstrap": int(len(yo)), "total": int(len(y_all)),
                              "positive": int((y_all == 1).sum()), "training_accuracy": round(off_acc, 4)},
         "passes": passes, "seconds": round(time.perf_counter() - t0, 1), "slicetrack": __version__,
