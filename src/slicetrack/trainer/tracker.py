@@ -244,9 +244,14 @@ POSITIVE_BANDS = (16.0, 32.0, 64.0, 128.0, 256.0)
 POSITIVE_BAND_MIN = 20
 
 
+def _size_band(x: np.ndarray, max_size: tuple[float, float]) -> np.ndarray:
+    """(n,) int: the band of :data:`POSITIVE_BANDS` of each Positive feature row's longer side."""
+    return np.digitize(np.maximum(x[:, 2] * max_size[0], x[:, 3] * max_size[1]), POSITIVE_BANDS)
+
+
 def _recall_by_size(model: TrackerModel, x: np.ndarray, y: np.ndarray, max_size: tuple[float, float]) -> dict:
     """Share of the true training proposals the Positive stage accepts, per size band (longer side)."""
-    band = np.digitize(np.maximum(x[:, 2] * max_size[0], x[:, 3] * max_size[1]), POSITIVE_BANDS)
+    band = _size_band(x, max_size)
     edges = (0.0, *POSITIVE_BANDS, np.inf)
     ok = model.positive_score(x) > 0
     return {f"{edges[k]:g}-{edges[k + 1]:g} px": round(float(ok[(y == 1) & (band == k)].mean()), 4)
@@ -262,20 +267,17 @@ def _calibrate_positive(w: np.ndarray, b: float, x: np.ndarray, y: np.ndarray, r
     thresholds are ``b`` and ``b + w[5]``. Fitted alone the SVM learns that most variant proposals
     are false and sets the variant threshold above every score: no strip would ever start a track.
     Whether a track is a cylinder is decided again in 3D (the fit), so the Positive stage is tuned
-    for recall here, per orientation, and per size: the SVM's weights on width and height are negative (most
-    big proposals are false: windows over several objects), and one threshold for all sizes
-    turned a third of the true proposals over 256 px away (vessels, tanks), so those never
-    started a track. With ``max_size`` (the features' size scale) the shift is the largest that
-    any band of :data:`POSITIVE_BANDS` needs.
+    for recall here, per orientation, and per size: the SVM's weights on width and height are
+    negative (most big proposals are false: windows over several objects), and one threshold for
+    all sizes turned a third of the true proposals over 256 px away (vessels, tanks), so those
+    never started a track. With ``max_size`` (the features' size scale) the shift is the largest
+    that any band of :data:`POSITIVE_BANDS` needs.
     """
     w = np.asarray(w, dtype=np.float64).copy()
     score = x @ w + b
     variant = x[:, 5] > 0.5
     shifts = {}
-    if max_size is None:
-        band = np.zeros(len(x), np.int64)
-    else:
-        band = np.digitize(np.maximum(x[:, 2] * max_size[0], x[:, 3] * max_size[1]), POSITIVE_BANDS)
+    band = np.zeros(len(x), np.int64) if max_size is None else _size_band(x, max_size)
     for name, m in (("invariant", ~variant), ("variant", variant)):
         shifts[name] = 0.0
         pos_all = score[m & (y == 1)]
