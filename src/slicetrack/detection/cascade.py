@@ -159,7 +159,8 @@ class CascadeDetector:
         ``image``, the slice itself (what :meth:`decide` grows arcs on).
         """
         if compact and (keep_all or features):
-            raise ParameterError("compact scores keep only the windows a decision reads: not with keep_all or features")
+            raise ParameterError("compact scores keep only the windows a decision reads: "
+                                 "not with keep_all or features")
         img = np.asarray(image)
         t = self.thresholds
         L = self.parts.layout

@@ -74,7 +74,8 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
     def score(f: int):
         # all the windows' scores only for the stage table against the gt; else only those a
         # decision reads (the frames in flight on the threads hold them until they are decided)
-        return detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor, compact=truth is None)
+        return detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor,
+                                           compact=truth is None)
 
     for k, (f, (det, s)) in enumerate(_in_order(score, frames, workers)):
         # the stage table is the detector's at its own thresholds, whatever the floor
