@@ -132,7 +132,8 @@ class CascadeDetector:
 
     def score_windows(self, image: np.ndarray, *, keep_all: bool = False, near: np.ndarray | None = None,
                       features: bool = False, compact: bool = False) -> dict:
-        """Every window's stage scores (for calibration and for the stage table).
+        """The stage scores of every window, or with ``compact`` of those a decision reads (for
+        calibration, the stage table and :meth:`decide`).
 
         Parameters
         ----------
