@@ -161,3 +161,44 @@ def test_fits_far_noisier_than_the_scene_are_refused():
     assert refused == [] and len(kept) == 4
     kept, refused = reject_rms_outliers(pipes + [edge], RecoveryParams(rms_outlier_factor=0))
     assert refused == []
+
+
+def test_a_circle_through_two_pipes_side_by_side_is_fitted_again_on_one():
+    """A rack: two horizontal pipes 5 cm apart, their scanner-facing arcs in one variant track. The
+    robust fit finds a circle through both arcs; the clusters across the axis take it back to one pipe."""
+    rng = np.random.default_rng(3)
+    scanner = np.array([0.0, -4.0, 0.5])
+    pts = []
+    for yc, r in ((1.0, 0.25), (1.5, 0.2)):
+        p = cylinder_surface((0.0, yc, 1.5), (6.0, yc, 1.5), r, 3000.0, rng)
+        normal = p - np.c_[p[:, 0], np.full(len(p), yc), np.full(len(p), 1.5)]
+        seen = np.einsum("ij,ij->i", normal, scanner - p) > 0
+        pts.append(p[seen] + rng.normal(0, 0.05 * r, (int(seen.sum()), 3)))    # 5 % noise
+    xyz = np.concatenate(pts).astype(np.float32)
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    track = gt_track(result, xyz, np.ones(len(xyz), int), 1, variant=True)
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+    bridged = recover_tracks([track], *args, params=RecoveryParams(one_object=False)).cylinders
+    assert len(bridged) == 1 and bridged[0].radius > 0.28          # neither pipe
+    (cyl,) = recover_tracks([track], *args).cylinders
+    assert cyl.radius == pytest.approx(0.25, rel=0.05)
+    mid = (np.asarray(cyl.p0) + np.asarray(cyl.p1)) / 2
+    assert np.hypot(mid[1] - 1.0, mid[2] - 1.5) < 0.02
+    assert angle_deg(np.asarray(cyl.p1) - np.asarray(cyl.p0), (1, 0, 0)) < 1.0
+
+
+def test_one_vessel_seen_from_two_sides_is_not_split():
+    """Two arcs of one circle (two scanners on opposite sides) are one object: their own circles overlap."""
+    from slicetrack.detection.recovery import _one_object
+
+    rng = np.random.default_rng(8)
+    r = 0.7
+    ang = np.r_[rng.uniform(0.2, 1.6, 4000), rng.uniform(3.3, 4.7, 1500)]     # two 80-degree arcs
+    x = rng.uniform(0, 5, len(ang))
+    pts = np.c_[x, r * np.cos(ang), r * np.sin(ang)] + rng.normal(0, 0.01 * r, (len(ang), 3))
+    fit = fit_cylinder(pts)
+    assert fit.ok and fit.radius == pytest.approx(r, rel=0.05)
+    assert _one_object(fit, pts, RecoveryParams()) is None
+    # each arc's own circle is the vessel's: even when it may be as large as the fit's, the two
+    # circles overlap, so they are one object
+    assert _one_object(fit, pts, RecoveryParams(max_part_radius=10.0)) is None

@@ -14,7 +14,7 @@ import numpy as np
 
 from slicetrack.geometry.cylinder_fit import CylinderFit
 
-__all__ = ["axial_radial", "flange_breaks", "radius_change", "arc_and_flatness"]
+__all__ = ["axial_radial", "flange_breaks", "radius_change", "arc_and_flatness", "arc_clusters"]
 
 
 def axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -138,3 +138,47 @@ def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:
         return 0.0
     med = [float(np.median(rho[m])) for m in thirds]
     return max(abs(med[0] - med[1]), abs(med[2] - med[1]))
+
+
+def arc_clusters(fit: CylinderFit, pts: np.ndarray, *, cell_fraction: float = 0.2, min_cell: float = 0.01
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The separate clusters of points in the cross-section across the fit's axis.
+
+    Points are projected on the plane across the axis and gridded at ``cell_fraction`` of the
+    radius (at least ``min_cell`` m); 8-connected occupied cells form one cluster. One pipe's arc
+    is one cluster (two, on the same circle, when two scanners saw opposite sides); a circle through
+    the arcs of two neighbouring pipes, or a pipe and a beam, has its points in clusters that do not
+    lie on one circle.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+
+    Returns
+    -------
+    labels : (n,) int64
+        Cluster of each point, 0 the largest, then by decreasing size.
+    xy : (n, 2) float64
+        The points across the axis, relative to ``fit.p0``.
+    """
+    from scipy import ndimage
+
+    a = fit.axis
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    q = np.asarray(pts, dtype=np.float64) - fit.p0
+    xy = np.stack([q @ e1, q @ e2], axis=1)
+    if not len(xy):
+        return np.zeros(0, np.int64), xy
+    cell = max(cell_fraction * fit.radius, min_cell)
+    ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
+    grid = np.zeros(tuple(ij.max(axis=0) + 1), bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    lab, n = ndimage.label(grid, structure=np.ones((3, 3), bool))
+    raw = lab[ij[:, 0], ij[:, 1]] - 1
+    sizes = np.bincount(raw, minlength=n)
+    rank = np.empty(n, np.int64)
+    rank[np.argsort(-sizes, kind="stable")] = np.arange(n)
+    return rank[raw], xy

@@ -21,10 +21,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from slicetrack.detection.cylinder_checks import arc_and_flatness, axial_radial, flange_breaks, radius_change
+from slicetrack.detection.cylinder_checks import arc_and_flatness, arc_clusters, axial_radial, flange_breaks, \
+    radius_change
 from slicetrack.detection.mdp import Track
 from slicetrack.errors import ParameterError
-from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, fit_cylinder
+from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
@@ -76,6 +77,13 @@ class RecoveryParams:
         Shortest piece a cut leaves, m.
     max_flange_pipe_radius : float
         Only runs of a smaller radius are cut at flanges (pipes; a vessel's nozzles are not flanges).
+    one_object : bool
+        Fit again on one pipe a circle that passes through the arcs of two pipes side by side (see
+        :func:`_one_object`).
+    min_cluster_share : float
+        The second arc holds at least this share of the fit's inliers.
+    max_part_radius : float
+        The larger arc's own circle is at most this times the fit's radius.
     fit : CylinderFitParams
     """
 
@@ -95,6 +103,9 @@ class RecoveryParams:
     split_at_flanges: bool = True
     min_piece: float = 0.1
     max_flange_pipe_radius: float = 0.3
+    one_object: bool = True
+    min_cluster_share: float = 0.1
+    max_part_radius: float = 0.85
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -282,6 +293,11 @@ def _fit(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, 
     if not fit.ok:
         return Recovered(key, fit, idx, f"fit failed: {fit.reason}", orientation, score)
     fit = _other_side(fit, pts, rp)
+    if rp.one_object:
+        single = _one_object(fit, pts, rp)
+        if single is not None:
+            fit, sel = single
+            idx, pts = idx[sel], pts[sel]
     if fit.radius > rp.max_radius:
         return Recovered(key, fit, idx, f"radius {fit.radius:.3f} m above {rp.max_radius} m", orientation, score)
     if fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
@@ -322,6 +338,57 @@ def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> Cylind
     if other.ok and (other.n_inliers, -other.rms) > (fit.n_inliers, -fit.rms):
         return other
     return fit
+
+
+def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[CylinderFit, np.ndarray] | None:
+    """A fit again on one pipe when its inliers lie on the arcs of two pipes side by side.
+
+    In a pipe rack a circle can pass through the arcs of two neighbouring pipes with as many
+    inliers as either pipe's own circle. The inliers are clustered across the axis
+    (:func:`~slicetrack.detection.cylinder_checks.arc_clusters`). When the two largest clusters
+    each hold at least ``min_cluster_share`` of them and each is fitted by a circle of its own
+    (rms under 15 % of its radius), the larger cluster's smaller than the fit's (under
+    ``max_part_radius`` of it), and those two circles are disjoint (two pipes cannot overlap; the arcs of one vessel seen from two
+    sides give overlapping circles, however badly a short arc fixes its radius), the points nearer
+    the larger cluster's circle than the other's are fitted again (then the other's, when that fit
+    fails).
+
+    Returns
+    -------
+    (fit, keep) or None
+        The new fit and the (n,) bool of ``pts`` it was fitted on; None when the fit stands.
+    """
+    inl = pts[fit.inliers]
+    if len(inl) < 2 * rp.min_points:
+        return None
+    lab, xy = arc_clusters(fit, inl)
+    counts = np.bincount(lab)
+    if len(counts) < 2 or counts[1] < max(rp.min_cluster_share * len(lab), rp.min_points):
+        return None
+    circles = []
+    for k in (0, 1):
+        cx, cy, rk, rms = circle_fit_2d(xy[lab == k])
+        if not (np.isfinite(rk) and rms <= 0.15 * rk) or (k == 0 and rk > rp.max_part_radius * fit.radius):
+            return None
+        circles.append((cx, cy, rk))
+    (x0, y0, r0), (x1, y1, r1) = circles
+    if np.hypot(x1 - x0, y1 - y0) < 0.9 * (r0 + r1):
+        return None
+    a = fit.axis
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    q = pts - fit.p0
+    across = np.stack([q @ e1, q @ e2], axis=1)        # the frame arc_clusters projected on
+    off = np.stack([np.abs(np.hypot(across[:, 0] - cx, across[:, 1] - cy) - rk) for cx, cy, rk in circles])
+    for k, (cx, cy, rk) in enumerate(circles):
+        keep = (off[k] < 0.3 * rk) & (off[k] <= off[1 - k])      # each point to the nearer pipe
+        if keep.sum() < rp.min_points:
+            continue
+        other = fit_cylinder(pts[keep], axis=a, centre=fit.p0 + cx * e1 + cy * e2, radius=rk, params=rp.fit)
+        if other.ok:
+            return other, keep
+    return None
 
 
 def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams) -> list[Recovered]:
