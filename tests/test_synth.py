@@ -131,6 +131,21 @@ def test_layouts_differ_by_seed_and_presets_scale():
     assert (ang < 1).sum() > 20 and (ang > 89).sum() > 100 and ((ang > 10) & (ang < 80)).sum() >= 3
 
 
+def test_every_straight_pipe_is_truth():
+    """Seed 36 of the small preset runs out of its cylinder budget between the two sides of a flange
+    pair: the far side is a straight pipe too, so it is truth (it was left out of the truth before)."""
+    from slicetrack.synth.primitives import SEMANTIC, TUBE
+
+    preset = get_preset("small")
+    lay = lay_out(preset, seed=36)
+    t = lay.table
+    pipes = [i for i in range(len(t)) if t.kinds[i] == TUBE and t.semantic[i] == SEMANTIC["pipe"]]
+    assert pipes and all(t.instance[i] > 0 for i in pipes)
+    assert len(lay.cylinders) == preset.cylinders + 1
+    last = lay.cylinders[-1]
+    assert last["holes"] == 0 and last["kind"] == "pipe"
+
+
 @pytest.mark.parametrize("axis", ["z", "x"])
 def test_sequence_gt_passes_the_independent_check(shared, scene, tmp_path, axis):
     seq = tmp_path / f"seq-{axis}"

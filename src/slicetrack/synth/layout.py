@@ -53,13 +53,14 @@ class Layout:
     size: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     # ------------------------------------------------------------------ recording
-    def truth_tube(self, p0, p1, radius: float, kind: str, rng: np.random.Generator, *,
+    def truth_tube(self, p0, p1, radius: float, kind: str, rng: np.random.Generator | None, *,
                    perforate: float = 0.0) -> int:
-        """Add a truth cylinder (with random holes at probability ``perforate``); returns its id."""
+        """Add a truth cylinder (with random holes at probability ``perforate``; none and no random
+        draw without ``rng``); returns its id."""
         p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
         length = float(np.linalg.norm(p1 - p0))
         holes = []
-        if rng.random() < perforate and length > 0.3:
+        if rng is not None and rng.random() < perforate and length > 0.3:
             for _ in range(int(rng.integers(1, 5))):
                 holes.append((float(rng.uniform(0.1, 0.9) * length), float(rng.uniform(0, 2 * np.pi * radius)),
                               float(rng.uniform(0.03, min(0.4, 0.25 * length))),
@@ -374,9 +375,12 @@ def _run(lay: Layout, occ: Occupancy, rng: np.random.Generator, start, direction
         for q0, q1 in zip(pieces[0::2], pieces[1::2]):
             if made < budget:
                 lay.truth_tube(q0, q1, r, "pipe", rng, perforate=0.12)
-                made += 1
             else:
-                lay.table.tube(q0, q1, r, semantic="pipe")
+                # the far side of a flange pair the budget ran out at: still a straight pipe, so still
+                # truth (every straight cylinder is), without holes and without a random draw, so the
+                # rest of the scene stays what the same seed made before
+                lay.truth_tube(q0, q1, r, "pipe", None)
+            made += 1
         occ.mark_capsule(seg_start, end, r + 0.03)
         # a tee branching off
         if seg_len > 1.2 and rng.random() < 0.2:
