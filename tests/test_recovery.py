@@ -202,3 +202,26 @@ def test_one_vessel_seen_from_two_sides_is_not_split():
     # each arc's own circle is the vessel's: even when it may be as large as the fit's, the two
     # circles overlap, so they are one object
     assert _one_object(fit, pts, RecoveryParams(max_part_radius=10.0)) is None
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_a_flange_a_slab_caught_a_dozen_points_of_still_cuts_the_run(seed):
+    """Slices hold points within 3.5 cm of their planes: a 4 cm flange leaves a dozen points on its
+    ring, too few to cover 70 % of the sectors the pipe is seen in, as many as 14 random points reach."""
+    rng = np.random.default_rng(seed)
+    pipe = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), 0.03, 1500.0, rng)
+    a = rng.uniform(0, 2 * np.pi, 14)
+    ring = np.c_[0.055 * np.cos(a), 0.055 * np.sin(a), rng.uniform(1.005, 1.045, 14)]
+    pts = np.concatenate([pipe, ring])
+    fit = fit_cylinder(pts)
+    (brk,) = flange_breaks(fit, pts)
+    assert (fit.p0 + brk * fit.axis)[2] == pytest.approx(1.025, abs=0.03)
+
+
+def test_the_noise_of_a_dense_pipe_is_no_flange():
+    """At 10 % noise the pipe's own surface reaches 1.25 radii, where flanges are looked for."""
+    rng = np.random.default_rng(100)
+    pts = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), 0.05, 200000.0, rng)
+    pts += rng.normal(0, 0.005, pts.shape)
+    fit = fit_cylinder(pts)
+    assert fit.ok and len(flange_breaks(fit, pts)) == 0

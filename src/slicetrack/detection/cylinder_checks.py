@@ -36,7 +36,9 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
     at 1.25-2.2 radii from the axis there, they spread around it (over ``min_sectors`` of 12
     sectors: a neighbouring pipe covers one or two), most of them at one distance from the axis
-    (concentric, unlike a beam the pipe rests on) and on the sides where the pipe itself is seen.
+    (concentric, unlike a beam the pipe rests on), clear of the scatter of the pipe's own surface
+    (their median over 4 robust standard deviations of it from the pipe) and on the sides where the
+    pipe itself is seen (as many of them as that many points spread evenly would reach).
 
     Parameters
     ----------
@@ -60,6 +62,9 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     pipe = np.abs(rho - r) < 0.15 * r
     tp = t[pipe]
     sp = np.floor((ang[pipe] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    # the scatter of the pipe's own surface (robust): at 10 % noise its tail reaches 1.25 radii
+    dev = rho[np.abs(rho - r) < 0.5 * r] - r
+    noise = 1.4826 * float(np.median(np.abs(dev - np.median(dev)))) if len(dev) >= 10 else 0.0
     out = []
     for k in np.unique(b):
         m = b == k
@@ -71,6 +76,8 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         # a flange is concentric: most of its points at one distance from the axis, and so in
         # every sector (a flat face at distance d is d / cos(angle) away: its sectors disagree)
         med = float(np.median(rr[m]))
+        if med < r + 4 * noise:                   # the tail of the pipe's own noisy surface
+            continue
         tol = 0.12 * r + 0.003
         if float(np.mean(np.abs(rr[m] - med) < tol)) < 0.6:
             continue
@@ -79,11 +86,13 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         if agree < 3 or agree < 0.6 * len(per_sector):
             continue
         # ... and it surrounds the pipe where the pipe is seen nearby (a beam the pipe rests on
-        # covers a few sectors on one side of it)
+        # covers a few sectors on one side of it): 70 % of the sectors that many points spread
+        # evenly over the seen ones would reach (a thin slab holds a dozen points of a flange)
         centre = (k + 0.5) * bin_size
         near = np.abs(tp - centre) < max(0.3, 3 * r)
         seen = set(np.unique(sp[near]).tolist())
-        if seen and len(sectors & seen) < 0.7 * len(seen):
+        reach = len(seen) * (1.0 - (1.0 - 1.0 / max(len(seen), 1)) ** int(m.sum()))
+        if seen and len(sectors & seen) < 0.7 * reach:
             continue
         out.append(centre)
     return np.array(out)
