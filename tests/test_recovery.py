@@ -225,3 +225,23 @@ def test_the_noise_of_a_dense_pipe_is_no_flange():
     pts += rng.normal(0, 0.005, pts.shape)
     fit = fit_cylinder(pts)
     assert fit.ok and len(flange_breaks(fit, pts)) == 0
+
+
+def test_pieces_of_a_long_pipe_far_apart_are_fused_and_a_parallel_pipe_is_not():
+    """A 17 m rack pipe seen in two pieces 6 m apart is one cylinder; its neighbour 0.3 m away stays apart."""
+    from slicetrack.detection.recovery import Recovered, fuse
+
+    rng = np.random.default_rng(6)
+    parts = [cylinder_surface((x0, 1.0, 3.0), (x1, 1.0, 3.0), 0.1, 3000.0, rng) for x0, x1 in ((0.3, 5.6), (11.9, 17.3))]
+    parts.append(cylinder_surface((0.3, 1.3, 3.0), (17.3, 1.3, 3.0), 0.1, 3000.0, rng))
+    xyz = np.concatenate(parts)
+    items, start = [], 0
+    for k, p in enumerate(parts, start=1):
+        idx = np.arange(start, start + len(p))
+        start += len(p)
+        items.append(Recovered((("z", k),), fit_cylinder(p), idx))
+    fused = fuse(items, xyz=xyz)
+    assert sorted(len(r.tracks) for r in fused) == [1, 2]
+    one = [r for r in fused if len(r.tracks) == 2][0]
+    assert one.fit.length == pytest.approx(17.0, abs=0.1) and one.fit.radius == pytest.approx(0.1, rel=0.02)
+    assert len(fuse(items, RecoveryParams(max_gap=1.5), xyz=xyz)) == 3

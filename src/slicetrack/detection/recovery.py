@@ -70,7 +70,9 @@ class RecoveryParams:
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
-        Largest gap along the axis between two fragments that are fused, m.
+        Largest gap along the axis between two fragments that are fused, m (a rack pipe hides behind
+        others for metres: on medium plants, pieces of one 17 m pipe were found 6.2 m apart, their
+        axes within a millimetre of each other's).
     split_at_flanges : bool
         Cut a run where a wider ring surrounds it (a flange: the truth's cylinders end there).
     min_piece : float
@@ -99,7 +101,7 @@ class RecoveryParams:
     max_radius_over_box: float = 1.5
     rms_outlier_factor: float = 2.0
     fuse: bool = True
-    max_gap: float = 1.5
+    max_gap: float = 8.0
     split_at_flanges: bool = True
     min_piece: float = 0.1
     max_flange_pipe_radius: float = 0.3
