@@ -37,9 +37,9 @@ def test_every_cylinder_has_its_tracks_and_a_home(out):
         seq, frame, tid = r.home_of(cid)
         assert seq == "z" and tid is not None
         assert r.cylinder_of("z", tid) == cid
-        assert s.document.tracks[tid].span()[0] == frame
         lo, hi = s.cylinder_frames(r.cylinder(cid))
-        assert lo <= frame <= hi
+        # the track's first frame on its cylinder (a track can run on over a pipe the fit left out)
+        assert frame == min(f for f in s.document.tracks[tid].frames() if lo <= f <= hi)
     # the tracker's states are there for every box of the tracks
     t = s.document.tracks[r.home_of(r.ids()[0])[2]]
     assert all(s.state_at(f, t.id) in ("Positive", "Online", "Offline", "Negative") for f in t.frames())

@@ -326,21 +326,33 @@ class Review:
         cid = None if t is None else t.cylinder_id
         return cid if cid in self.entries else None
 
+    def home_in(self, cid: int, name: str) -> tuple[int, int] | None:
+        """``(frame, track)`` where to show a cylinder in sequence ``name``: its first track there and
+        that track's first frame the cylinder crosses (a track can run on beyond its cylinder, over a
+        neighbouring pipe the fit left out), else the track's first frame; None without a track there.
+        """
+        for tid in self.tracks_of(cid, name):
+            s = self.sequences[name]
+            track = s.document.tracks[tid]
+            span = track.span()
+            if span is None:
+                continue
+            on = s.cylinder_frames(self.cylinder(cid))
+            inside = [f for f in track.frames() if on is not None and on[0] <= f <= on[1]]
+            return (inside[0] if inside else span[0]), tid
+        return None
+
     def home_of(self, cid: int) -> tuple[str, int, int | None]:
         """Where to show a cylinder: ``(sequence, frame, track)``.
 
-        The sequence holding one of its tracks (the first axis that has one), its first frame there
-        and that track; a cylinder without a track opens at the first frame it crosses in the first
-        sequence.
+        :meth:`home_in` the first sequence holding one of its tracks; a cylinder without a track
+        opens at the first frame it crosses in the first sequence.
         """
+        for name in self.sequences:
+            home = self.home_in(cid, name)
+            if home is not None:
+                return name, home[0], home[1]
         cyl = self.cylinder(cid)
-        for name, s in self.sequences.items():
-            tracks = self.tracks_of(cid, name)
-            if tracks:
-                tid = tracks[0]
-                span = s.document.tracks[tid].span()
-                if span is not None:
-                    return name, span[0], tid
         for name, s in self.sequences.items():
             span = s.cylinder_frames(cyl)
             if span is not None:

@@ -271,13 +271,11 @@ class ReviewMode:
 
     def _jump_to(self, cid: int) -> None:
         name, frame, tid = self.review.home_of(cid)
-        local = self.review.tracks_of(cid, self.seq_name)
+        local = self.review.home_in(cid, self.seq_name)
         self._selecting = True
         try:
-            if local:                          # stay on this axis when the cylinder has a track here
-                name, tid = self.seq_name, local[0]
-                span = self.sequence.document.tracks[tid].span()
-                frame = span[0] if span else frame
+            if local is not None:              # stay on this axis when the cylinder has a track here
+                name, (frame, tid) = self.seq_name, local
             if name != self.seq_name:
                 self.show_sequence(name)
             doc = self.sequence.document
