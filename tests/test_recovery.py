@@ -245,3 +245,25 @@ def test_pieces_of_a_long_pipe_far_apart_are_fused_and_a_parallel_pipe_is_not():
     one = [r for r in fused if len(r.tracks) == 2][0]
     assert one.fit.length == pytest.approx(17.0, abs=0.1) and one.fit.radius == pytest.approx(0.1, rel=0.02)
     assert len(fuse(items, RecoveryParams(max_gap=1.5), xyz=xyz)) == 3
+
+
+def test_fragments_whose_boxes_hold_mostly_clutter_are_fused_on_their_inliers():
+    """Each fragment's fit kept its pipe and left out the clutter in its boxes; a fit on all their
+    points together fails (under 30 % inliers), one on their inliers is the pipe."""
+    from dataclasses import replace as dc_replace
+
+    from slicetrack.detection.recovery import Recovered, fuse
+
+    rng = np.random.default_rng(9)
+    chunks, items, start = [], [], 0
+    for k, (x0, x1) in enumerate(((1.2, 3.7), (7.5, 17.6)), start=1):
+        pipe = cylinder_surface((x0, 1.0, 3.0), (x1, 1.0, 3.0), 0.05, 3000.0, rng)
+        clutter = rng.uniform((x0, 0.5, 2.5), (x1, 1.5, 3.5), (4 * len(pipe), 3))
+        fit = fit_cylinder(pipe)
+        fit = dc_replace(fit, inliers=np.r_[fit.inliers, np.zeros(len(clutter), bool)])
+        items.append(Recovered((("x", k),), fit, np.arange(start, start + len(pipe) + len(clutter))))
+        chunks += [pipe, clutter]
+        start += len(pipe) + len(clutter)
+    (one,) = fuse(items, xyz=np.concatenate(chunks))
+    assert len(one.tracks) == 2 and one.fit.length == pytest.approx(16.4, abs=0.1)
+    assert one.fit.radius == pytest.approx(0.05, rel=0.02)

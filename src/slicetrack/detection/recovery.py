@@ -608,12 +608,18 @@ def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xy
                 a, b = items[i], items[j]
                 if not _fusable(a, b, rp.max_gap):
                     continue
-                idx = np.union1d(a.points, b.points)
                 big = a if a.fit.n_inliers >= b.fit.n_inliers else b
-                merged = _fit(idx, xyz, a.tracks + b.tracks, big.orientation,
-                              (a.score + b.score) / 2, rp, axis=big.fit.axis, centre=big.fit.p0,
-                              radius=big.fit.radius)
-                if merged.ok and merged.fit.rms <= 1.5 * max(a.fit.rms, b.fit.rms) + 0.002:
+                limit = 1.5 * max(a.fit.rms, b.fit.rms) + 0.002
+                # all their points; when the clutter in both tracks' boxes pulls that fit off the
+                # pipe (fragments metres apart on a rack), their inliers alone
+                for idx in (np.union1d(a.points, b.points),
+                            np.union1d(a.points[a.fit.inliers], b.points[b.fit.inliers])):
+                    merged = _fit(idx, xyz, a.tracks + b.tracks, big.orientation,
+                                  (a.score + b.score) / 2, rp, axis=big.fit.axis, centre=big.fit.p0,
+                                  radius=big.fit.radius)
+                    if merged.ok and merged.fit.rms <= limit:
+                        break
+                if merged.ok and merged.fit.rms <= limit:
                     items[i] = replace(merged, breaks=np.concatenate([a.breaks, b.breaks]))
                     del items[j]
                     changed = True
