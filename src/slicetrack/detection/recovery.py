@@ -21,8 +21,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from slicetrack.detection.cylinder_checks import arc_and_flatness, arc_clusters, axial_radial, flange_breaks, \
-    radius_change
+from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
+    axial_radial, flange_breaks, radius_change
 from slicetrack.detection.mdp import Track
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
@@ -377,11 +377,8 @@ def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[
     if np.hypot(x1 - x0, y1 - y0) < 0.9 * (r0 + r1):
         return None
     a = fit.axis
-    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-    q = pts - fit.p0
-    across = np.stack([q @ e1, q @ e2], axis=1)        # the frame arc_clusters projected on
+    e1, e2 = across_frame(fit)
+    across = across_axis(fit, pts)                     # the frame arc_clusters projected on
     off = np.stack([np.abs(np.hypot(across[:, 0] - cx, across[:, 1] - cy) - rk) for cx, cy, rk in circles])
     for k, (cx, cy, rk) in enumerate(circles):
         keep = (off[k] < 0.3 * rk) & (off[k] <= off[1 - k])      # each point to the nearer pipe
