@@ -232,7 +232,8 @@ def test_pieces_of_a_long_pipe_far_apart_are_fused_and_a_parallel_pipe_is_not():
     from slicetrack.detection.recovery import Recovered, fuse
 
     rng = np.random.default_rng(6)
-    parts = [cylinder_surface((x0, 1.0, 3.0), (x1, 1.0, 3.0), 0.1, 3000.0, rng) for x0, x1 in ((0.3, 5.6), (11.9, 17.3))]
+    parts = [cylinder_surface((x0, 1.0, 3.0), (x1, 1.0, 3.0), 0.1, 3000.0, rng)
+             for x0, x1 in ((0.3, 5.6), (11.9, 17.3))]
     parts.append(cylinder_surface((0.3, 1.3, 3.0), (17.3, 1.3, 3.0), 0.1, 3000.0, rng))
     xyz = np.concatenate(parts)
     items, start = [], 0
