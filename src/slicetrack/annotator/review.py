@@ -331,13 +331,13 @@ class Review:
         that track's first frame the cylinder crosses (a track can run on beyond its cylinder, over a
         neighbouring pipe the fit left out), else the track's first frame; None without a track there.
         """
+        s = self.sequences[name]
+        on = s.cylinder_frames(self.cylinder(cid))
         for tid in self.tracks_of(cid, name):
-            s = self.sequences[name]
             track = s.document.tracks[tid]
             span = track.span()
             if span is None:
                 continue
-            on = s.cylinder_frames(self.cylinder(cid))
             inside = [f for f in track.frames() if on is not None and on[0] <= f <= on[1]]
             return (inside[0] if inside else span[0]), tid
         return None
