@@ -18,34 +18,30 @@ __all__ = ["axial_radial", "across_axis", "across_frame", "flange_breaks", "radi
            "arc_clusters"]
 
 
-def _across(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors across the unit axis ``a`` (the frame angles around it are measured in)."""
-    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(a, e1)
-
-
 def axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Axial position from ``p0``, distance from the axis and angle around it of each point."""
     a = fit.axis
     q = pts - fit.p0
     t = q @ a
     perp = q - t[:, None] * a
-    e1, e2 = _across(a)
+    e1, e2 = across_frame(fit)
     return t, np.linalg.norm(perp, axis=1), np.arctan2(perp @ e2, perp @ e1)
 
 
+def across_frame(fit: CylinderFit) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors across the fit's axis: the frame :func:`axial_radial` measures angles in and
+    :func:`across_axis` gives coordinates in."""
+    a = fit.axis
+    e1 = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(a, e1)
+
+
 def across_axis(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
-    """(n, 2) the points across the fit's axis, relative to ``fit.p0``: their coordinates along the
-    unit vectors of :func:`across_frame` (the frame of :func:`axial_radial`'s angles)."""
-    e1, e2 = _across(fit.axis)
+    """(n, 2) the points across the fit's axis, relative to ``fit.p0``, along :func:`across_frame`."""
+    e1, e2 = across_frame(fit)
     q = np.asarray(pts, dtype=np.float64) - fit.p0
     return np.stack([q @ e1, q @ e2], axis=1)
-
-
-def across_frame(fit: CylinderFit) -> tuple[np.ndarray, np.ndarray]:
-    """The two unit vectors across the fit's axis that :func:`across_axis` measures along."""
-    return _across(fit.axis)
 
 
 def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, min_points: int = 8,
