@@ -178,8 +178,11 @@ def test_a_circle_through_two_pipes_side_by_side_is_fitted_again_on_one():
     result = slice_cloud(PointCloud(xyz), params=SliceParams())
     track = gt_track(result, xyz, np.ones(len(xyz), int), 1, variant=True)
     args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
-    bridged = recover_tracks([track], *args, params=RecoveryParams(one_object=False)).cylinders
+    bridged = recover_tracks([track], *args, params=RecoveryParams(one_object=False, max_out_of_round=0)).cylinders
     assert len(bridged) == 1 and bridged[0].radius > 0.28          # neither pipe
+    # ... and not round: without the refit, the roundness check refuses it
+    alone = recover_tracks([track], *args, params=RecoveryParams(one_object=False))
+    assert alone.cylinders == [] and "out of round" in alone.failures[0].reason
     (cyl,) = recover_tracks([track], *args).cylinders
     assert cyl.radius == pytest.approx(0.25, rel=0.05)
     mid = (np.asarray(cyl.p0) + np.asarray(cyl.p1)) / 2
@@ -268,3 +271,77 @@ def test_fragments_whose_boxes_hold_mostly_clutter_are_fused_on_their_inliers():
     (one,) = fuse(items, xyz=np.concatenate(chunks))
     assert len(one.tracks) == 2 and one.fit.length == pytest.approx(16.4, abs=0.1)
     assert one.fit.radius == pytest.approx(0.05, rel=0.02)
+
+
+def _seen_from(pts, scanner, *, noise=0.0, rng=None):
+    """The points of a vertical surface about the z axis that face ``scanner``, with range noise
+    (along the ray, as a scanner's) of ``noise`` m."""
+    n = pts.copy()
+    n[:, 2] = 0
+    out = pts[np.einsum("ij,ij->i", n, scanner - pts) > 0]
+    if noise:
+        ray = out - scanner
+        out = out + ray / np.linalg.norm(ray, axis=1)[:, None] * rng.normal(0, noise, (len(out), 1))
+    return out
+
+
+def test_out_of_round_measures_the_shape_not_the_noise():
+    from slicetrack.detection.cylinder_checks import out_of_round
+    from slicetrack.geometry.sampling import box_surface
+
+    rng = np.random.default_rng(1)
+    scanner = np.array([-4.0, -3.0, 1.0])
+    for r in (0.03, 0.25):                         # 10 % range noise
+        pipe = _seen_from(cylinder_surface((0, 0, 0), (0, 0, 2.0), r, 20000.0, rng), scanner, noise=0.1 * r, rng=rng)
+        fit = fit_cylinder(pipe)
+        departure, noise = out_of_round(fit, pipe)
+        assert departure < 0.01 * r and noise == pytest.approx(0.05 * r, rel=0.3)   # the band halves it
+    box = box_surface((0, 0, 0), (0.8, 0.6, 0.7), 20000.0, rng)       # a pump's two faces the scanner sees
+    box = box[(box[:, 0] < 1e-6) | (box[:, 1] < 1e-6)] + rng.normal(0, 0.02, (1, 3))
+    fit = fit_cylinder(box)
+    assert fit.ok
+    departure, _ = out_of_round(fit, box)
+    assert departure > 0.05 * fit.radius
+
+
+def test_boxes_and_beams_fitted_as_cylinders_are_refused_and_noisy_pipes_are_not():
+    """A pump's box as a 0.4 m cylinder and an I-beam column's flange and web as a 7 cm pipe are
+    refused; pipes at 10 % noise are kept, one of them with a neighbouring pipe in the band of a
+    few sparse sectors."""
+    from slicetrack.detection.recovery import Recovered, reject_out_of_round
+    from slicetrack.geometry.sampling import box_surface, rectangle
+
+    rng = np.random.default_rng(4)
+    scanner = np.array([-4.0, -3.0, 1.0])
+    box = box_surface((0, 0, 0), (0.8, 0.6, 0.7), 20000.0, rng)
+    box = box[(box[:, 0] < 1e-6) | (box[:, 1] < 1e-6)] + rng.normal(0, 0.02, (1, 3)) + [5.0, 0, 0]
+    flange = rectangle((-0.1, -0.15, 0), (0.2, 0, 0), (0, 0, 3.0), 20000.0, rng)
+    web = rectangle((0, -0.15, 0), (0, 0.15, 0), (0, 0, 3.0), 20000.0, rng)
+    beam = np.concatenate([flange, web[web[:, 1] < -0.01]]) + rng.normal(0, 0.004, (1, 3)) + [0, 5.0, 0]
+    thin = _seen_from(cylinder_surface((0, 0, 0), (0, 0, 2.0), 0.06, 20000.0, rng), scanner, noise=0.006, rng=rng)
+    wide = _seen_from(cylinder_surface((0, 0, 0), (0, 0, 2.0), 0.25, 20000.0, rng), scanner, noise=0.025, rng=rng)
+    neighbour = _seen_from(cylinder_surface((0, 0, 0), (0, 0, 2.0), 0.03, 4500.0, rng), scanner - [0, 0.095, 0],
+                           noise=0.003, rng=rng) + [0, 0.095, 0]
+    objects = {"box": box, "beam": beam, "thin": thin + [0, -5.0, 0], "wide": wide + [-5.0, 0, 0],
+               "neighboured": np.concatenate([thin, neighbour]) + [5.0, 5.0, 0]}
+    xyz = np.concatenate(list(objects.values()))
+    start = np.cumsum([0] + [len(p) for p in objects.values()])
+    recovered = []
+    for k, (name, pts) in enumerate(objects.items()):
+        fit = fit_cylinder(pts)
+        assert fit.ok, name
+        recovered.append(Recovered((("z", k + 1),), fit, np.arange(start[k], start[k + 1])))
+    radius = {name: r.fit.radius for name, r in zip(objects, recovered)}
+    assert radius["box"] > 0.3 and radius["beam"] < 0.1 and radius["neighboured"] == pytest.approx(0.06, rel=0.1)
+    kept, refused = reject_out_of_round(recovered, xyz)
+    assert [r.tracks[0][1] for r in refused] == [1, 2] and all("out of round" in r.reason for r in refused)
+    assert [r.tracks[0][1] for r in kept] == [3, 4, 5]
+    # the neighbour holds a tenth of the points: over all sectors, not only the arc's core, the
+    # pipe would have been refused too
+    from slicetrack.detection.cylinder_checks import out_of_round
+
+    fit = recovered[4].fit
+    departure, noise = out_of_round(fit, objects["neighboured"], core=1.0)
+    assert departure > 0.025 * fit.radius + 0.15 * noise
+    kept, refused = reject_out_of_round(recovered, xyz, RecoveryParams(max_out_of_round=0))
+    assert refused == [] and len(kept) == 5

@@ -5,7 +5,9 @@
 * :func:`radius_change`: how much the distance from the axis changes along it (spheres and cones
   change, cylinders do not);
 * :func:`arc_and_flatness`: the arc the points cover around the axis and how much worse a plane
-  fits them (a platform or a beam in a slice can be fitted by a huge cylinder).
+  fits them (a platform or a beam in a slice can be fitted by a huge cylinder);
+* :func:`out_of_round`: how far, beyond the noise, the surface the points were seen on departs from
+  the circle (a box, an I-beam or two objects fitted as one cylinder).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 from slicetrack.geometry.cylinder_fit import CylinderFit
 
 __all__ = ["axial_radial", "across_axis", "across_frame", "flange_breaks", "radius_change", "arc_and_flatness",
-           "arc_clusters"]
+           "arc_clusters", "out_of_round"]
 
 
 def axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,6 +143,54 @@ def arc_and_flatness(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:
     q = pts - pts.mean(axis=0)
     plane_rms = float(np.sqrt(max(np.linalg.eigvalsh(q.T @ q / len(q))[0], 0.0)))
     return arc, plane_rms / max(fit.rms, 1e-9)
+
+
+def out_of_round(fit: CylinderFit, pts: np.ndarray, *, sectors: int = 16, band: float = 0.5, core: float = 0.8,
+                 min_points: int = 10) -> tuple[float, float]:
+    """How far the surface departs from the fitted circle in a systematic way, and the noise.
+
+    The points within ``band`` radii of the surface (and within the fit's extent along the axis) are
+    binned into ``sectors`` around the axis, and each sector's median distance off the circle is
+    its systematic departure: noise averages out of it, a shape does not (a box's face lies inside
+    the circle that fits it, its corners outside; an I-beam's flanges and web alike). The departure
+    is the rms of those medians, weighted by the sectors' points, over the core of the arc: the
+    fullest sectors that together hold ``core`` of the points (a neighbouring pipe or a bracket
+    within the band fills a few sparse sectors of its own). The noise is the robust scatter of the
+    points about their sector's median.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+    sectors, band, core, min_points : int, float, float, int
+        Sectors around the axis; half-width of the band, radii; share of the points in the core
+        sectors; fewest points a sector is measured on.
+
+    Returns
+    -------
+    departure, noise : float
+        Metres; both 0 when fewer than three sectors hold ``min_points``.
+    """
+    t, rho, ang = axial_radial(np.asarray(pts, dtype=np.float64), fit)
+    r = fit.radius
+    m = (np.abs(rho - r) < band * r) & (t >= 0) & (t <= fit.length)
+    e = rho[m] - r
+    s = np.floor((ang[m] + np.pi) / (2 * np.pi) * sectors).astype(np.int64) % sectors
+    count = np.bincount(s, minlength=sectors)
+    measured = count >= min_points
+    if measured.sum() < 3:
+        return 0.0, 0.0
+    order = np.argsort(s, kind="stable")
+    es, starts = e[order], np.r_[0, np.cumsum(count)]
+    med = np.array([np.median(es[starts[k]:starts[k + 1]]) if measured[k] else 0.0 for k in range(sectors)])
+    use = measured[s]
+    noise = 1.4826 * float(np.median(np.abs(e[use] - med[s[use]])))
+    fullest = np.argsort(-count, kind="stable")
+    share = np.cumsum(count[fullest]) / max(int(count.sum()), 1)
+    kept = fullest[:int(np.searchsorted(share, core)) + 1]
+    kept = kept[measured[kept]]
+    departure = float(np.sqrt(np.average(med[kept] ** 2, weights=count[kept])))
+    return departure, noise
 
 
 def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:

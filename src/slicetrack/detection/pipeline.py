@@ -27,7 +27,7 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.detection.mdp import MDPTracker, write_results
 from slicetrack.detection.proposals import default_model_dir, propose_sequence, sequence_detector
 from slicetrack.detection.recovery import (Recovered, RecoveryParams, assemble, fuse, recover_sequence,
-                                          reject_rms_outliers)
+                                          refuse_misfits)
 from slicetrack.detection.tracker_files import load_tracker
 from slicetrack.errors import EmptyCloudError, ParameterError
 from slicetrack.geometry.cylinders import Cylinder
@@ -176,7 +176,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
     t = time.perf_counter()
     if params.recovery.fuse:
         recovered = fuse(recovered, params.recovery, xyz=cloud.xyz)
-    recovered, refused = reject_rms_outliers(recovered, params.recovery)
+    recovered, refused = refuse_misfits(recovered, cloud.xyz, params.recovery)
     failures += refused
     cylinders, labels, cyl_of = assemble(recovered, cloud.origin, len(cloud))
     timings["fusion"] = time.perf_counter() - t

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
-    axial_radial, flange_breaks, radius_change
+    axial_radial, flange_breaks, out_of_round, radius_change
 from slicetrack.detection.mdp import Track
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
@@ -31,7 +31,8 @@ from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
            "recover_boxes", "recovered_cylinders",
-           "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "flange_breaks", "radius_change", "arc_and_flatness"]
+           "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "reject_out_of_round", "refuse_misfits",
+           "flange_breaks", "radius_change", "arc_and_flatness"]
 # flange_breaks, radius_change and arc_and_flatness live in cylinder_checks; re-exported here
 
 
@@ -67,6 +68,11 @@ class RecoveryParams:
     rms_outlier_factor : float
         Fits whose rms / radius exceeds this times the median over the scene's fits (plus 0.5 mm) are
         refused (0: off); see :func:`reject_rms_outliers`.
+    max_out_of_round, out_of_round_noise : float
+        A fit whose surface departs from its circle (:func:`out_of_round`) by more than
+        ``max_out_of_round`` radii plus ``out_of_round_noise`` times the noise is refused: a box, an
+        I-beam, two objects. The noise term keeps noisy scans' true pipes (whose fits bend towards the
+        scatter: 0.3 of the noise at 10 %) from the bar; see :func:`reject_out_of_round`.
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -100,6 +106,8 @@ class RecoveryParams:
     min_flatness: float = 6.0
     max_radius_over_box: float = 1.5
     rms_outlier_factor: float = 2.0
+    max_out_of_round: float = 0.025
+    out_of_round_noise: float = 0.15
     fuse: bool = True
     max_gap: float = 8.0
     split_at_flanges: bool = True
@@ -507,6 +515,48 @@ def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | Non
     return kept, refused
 
 
+def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                        ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose surface is not round (:func:`out_of_round` of their points).
+
+    A pump's box fitted as a 0.4 m cylinder, an I-beam column as an 8 cm pipe, a circle through a
+    pipe and the beam it rests on: at 5 % noise their points sit 0.05-0.13 radii off the circle in
+    the core of the arc, a pipe's under 0.011. The rms cannot tell them apart in noisy scans (the
+    inliers' band caps it); the sectors' medians can (noise averages out of them, a shape does not).
+    ``max_out_of_round`` <= 0 turns it off.
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+    xyz : (N, 3)
+        The cloud the fits' ``points`` index.
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if rp.max_out_of_round <= 0:
+        return good, []
+    kept, refused = [], []
+    for r in good:
+        departure, noise = out_of_round(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
+        bar = rp.max_out_of_round * r.fit.radius + rp.out_of_round_noise * noise
+        if departure > bar:
+            refused.append(replace(r, reason=f"out of round: the surface departs {departure * 1000:.1f} mm from "
+                                             f"the circle, above {bar * 1000:.1f} mm"))
+        else:
+            kept.append(r)
+    return kept, refused
+
+
+def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                   ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`
+    then :func:`reject_out_of_round`."""
+    kept, refused = reject_rms_outliers(recovered, params)
+    kept, round_refused = reject_out_of_round(kept, xyz, params)
+    return kept, refused + round_refused
+
+
 def assemble(recovered: list[Recovered], origin: np.ndarray, n_points: int
              ) -> tuple[list[Cylinder], np.ndarray, dict[tuple[str, int], int]]:
     """Cylinders (ids 1.. in order of their first track), per-point labels and track -> cylinder."""
@@ -547,7 +597,7 @@ def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, map
     good, bad = recover_sequence(tracks, xyz, mapping, offsets, indices, params=rp, progress=progress)
     if rp.fuse:
         good = fuse(good, rp, xyz=xyz)
-    good, refused = reject_rms_outliers(good, rp)
+    good, refused = refuse_misfits(good, xyz, rp)
     cylinders, labels, cyl_of = assemble(good, origin, len(xyz))
     bad = bad + refused
     return RecoveryResult(cylinders, {t: c for (_, t), c in cyl_of.items()}, labels, bad)
