@@ -128,6 +128,37 @@ def test_fragments_of_one_pipe_are_fused_and_a_flange_cuts_a_run():
     assert len(rec.cylinders) == 1 and rec.cylinders[0].length > 2.5
 
 
+def test_a_track_that_begins_at_a_flange_is_not_fused_across_it():
+    """One track ends below a flange, the next begins in the slice that holds it: the flange is at
+    the second run's end, too near it to cut, but the two are two truth cylinders all the same."""
+    rng = np.random.default_rng(5)
+    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
+    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(0.05 ** 2, 0.08 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, 1.98, 2.02)]
+    xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)]
+    cloud = PointCloud(xyz)
+    result = slice_cloud(cloud, params=SliceParams())
+    full = gt_track(result, xyz, owner, 1)
+    z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+    at = int(np.argmin(np.abs(z - 2.0)))                   # the slice holding the flange
+    a = Track(1, False, full.frames[:at], full.boxes[:at], full.scores[:at], full.online[:at], None)
+    b = Track(2, False, full.frames[at:], full.boxes[at:], full.scores[at:], full.online[at:], None)
+    args = (xyz, cloud.origin, result.mapping, result.offsets, result.indices)
+    rec = recover_tracks([a, b], *args)
+    ends = sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
+    assert len(ends) == 2 and ends[0][1] < 2.05 and ends[1][0] > 1.9, ends
+    # without the flange the two tracks are one pipe
+    plain = np.arange(len(pipe))
+    result = slice_cloud(PointCloud(xyz[plain]), params=SliceParams())
+    full = gt_track(result, xyz[plain], owner[plain], 1)
+    a = Track(1, False, full.frames[:at], full.boxes[:at], full.scores[:at], full.online[:at], None)
+    b = Track(2, False, full.frames[at:], full.boxes[at:], full.scores[at:], full.online[at:], None)
+    rec = recover_tracks([a, b], xyz[plain], cloud.origin, result.mapping, result.offsets, result.indices)
+    assert len(rec.cylinders) == 1 and rec.cylinders[0].length > 2.5
+
+
 def test_a_sphere_is_not_recovered_as_a_cylinder():
     from slicetrack.geometry.sampling import sphere_surface
 

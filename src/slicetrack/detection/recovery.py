@@ -140,8 +140,8 @@ class Recovered:
     score : float
         Mean proposal score of its boxes.
     breaks : (k, 3) float64
-        Positions on the axis where a wider ring (a flange) cut the run: fragments are not fused
-        across them.
+        Positions on the axis where a wider ring (a flange) surrounds the run, inside it (where it
+        was cut) or at an end: fragments are not fused across them.
     """
 
     tracks: tuple[tuple[str, int], ...]
@@ -404,21 +404,25 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     if fit.radius > rp.max_flange_pipe_radius:
         return [rec]
     brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64))
-    inner = brk[(brk > 2 * rp.min_piece) & (brk < fit.length - 2 * rp.min_piece)] if len(brk) else brk
-    if not len(inner):
+    if not len(brk):
         return [rec]
+    # every flange found is kept with the pieces, those at an end too: the run a track began at a
+    # flange must not be fused across it with the track that ended there
+    break_points = fit.p0 + brk[:, None] * fit.axis
+    inner = brk[(brk > 2 * rp.min_piece) & (brk < fit.length - 2 * rp.min_piece)]
+    if not len(inner):
+        return [replace(rec, breaks=break_points)]
     pts = np.asarray(xyz[rec.points], dtype=np.float64)
     t, _, _ = axial_radial(pts, fit)
     edges = np.concatenate([[-np.inf], inner, [np.inf]])
     pieces = []
-    break_points = fit.p0 + inner[:, None] * fit.axis
     for lo, hi in zip(edges[:-1], edges[1:]):
         sel = (t >= lo + 0.03) & (t < hi - 0.03)
         part = _fit(rec.points[sel], xyz, rec.tracks, rec.orientation, rec.score, rp, axis=fit.axis,
                     centre=fit.p0, radius=fit.radius)
         if part.ok and part.fit.length >= rp.min_piece:
             pieces.append(replace(part, breaks=break_points))
-    return pieces or [rec]
+    return pieces or [replace(rec, breaks=break_points)]
 
 
 def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray,
