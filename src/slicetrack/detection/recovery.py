@@ -51,8 +51,10 @@ class RecoveryParams:
     min_length_over_radius : float
         A fitted cylinder shorter than this many radii is a failure (a sphere's cap, a blob).
     min_length : float
-        A fitted cylinder shorter than this is a failure, m (2.5 slices of the default interval:
-        shorter runs are mostly caps, fittings and pieces of equipment).
+        A fitted cylinder shorter than this is a failure, m (3 slices of the default interval:
+        shorter runs are mostly caps, fittings, pieces of equipment and the stubs of pipes beside a
+        flange or a tee; at 5 % noise, 0.3 rather than 0.25 took the false detections of medium
+        seeds 12 and 777 from 3 to 0 and from 7 to 6 without losing a cylinder).
     max_rms_fraction : float
         A fit whose inlier RMS exceeds this fraction of its radius (plus 5 mm) is a failure.
     max_radius_change : float
@@ -99,7 +101,7 @@ class RecoveryParams:
     min_points: int = 30
     max_radius: float = 3.0
     min_length_over_radius: float = 1.0
-    min_length: float = 0.25
+    min_length: float = 0.3
     max_rms_fraction: float = 0.25
     max_radius_change: float = 0.04
     min_arc_deg: float = 150.0
