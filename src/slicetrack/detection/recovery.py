@@ -509,13 +509,25 @@ def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | Non
     good = [r for r in recovered if r.ok]
     if rp.rms_outlier_factor <= 0 or len(good) < 5:
         return good, []
-    q = np.array([r.fit.rms / max(r.fit.radius, 1e-9) for r in good])
-    bar = rp.rms_outlier_factor * float(np.median(q))
+    bar = rp.rms_outlier_factor * float(np.median([r.fit.rms / max(r.fit.radius, 1e-9) for r in good]))
+
+    def reason(r: Recovered) -> str:
+        if r.fit.rms <= bar * r.fit.radius + 0.0005:
+            return ""
+        return (f"rms {r.fit.rms * 1000:.1f} mm = {r.fit.rms / max(r.fit.radius, 1e-9):.3f} radii, above "
+                f"{rp.rms_outlier_factor:g} x the scene's median {bar / rp.rms_outlier_factor:.3f}")
+
+    return _refuse_where(good, reason)
+
+
+def _refuse_where(recovered: list[Recovered], reason: Callable[[Recovered], str]
+                  ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: the fits ``reason`` gives no reason against, and the others with it."""
     kept, refused = [], []
-    for r, qi in zip(good, q):
-        if r.fit.rms > bar * r.fit.radius + 0.0005:
-            refused.append(replace(r, reason=f"rms {r.fit.rms * 1000:.1f} mm = {qi:.3f} radii, above "
-                                             f"{rp.rms_outlier_factor:g} x the scene's median {bar / rp.rms_outlier_factor:.3f}"))
+    for r in recovered:
+        why = reason(r)
+        if why:
+            refused.append(replace(r, reason=why))
         else:
             kept.append(r)
     return kept, refused
@@ -542,16 +554,15 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
     good = [r for r in recovered if r.ok]
     if rp.max_out_of_round <= 0:
         return good, []
-    kept, refused = [], []
-    for r in good:
+
+    def reason(r: Recovered) -> str:
         departure, noise = out_of_round(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
         bar = rp.max_out_of_round * r.fit.radius + rp.out_of_round_noise * noise
-        if departure > bar:
-            refused.append(replace(r, reason=f"out of round: the surface departs {departure * 1000:.1f} mm from "
-                                             f"the circle, above {bar * 1000:.1f} mm"))
-        else:
-            kept.append(r)
-    return kept, refused
+        if departure <= bar:
+            return ""
+        return f"out of round: the surface departs {departure * 1000:.1f} mm from the circle, above {bar * 1000:.1f} mm"
+
+    return _refuse_where(good, reason)
 
 
 def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
