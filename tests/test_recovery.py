@@ -184,7 +184,7 @@ def test_fits_far_noisier_than_the_scene_are_refused():
         return Recovered((("z", k),), fit, np.arange(10))
 
     pipes = [rec(k, r, 0.03 * r) for k, r in enumerate((0.03, 0.05, 0.1, 0.2, 0.5, 0.08), start=1)]
-    edge = rec(7, 0.032, 0.0027)                       # a beam's edge: 0.085 radii, the scene 0.03
+    edge = rec(7, 0.032, 0.0036)                       # a beam's edge: 0.11 radii, the scene 0.03
     kept, refused = reject_rms_outliers(pipes + [edge])
     assert [r.tracks for r in refused] == [edge.tracks] and "median" in refused[0].reason
     assert len(kept) == 6

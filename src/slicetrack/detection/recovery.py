@@ -69,7 +69,10 @@ class RecoveryParams:
         the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
     rms_outlier_factor : float
         Fits whose rms / radius exceeds this times the median over the scene's fits (plus 0.5 mm) are
-        refused (0: off); see :func:`reject_rms_outliers`.
+        refused (0: off); see :func:`reject_rms_outliers`. 3 since the roundness check below: 2
+        refused clean fits of 0.25 m rack pipes at 0 % noise, whose bands held 5 mm of clutter (0.02
+        radii, the scene's median 0.007), and the box edges and bridged circles it was for are now
+        refused as not round.
     max_out_of_round, out_of_round_noise : float
         A fit whose surface departs from its circle (:func:`out_of_round`) by more than
         ``max_out_of_round`` radii plus ``out_of_round_noise`` times the noise is refused: a box, an
@@ -107,7 +110,7 @@ class RecoveryParams:
     min_arc_deg: float = 150.0
     min_flatness: float = 6.0
     max_radius_over_box: float = 1.5
-    rms_outlier_factor: float = 2.0
+    rms_outlier_factor: float = 3.0
     max_out_of_round: float = 0.025
     out_of_round_noise: float = 0.15
     fuse: bool = True
