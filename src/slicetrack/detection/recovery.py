@@ -659,6 +659,16 @@ def _fusable(a: Recovered, b: Recovered, max_gap: float) -> bool:
     return True
 
 
+def _merge(a: Recovered, b: Recovered, idx: np.ndarray, xyz: np.ndarray, rp: RecoveryParams) -> Recovered | None:
+    """One fit of two fragments on the points ``idx``, started from the one with more inliers; None
+    when it fails or is noisier than 1.5 times the noisier fragment (plus 2 mm)."""
+    big = a if a.fit.n_inliers >= b.fit.n_inliers else b
+    merged = _fit(idx, xyz, a.tracks + b.tracks, big.orientation, (a.score + b.score) / 2, rp,
+                  axis=big.fit.axis, centre=big.fit.p0, radius=big.fit.radius)
+    ok = merged.ok and merged.fit.rms <= 1.5 * max(a.fit.rms, b.fit.rms) + 0.002
+    return merged if ok else None
+
+
 def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xyz: np.ndarray | None = None
          ) -> list[Recovered]:
     """Merge fragments of one cylinder (and the same cylinder seen along several axes) until no
@@ -675,18 +685,11 @@ def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xy
                 a, b = items[i], items[j]
                 if not _fusable(a, b, rp.max_gap):
                     continue
-                big = a if a.fit.n_inliers >= b.fit.n_inliers else b
-                limit = 1.5 * max(a.fit.rms, b.fit.rms) + 0.002
                 # all their points; when the clutter in both tracks' boxes pulls that fit off the
                 # pipe (fragments metres apart on a rack), their inliers alone
-                for idx in (np.union1d(a.points, b.points),
-                            np.union1d(a.points[a.fit.inliers], b.points[b.fit.inliers])):
-                    merged = _fit(idx, xyz, a.tracks + b.tracks, big.orientation,
-                                  (a.score + b.score) / 2, rp, axis=big.fit.axis, centre=big.fit.p0,
-                                  radius=big.fit.radius)
-                    if merged.ok and merged.fit.rms <= limit:
-                        break
-                if merged.ok and merged.fit.rms <= limit:
+                merged = (_merge(a, b, np.union1d(a.points, b.points), xyz, rp)
+                          or _merge(a, b, np.union1d(a.points[a.fit.inliers], b.points[b.fit.inliers]), xyz, rp))
+                if merged is not None:
                     items[i] = replace(merged, breaks=np.concatenate([a.breaks, b.breaks]))
                     del items[j]
                     changed = True
