@@ -338,7 +338,7 @@ class Review:
             span = track.span()
             if span is None:
                 continue
-            inside = [f for f in track.frames() if on is not None and on[0] <= f <= on[1]]
+            inside = [] if on is None else [f for f in track.frames() if on[0] <= f <= on[1]]
             return (inside[0] if inside else span[0]), tid
         return None
 
