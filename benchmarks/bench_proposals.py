@@ -135,8 +135,9 @@ def main() -> int:
     report = {"ours": measure("ours", Path(args.model) if args.model else default_model_dir(), seqs, args.every, OUT)}
     if args.faithful:
         report["faithful"] = measure("faithful", Path(args.faithful), seqs, args.every, OUT)
-    names = ("placed", "windows", "occupancy", "root", "parts", "ferns", "verifier", "nms")
-    covered = ("edges", "root", "parts", "ferns", "verifier", "nms")
+    names = ("placed", "windows", "occupancy", "root", "parts", "ferns", "verifier", "nms", "strips", "strips kept",
+             "proposals")
+    covered = ("edges", "root", "parts", "ferns", "verifier", "nms", "proposals")
     for label, rows in report.items():
         print(f"\n== {label}")
         print(f"{'plant':<10}{'recall r>=.03':>14}{'invariant':>10}{'variant':>9}{'false/fr':>9}{'frames/s':>9}"
@@ -153,7 +154,7 @@ def main() -> int:
                     f"{r['exhaustive_s_per_frame']} s a frame)")
             if st.get("gt"):
                 print(f"  {Path(seq).parent.name} gt (r >= 0.03) still covered after: " + ", ".join(
-                    f"{k} {st.get('covered_' + k, 0) / st['gt']:.3f}" for k in covered))
+                    f"{k} {st['covered_' + k] / st['gt']:.3f}" for k in covered if 'covered_' + k in st))
     (OUT / "proposals.json").write_text(json.dumps(report, indent=1))
     return 0
 

@@ -11,7 +11,10 @@ the README.) Data goes to ``datasets/generated/`` (kept between runs:
 every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
 and 777 are never used here: the benchmark (``benchmarks/bench_proposals.py``) tests on them.
 
-    python scripts/train_default_model.py [--data DIR] [--out MODEL] [--tracker-only]
+    python scripts/train_default_model.py [--data DIR] [--out MODEL] [--tracker-only | --strips-only]
+
+``--strips-only`` keeps the model's cascade, fits its strip stage on the same sequences (the
+result is the model trained whole: the strips are the detector's last step) and then the tracker.
 """
 
 from __future__ import annotations
@@ -46,7 +49,11 @@ def main() -> int:
                     "on the same data, for the benchmark's side-by-side comparison")
     ap.add_argument("--tracker-only", action="store_true",
                     help="keep the model's detector and train the tracker only (about 10 minutes)")
+    ap.add_argument("--strips-only", action="store_true",
+                    help="keep the model's cascade, fit its strip stage and then the tracker (about 20 minutes)")
     args = ap.parse_args()
+    if args.strips_only and (args.tracker_only or args.faithful):
+        ap.error("--strips-only fits the strip stage and the tracker: not with --tracker-only or --faithful")
     data = Path(args.data)
     if args.out is None:
         args.out = str(data / "faithful-model") if args.faithful else str(ROOT / "src" / "slicetrack" / "models" / "default")
@@ -66,7 +73,10 @@ def main() -> int:
     if not (patches / "index.csv").exists():
         run("synth", "patches", "--cylinders", "150", "--per-cylinder", "20", "--seed", str(PATCH_SEED),
             "-o", str(patches), "-q")
-    if not args.tracker_only:
+    if args.strips_only:
+        run("train", "detector", "--strips-only", "--sequences", *seqs, "--verifier-sequences", *ver,
+            "--seed", "0", "-o", args.out)
+    elif not args.tracker_only:
         run("train", "detector", "--patches", str(patches), "--sequences", *seqs, "--seed", "0", "-o", args.out,
             *(["--faithful"] if args.faithful else ["--verifier-sequences", *ver]))
     if not args.faithful:

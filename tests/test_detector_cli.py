@@ -177,3 +177,53 @@ def test_faithful_training_is_the_papers_cascade(tmp_path, capsys, recorded_dete
     assert ours["params"].verifier and ours["params"].extend_arcs and ours["windows"] is None
     assert not paper["params"].verifier and not paper["params"].extend_arcs and paper["windows"] == FAITHFUL_WINDOWS
     assert trainer.faithful(ours["params"]) == (paper["params"], FAITHFUL_WINDOWS)
+
+
+def test_the_strip_stage_adds_variant_ingredients_and_fits_afterwards_the_same(data, tmp_path):
+    """The trained model has a strip stage that finds variant ingredients the windows miss, and
+    ``--strips-only`` on the cascade alone gives the same model as training it whole."""
+    from slicetrack.detection.detector_files import load_detector, save_detector
+
+    detector, doc = load_detector(data / "model")
+    figures = doc["provenance"]["validation"]["strips"]
+    assert detector.strips is not None and 0 < detector.thresholds.strips <= 1, figures
+    assert figures["examples"]["positives"] > 10 and figures["held_out"]["frames"] > 0
+    folder = SequenceFolder(data / "seq")
+    truth = sequence_truth(folder)
+    frames = list(range(1, folder.frames + 1))
+
+    def variant_hits(det) -> tuple[int, int]:
+        from slicetrack.evaluation.proposals import match_frame
+
+        hits = strips = 0
+        for f in frames:
+            d = det.detect(folder.read_image(f))
+            t = truth.get(f)
+            if t is None or not len(d.boxes):
+                continue
+            m = match_frame(t, d.boxes, d.scores)
+            hits += int(((m.hit_score > -np.inf) & t.variant & (t.flags == 1)).sum())
+            strips += int((np.isnan(d.part_scores) & (m.kind == 1)).sum())
+        return hits, strips
+
+    with_strips, strip_hits = variant_hits(detector)
+    cascade = load_detector(data / "model")[0]
+    cascade.strips = None
+    without, none = variant_hits(cascade)
+    assert strip_hits > 0 and none == 0
+    assert with_strips > without, (with_strips, without)
+    # the cascade alone, then its strip stage fitted afterwards: the model trained whole
+    bare = tmp_path / "bare"
+    shutil.copytree(data / "model", bare)
+    save_detector(bare, cascade, pixel=doc["params"]["pixel"], render=doc["params"]["render"], provenance={})
+    assert load_detector(bare)[0].strips is None
+    p = run("train", "detector", "--strips-only", "--sequences", str(data / "seq"), "-o", str(bare), "-q")
+    assert p.returncode == 0, p.stderr
+    assert "strip stage fitted" in p.stdout and "variant" in p.stdout
+    a = np.load(data / "model" / "detector" / "arrays.npz")
+    b = np.load(bare / "detector" / "arrays.npz")
+    assert sorted(a.files) == sorted(b.files) and any(k.startswith("strips.") for k in a.files)
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert json.loads((bare / "detector" / "model.json").read_text())["params"] == doc["params"]
+    _expect_error(["train", "detector", "--strips-only", "-o", str(bare)], "--sequences")

@@ -54,3 +54,12 @@ def test_figures_at_a_threshold_and_the_curve_agree():
         at = ev.at(c["threshold"][i])
         assert at["recall"] == pytest.approx(c["recall"][i], abs=1e-4)
         assert at["false_per_frame"] == pytest.approx(c["false_per_frame"][i], abs=1e-3)
+
+
+def test_a_missed_box_is_missed_at_every_threshold():
+    """At the lowest threshold (the default) a gt box no proposal claimed is still a miss."""
+    t = truth([[1, 1, 10, 10], [50, 50, 10, 10]], variant=[False, True])
+    ev = evaluate([(t, match_frame(t, np.array([[1, 1, 10, 10]], float), np.array([0.3])))])
+    for at in (ev.at(), ev.at(-np.inf), ev.at(0.0)):
+        assert at["recall"] == 0.5 and at["recall_invariant"] == 1.0 and at["recall_variant"] == 0.0
+    assert ev.at(0.5)["recall"] == 0.0

@@ -228,8 +228,27 @@ def _cmd_review(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_detector(args: argparse.Namespace) -> int:
-    from slicetrack.trainer.detector import DetectorTrainingParams, faithful, train_detector
+    from slicetrack.trainer.detector import DetectorTrainingParams, faithful, train_detector, train_strips
 
+    if args.strips_only:
+        if not args.sequences or args.faithful:
+            raise SlicetrackError("train detector --strips-only: give the model's --sequences (not with --faithful)")
+        progress = _Progress(not args.quiet)
+        try:
+            prov = train_strips(args.output, sequences=args.sequences, verifier_sequences=args.verifier_sequences,
+                                params=DetectorTrainingParams(seed=args.seed), progress=progress)
+        finally:
+            progress.close()
+        f = prov["validation"]["strips"]
+        if "skipped" in f:
+            print(f"{args.output}: no strip stage: {f['skipped']}")
+            return 0
+        h = f["held_out"]
+        print(f"{args.output}: strip stage fitted in {prov['strips_seconds']:.0f} s on {f['examples']['positives']:,} "
+              f"positives and {f['examples']['negatives']:,} negatives, threshold {f['threshold']:.3f}")
+        print(f"held back {h['frames']} frames: recall {h['recall']} (invariant {h['recall_invariant']}, "
+              f"variant {h['recall_variant']}) at {h['false_per_frame']} false/frame")
+        return 0
     if not args.patches and not args.sequences:
         raise SlicetrackError("train detector: give --patches, --sequences or both")
     params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
@@ -249,9 +268,10 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     print(f"{args.output}: detector trained in {prov['trained_seconds']:.0f} s on "
           f"{prov['examples']['positives']:,} positives, {prov['examples']['negatives']:,} negatives "
           f"and {prov['mined_negatives']:,} mined")
-    if v:
-        print(f"held back {prov['held_out_frames']} frames: recall {v['recall']} (invariant "
-              f"{v['recall_invariant']}, variant {v['recall_variant']}) at {v['false_per_frame']} false/frame")
+    for name, f in (("", v), (" with strips", (v.get("strips") or {}).get("held_out"))):
+        if f:
+            print(f"held back {prov['held_out_frames']} frames{name}: recall {f['recall']} (invariant "
+                  f"{f['recall_invariant']}, variant {f['recall_variant']}) at {f['false_per_frame']} false/frame")
     return 0
 
 
@@ -319,7 +339,9 @@ def _cmd_evaluate_tracks(args: argparse.Namespace) -> int:
 def _stage_table(stages: dict, frames: int) -> str:
     names = {"placed": "windows placed", "windows": "after snapping", "occupancy": "occupancy share",
              "edges": "edge support", "root": "root filter", "parts": "part-based score",
-             "ferns": "fern ensemble", "verifier": "verifier", "nms": "after NMS"}
+             "ferns": "fern ensemble", "verifier": "verifier", "nms": "after NMS",
+             "strips": "strip candidates", "strips kept": "strips kept", "proposals": "with the strips"}
+    fresh = {"strips", "proposals"}      # the strips are found apart from the windows: no share rejected
     gt = stages.get("gt")
     lines = [f"{'stage':<18}{'windows':>14}{'per frame':>12}{'rejected':>10}"
              + (f"{'gt still covered':>18}" if gt else "")]
@@ -328,7 +350,7 @@ def _stage_table(stages: dict, frames: int) -> str:
         if key not in stages:
             continue
         n = stages[key]
-        rej = f"{100 * (1 - n / prev):.1f} %" if prev else ""
+        rej = f"{100 * (1 - n / prev):.1f} %" if prev and key not in fresh else ""
         cov = stages.get(f"covered_{key}")
         lines.append(f"{name:<18}{n:>14,}{n / max(frames, 1):>12,.1f}{rej:>10}"
                      + (f"{cov / gt:>18.3f}" if gt and cov is not None else ""))
@@ -494,6 +516,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="give the verifier occupancy profiles along and across each window too")
     p.add_argument("--max-false-per-frame", type=float, default=1.6,
                    help="the fern threshold leaves at most this many false proposals per held-back frame")
+    p.add_argument("--strips-only", action="store_true",
+                   help="keep the cascade of the model in -o and fit its strip stage only, on the same --sequences "
+                        "and --verifier-sequences it was trained on (the result is the model trained whole)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_train_detector)
 

@@ -22,6 +22,7 @@ from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.hog import CHANNELS, channels
 from slicetrack.detection.parts import PartModel
 from slicetrack.detection.shape import extend_arcs
+from slicetrack.detection.strips import StripStage
 from slicetrack.detection.tiles import tiles_of
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import WindowParams, edge_support, grow_windows, occupancy_integral, \
@@ -51,6 +52,7 @@ class Thresholds:
     nms_iou: float = 0.4
     orientation: float = 0.5
     verifier: float = 0.5
+    strips: float = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,12 +115,20 @@ class CascadeDetector:
         circle (:func:`~slicetrack.detection.shape.extend_arcs`; a gt box is the extent of all its
         cylinder's points, a large vessel's sparse far side included), then suppress again. Off in
         the faithful version and in models trained before it existed.
+    strips : StripStage, optional
+        Ours, beside the windows: strips found as lines (:mod:`~slicetrack.detection.strips`),
+        scored by their own classifier and cut at ``thresholds.strips`` (see :meth:`strip_scores`
+        for the scale their proposal scores share with the cascade's); they join the cascade's
+        proposals before a last NMS, labelled variant. None in the faithful version and in models
+        trained before it existed.
     """
 
     def __init__(self, parts: PartModel, ferns: FernEnsemble, orientation: np.ndarray, *,
                  thresholds: Thresholds | None = None, windows: WindowParams | None = None,
-                 verifier: BoostedTrees | None = None, profiles: bool = True, extend: bool = False) -> None:
+                 verifier: BoostedTrees | None = None, profiles: bool = True, extend: bool = False,
+                 strips: StripStage | None = None) -> None:
         self.parts = parts
+        self.strips = strips
         self.ferns = ferns
         self.verifier = verifier
         self.profiles = profiles
@@ -326,11 +336,47 @@ class CascadeDetector:
             boxes = extend_arcs(s["image"], boxes)[0]
             again = nms(boxes, score[keep], threshold=t.nms_iou)
             keep, boxes = keep[again], boxes[again]
+        scores, part_scores = score[keep], s["parts"][keep]
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
+        strip_counts = {}
+        if self.strips is not None and s.get("image") is not None:
+            boxes, scores, part_scores, orient, strip_counts = self.merge_strips(
+                s["image"], boxes, scores, part_scores, orient,
+                cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor))
         counts = s.get("counts", {"edges": n, "root": int(pass_root.sum())})    # compact scores count apart
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": counts["edges"],
                   "root": counts["root"], "parts": int(pass_parts.sum()),
                   "ferns": int(pass_ferns.sum()), **({"verifier": int(final.sum())} if self.verifier is not None
-                                                      else {}), "nms": len(keep)}
+                                                      else {}), "nms": len(keep), **strip_counts}
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
-        return Detections(boxes, score[keep], orient, s["parts"][keep], stages)
+        return Detections(boxes, scores, orient, part_scores, stages)
+
+    def strip_scores(self, probability: np.ndarray) -> np.ndarray:
+        """(n,) proposal scores of strips of classifier ``probability`` (n,): a piecewise linear map
+        of [0, 1] onto itself taking the strips' threshold to the cascade's final one, so one
+        threshold cuts every proposal as each stage was calibrated, and a sweep of it (the
+        precision-recall curve, ``ferns_floor``) moves both together."""
+        p = np.asarray(probability, float)
+        ts, tv = float(self.thresholds.strips), float(np.clip(self.final_threshold, 0.0, 1.0))
+        lo = p * (tv / ts) if ts > 0 else np.full(p.shape, tv)
+        hi = tv + (p - ts) * ((1 - tv) / (1 - ts)) if ts < 1 else np.full(p.shape, 1.0)
+        return np.where(p < ts, lo, hi)
+
+    def merge_strips(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
+                    orient: tuple[str, ...], *, cut: float):
+        """The cascade's proposals (boxes (n, 4), scores, part scores and labels, best first) and the
+        strips whose score (:meth:`strip_scores`) is at least ``cut``, suppressed together (best
+        score first; a strip's part score is NaN), with the strip counts of the stage table
+        (``strips``: candidates, ``strips kept``: above the cut, ``proposals``: after the last NMS)."""
+        sb, sp = self.strips.score(image, occupancy_integral(image))
+        ss = self.strip_scores(sp)
+        up = ss >= cut
+        sb, ss = sb[up], ss[up]
+        counts = {"strips": int(len(up)), "strips kept": int(up.sum())}
+        allb = np.concatenate([boxes.reshape(-1, 4), sb])
+        alls = np.concatenate([scores, ss])
+        keep = nms(allb, alls, threshold=self.thresholds.nms_iou) if len(allb) else np.zeros(0, np.int64)
+        labels = orient + ("variant",) * len(sb)
+        ps = np.concatenate([part_scores, np.full(len(sb), np.nan)])
+        counts["proposals"] = int(len(keep))
+        return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), counts

@@ -12,6 +12,7 @@ from slicetrack.detection.cascade import CascadeDetector, Thresholds
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.model_files import read_index, read_part, write_index, write_part
 from slicetrack.detection.parts import PartModel
+from slicetrack.detection.strips import StripParams, StripStage
 from slicetrack.detection.windows import WindowParams
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.errors import ModelError, ParameterError
@@ -34,13 +35,17 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
     arrays["orientation"] = detector.orientation
     if detector.verifier is not None:
         arrays.update({f"verifier.{k}": v for k, v in detector.verifier.get_arrays().items()})
+    if detector.strips is not None:
+        arrays.update({f"strips.{k}": v for k, v in detector.strips.trees.get_arrays().items()})
     w = asdict(detector.windows)
     w["aspects"] = list(w["aspects"])
     params = {"parts": detector.parts.get_params(), "ferns": detector.ferns.get_params(), "windows": w,
               "thresholds": {k: _finite(v) for k, v in asdict(detector.thresholds).items()},
               "pixel": pixel, "render": render,
               "verifier": detector.verifier.get_params() if detector.verifier is not None else None,
-              "profiles": detector.profiles, "extend_arcs": detector.extend}
+              "profiles": detector.profiles, "extend_arcs": detector.extend,
+              "strips": None if detector.strips is None else {"params": detector.strips.params.to_json(),
+                                                               "trees": detector.strips.trees.get_params()}}
     write_part(model_dir / "detector", kind="detector", version=DETECTOR_VERSION, params=params, arrays=arrays,
                provenance=provenance)
     parts = {"detector": "detector"}
@@ -70,10 +75,15 @@ def load_detector(model_dir: str | Path) -> tuple[CascadeDetector, dict]:
         if p.get("verifier") is not None:
             verifier = BoostedTrees.from_arrays(p["verifier"], {k[9:]: v for k, v in arrays.items()
                                                                 if k.startswith("verifier.")})
+        strips = None
+        if p.get("strips") is not None:
+            trees = BoostedTrees.from_arrays(p["strips"]["trees"], {k[7:]: v for k, v in arrays.items()
+                                                                    if k.startswith("strips.")})
+            strips = StripStage(StripParams.from_json(p["strips"]["params"]), trees, pixel=float(p["pixel"]))
         detector = CascadeDetector(parts, ferns, arrays["orientation"], thresholds=thresholds,
                                    windows=WindowParams(**w), verifier=verifier,
                                    profiles=bool(p.get("profiles", False)),
-                                   extend=bool(p.get("extend_arcs", False)))
+                                   extend=bool(p.get("extend_arcs", False)), strips=strips)
         if verifier is not None and verifier.n_features_ != detector.n_verifier_features:
             raise ValueError(f"the verifier reads {verifier.n_features_} features, the stages give "
                              f"{detector.n_verifier_features}")

@@ -84,9 +84,12 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
         if gt is not None and len(gt):
             stages["gt"] = stages.get("gt", 0) + len(gt)
             alive = detector.survivors(s)
-            alive["nms"] = None
-            for name, mask in alive.items():
-                w = at_t.boxes if mask is None else s["windows"][mask]
+            # after NMS: the cascade's own proposals (a strip's part score is NaN); then all of them
+            final = {"nms": np.isfinite(at_t.part_scores)}
+            if detector.strips is not None:
+                final["proposals"] = np.ones(len(at_t.boxes), bool)
+            for name, mask in [*alive.items(), *final.items()]:
+                w = at_t.boxes[mask] if name in final else s["windows"][mask]
                 n = int((iou_matrix(gt, w).max(axis=1) >= 0.5).sum()) if len(w) else 0
                 stages[f"covered_{name}"] = stages.get(f"covered_{name}", 0) + n
         order = np.argsort(-det.scores, kind="stable")

@@ -117,7 +117,7 @@ class ProposalEvaluation:
 
     def at(self, threshold: float = -np.inf, *, min_radius: float = 0.0) -> dict:
         """Recall (all, invariant, variant, per radius band), false per frame and precision."""
-        hit = self.hit_score >= threshold
+        hit = np.isfinite(self.hit_score) & (self.hit_score >= threshold)     # a miss is -inf
         sel = ~(self.radius < min_radius)          # unknown radius counts
         rec = lambda m: (round(float(hit[m].mean()), 4) if m.any() else None)  # noqa: E731
         n_false = int((self.false_scores >= threshold).sum())

@@ -8,7 +8,9 @@
    gt box become negatives, and the stages are fitted again.
 4. Calibrate the stage thresholds on the held-back slices so each stage keeps the held-back
    ingredients a window can find, and measure recall and false proposals per frame.
-5. Write ``MODEL/detector/`` with parameters, arrays, provenance and the validation figures.
+5. Ours: the strip stage (:mod:`slicetrack.trainer.strips`), fitted on the same training slices
+   and given its own threshold on the held-back ones.
+6. Write ``MODEL/detector/`` with parameters, arrays, provenance and the validation figures.
 """
 
 from __future__ import annotations
@@ -33,10 +35,12 @@ from slicetrack.errors import ModelError, ParameterError
 from slicetrack.evaluation.proposals import FrameTruth, ProposalEvaluation, evaluate, match_frame
 from slicetrack.geometry.boxes import iou_matrix
 from slicetrack.slicing.mapping import SliceMapping
+from slicetrack.trainer.strips import fit_strip_stage
 from slicetrack.trainer.examples import Examples, frame_examples, frame_truth, patch_examples, read_patch_meta, \
     window_crop_features
 
-__all__ = ["DetectorTrainingParams", "faithful", "train_detector", "validate", "calibrate_final", "held_evaluation"]
+__all__ = ["DetectorTrainingParams", "faithful", "train_detector", "train_strips", "validate", "calibrate_final",
+           "held_evaluation"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,12 @@ class DetectorTrainingParams:
     extend_arcs : bool
         Grow proposals on circle arcs to the whole ring after NMS (ours; see
         :class:`~slicetrack.detection.cascade.CascadeDetector`).
+    strips : bool
+        Fit the strip stage after the cascade (ours; off in the faithful version).
+    strip_trees : int
+        Boosting rounds of the strip classifier.
+    strip_false_per_frame : float
+        False proposals per held-back frame the strips may add to the cascade's.
     n_ferns, n_comparisons : int
         Base classifiers E and pixel comparisons Q of the ensemble (TLD: 10 and 13, for a tracker
         that learns online from thousands of patches; a detector trained once on ~10^4 windows fills
@@ -93,6 +103,9 @@ class DetectorTrainingParams:
     verifier_trees: int = 200
     verifier_negatives: int = 400
     extend_arcs: bool = True
+    strips: bool = True
+    strip_trees: int = 200
+    strip_false_per_frame: float = 0.8
 
     def __post_init__(self) -> None:
         if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:
@@ -104,7 +117,7 @@ class DetectorTrainingParams:
 def faithful(params: DetectorTrainingParams) -> tuple[DetectorTrainingParams, WindowParams]:
     """The paper's cascade as it is, for the side-by-side comparison: ``params`` without our verifier
     and without growing arcs, and the 7.1 windows (square, >= 40 px, exhaustive)."""
-    return replace(params, verifier=False, extend_arcs=False), FAITHFUL_WINDOWS
+    return replace(params, verifier=False, extend_arcs=False, strips=False), FAITHFUL_WINDOWS
 
 
 def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
@@ -270,6 +283,22 @@ def calibrate_final(detector: CascadeDetector, held: list, max_false_per_frame: 
     return t, figures
 
 
+def _strip_stage(detector: CascadeDetector, frames: list, held: list, params: DetectorTrainingParams, *,
+                 pixel: float, progress) -> tuple[CascadeDetector, dict]:
+    """The strip stage fitted on training frames ``(folder, frame, truth)`` (read one at a time)."""
+    train = [(lambda fo=fo, f=f: fo.read_image(f), tr) for fo, f, tr in frames]
+    return fit_strip_stage(detector, train, held, pixel=pixel, trees=params.strip_trees, seed=params.seed,
+                           max_added_false=params.strip_false_per_frame, progress=progress)
+
+
+def _summary(figures: dict) -> str:
+    """One line of the validation figures (with the strips' when the model has them)."""
+    if not figures:
+        return ""
+    f = (figures.get("strips") or {}).get("held_out") or figures
+    return f"recall {f.get('recall')} (variant {f.get('recall_variant')}) at {f.get('false_per_frame')} false/frame"
+
+
 def train_detector(
     out: str | Path,
     *,
@@ -406,6 +435,9 @@ def train_detector(
             detector.verifier = BoostedTrees(max_iter=params.verifier_trees, random_state=params.seed).fit(X, y)
         t_final, figures = calibrate_final(detector, held_all, params.max_false_per_frame)
         detector.thresholds = replace(detector.thresholds, **{"verifier" if params.verifier else "ferns": t_final})
+        if params.strips:
+            detector, figures["strips"] = _strip_stage(detector, train_frames + ver_train, held_all, params,
+                                                       pixel=pixel, progress=progress)
     else:
         figures = {}
     provenance = {
@@ -418,8 +450,59 @@ def train_detector(
         "examples": counts, "mined_negatives": mined_total, "held_out_frames": len(held_all),
         "validation_before_mining": before, "validation": figures,
         "thresholds": asdict(detector.thresholds),
-        "summary": f"recall {figures.get('recall')} at {figures.get('false_per_frame')} false/frame" if figures else "",
+        "summary": _summary(figures),
     }
     render = renders[0]
     save_detector(out, detector, pixel=pixel, render=render, provenance=provenance)
     return provenance
+
+
+def train_strips(
+    model: str | Path,
+    *,
+    sequences: list[str | Path],
+    verifier_sequences: list[str | Path] = (),
+    params: DetectorTrainingParams | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict:
+    """Fit the strip stage of a trained model's cascade and write the model back (its cascade kept).
+
+    The training and held-back frames are those :func:`train_detector` takes from the same
+    sequences with the same ``params``, so a model trained with the strip stage and one given it
+    here afterwards are the same.
+
+    Returns
+    -------
+    dict
+        The model's provenance, with the strip figures under ``validation.strips``.
+    """
+    from slicetrack.detection.detector_files import load_detector
+
+    params = params or DetectorTrainingParams()
+    detector, doc = load_detector(model)
+    if detector.verifier is None:
+        raise ParameterError(f"{model}: the strip stage joins a cascade with our verifier, not the faithful one")
+    t0 = time.perf_counter()
+    seq_args = [_sequence_arg(s) for s in sequences]
+    ver_args = [_sequence_arg(s) for s in verifier_sequences]
+    folders = [SequenceFolder(p) for p, _ in seq_args]
+    ver_folders = [SequenceFolder(p) for p, _ in ver_args]
+    if not folders:
+        raise ParameterError("give the training sequences the model was trained on")
+    frames = list(_frames(folders, params.held_out_every, [n for _, n in seq_args]))
+    ver_frames = list(_frames(ver_folders, params.held_out_every, [n for _, n in ver_args]))
+    train = [(fo, f, tr) for fo, f, tr, h in frames + ver_frames if not h]
+    # the held-back order of train_detector: the training sequences' first, then the verifier's
+    held = [(fo.read_image(f), tr) for fo, f, tr, h in frames if h] + \
+        [(fo.read_image(f), tr) for fo, f, tr, h in ver_frames if h]
+    p = doc["params"]
+    detector, figures = _strip_stage(detector, train, held, params, pixel=float(p["pixel"]), progress=progress)
+    prov = dict(doc.get("provenance", {}))
+    prov["validation"] = {**prov.get("validation", {}), "strips": figures}
+    prov["training"] = {**prov.get("training", {}), **{k: getattr(params, k) for k in
+                                                        ("strips", "strip_trees", "strip_false_per_frame")}}
+    prov["thresholds"] = asdict(detector.thresholds)
+    prov["strips_seconds"] = round(time.perf_counter() - t0, 1)
+    prov["summary"] = _summary(prov["validation"])
+    save_detector(model, detector, pixel=float(p["pixel"]), render=p["render"], provenance=prov)
+    return prov

@@ -1,0 +1,290 @@
+"""Strip proposals: the open strips a pipe near parallel to the slices leaves, found as lines.
+
+A variant ingredient (5.2.3) is a strip metres long and a few centimetres wide: the two side lines
+of a pipe cut through its middle, one filled band where the slice grazes its top, or one line where
+the scanner saw one side only. Scanning windows place such boxes poorly (aspect 1:100 and more, and
+broken by occlusion into pieces along their length), so this stage finds them as lines instead:
+
+1. **Lines per direction.** The occupied pixels are rotated into each of a few directions (0, 45,
+   90 and 135 degrees); there, the count of occupied pixels in a box elongated along the direction
+   bridges sparse sampling and small gaps, and an opening with a line ``min_length`` long keeps only
+   runs that long. Each connected run is a *fragment*; its box is the extent of the original
+   occupied pixels it holds, without the sparse rows at its sides (stray points beside a thin strip
+   would otherwise widen its box past IoU 0.5).
+2. **Chains.** Collinear fragments (overlapping across the direction) separated along it by at most
+   a gap are joined; several gaps are tried (0, 1.5 m, 6 m), since a support or a shadow breaks a
+   rack pipe's line where a flange would too, and which is which is the classifier's call.
+3. **Pairs.** Each chain is paired with the next one across (within twice the largest radius) that
+   overlaps it along for half the shorter's length: the two side lines of one pipe.
+
+Every fragment, chain and pair with aspect at least ``min_aspect`` along its direction is a
+candidate; boosted trees on its shape (kind, chain gap, direction, fragments, length, width, fill,
+pair gap and balance, grey level) and on what lies around its box (the cascade's context features)
+give its probability, the proposal's score. Candidates are dozens per slice, not the hundreds of
+thousands of windows the cascade places.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+
+from slicetrack.detection.context import context_features, n_context
+from slicetrack.detection.trees import BoostedTrees
+from slicetrack.errors import ParameterError
+
+__all__ = ["StripParams", "strip_candidates", "strip_features", "strip_rows", "StripStage", "N_SHAPE", "N_FEATURES"]
+
+#: shape features per candidate (see :func:`strip_candidates`)
+N_SHAPE = 10
+
+
+@dataclass(frozen=True)
+class StripParams:
+    """How strips are looked for, in metres (converted with the slices' pixel size).
+
+    Parameters
+    ----------
+    directions : tuple of float
+        Line directions, degrees from the image's x axis.
+    across : int
+        Width in pixels of the counting box across the direction.
+    along : float
+        Length of the counting box along the direction, m (bridges sparse sampling).
+    min_count : int
+        Occupied pixels in the counting box for its centre to be on a line.
+    min_length : float
+        Shortest fragment, m (the opening's line; also the shortest candidate).
+    chain_gaps : tuple of float
+        Gaps along a line, m, up to which collinear fragments are joined (0: fragments alone).
+    max_pair_gap : float
+        Largest gap between the two side lines of one pipe, m (twice the largest radius looked for).
+    min_aspect : float
+        Length over width along the direction of a candidate.
+    trim : float
+        A fragment's rows across the direction holding fewer than this share of its fullest row's
+        pixels (and fewer than 2) are left out of its box.
+    """
+
+    directions: tuple[float, ...] = (0.0, 90.0, 45.0, 135.0)
+    across: int = 5
+    along: float = 0.41
+    min_count: int = 2
+    min_length: float = 0.3
+    chain_gaps: tuple[float, ...] = (0.0, 1.5, 6.0)
+    max_pair_gap: float = 2.0
+    min_aspect: float = 2.5
+    trim: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not self.directions or self.across < 1 or self.along <= 0 or self.min_count < 1 \
+                or self.min_length <= 0 or self.max_pair_gap < 0 or self.min_aspect < 1 or not 0 <= self.trim < 1:
+            raise ParameterError("strip parameters: directions needed, across >= 1, along > 0, min_count >= 1, "
+                                 "min_length > 0, max_pair_gap >= 0, min_aspect >= 1, 0 <= trim < 1")
+        if any(g < 0 for g in self.chain_gaps) or not self.chain_gaps:
+            raise ParameterError("strip chain gaps must be >= 0 (0: fragments alone)")
+
+    def to_json(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+    @classmethod
+    def from_json(cls, doc: dict) -> "StripParams":
+        return cls(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in doc.items()})
+
+
+def _rotated(points: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) int64 along and across coordinates (from 0) of pixels ``points`` (n, 2) rows, cols."""
+    if degrees % 180 == 0:
+        return points[:, 1].copy(), points[:, 0].copy()
+    if degrees % 180 == 90:
+        return points[:, 0].copy(), points[:, 1].copy()
+    t = np.radians(degrees)
+    x, y = points[:, 1].astype(float), points[:, 0].astype(float)
+    u = np.rint(np.cos(t) * x + np.sin(t) * y).astype(np.int64)
+    v = np.rint(-np.sin(t) * x + np.cos(t) * y).astype(np.int64)
+    return u - u.min(), v - v.min()
+
+
+def _fragments(points: np.ndarray, degrees: float, p: StripParams, pixel: float):
+    """Boxes (k, 4) x0, y0, x1, y1 (inclusive, image pixels) and extents (k, 4) along0, along1,
+    across0, across1 (rotated pixels) of the line fragments in one direction."""
+    u, v = _rotated(points, degrees)
+    mask = np.zeros((int(v.max()) + 1, int(u.max()) + 1), np.float32)
+    mask[v, u] = 1
+    along = max(1, int(round(p.along / pixel)) | 1)
+    count = cv2.boxFilter(mask, -1, (along, p.across), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    line = (count >= p.min_count - 0.5).astype(np.uint8)
+    length = max(2, int(round(p.min_length / pixel)))
+    line = cv2.morphologyEx(line, cv2.MORPH_OPEN, np.ones((1, length), np.uint8))
+    k, lab = cv2.connectedComponents(line, connectivity=8)
+    label = lab[v, u] - 1
+    on = label >= 0
+    label, pts, u, v = label[on], points[on], u[on], v[on]
+    if not len(label):
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    k -= 1
+    if p.trim > 0:      # leave out the sparse rows at a fragment's sides
+        rows = int(v.max()) + 1
+        key = label.astype(np.int64) * rows + v
+        per_row = np.bincount(key, minlength=k * rows)
+        full = np.zeros(k, np.int64)
+        np.maximum.at(full, label, per_row[key])
+        n_row = per_row[key]
+        keep = (n_row >= np.maximum(2, p.trim * full[label])) | (n_row == full[label])
+        label, pts, u, v = label[keep], pts[keep], u[keep], v[keep]
+    order = np.argsort(label, kind="stable")
+    label, pts, u, v = label[order], pts[order], u[order], v[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(label) != 0])
+    lo, hi = np.minimum.reduceat, np.maximum.reduceat
+    boxes = np.stack([lo(pts[:, 1], starts), lo(pts[:, 0], starts), hi(pts[:, 1], starts), hi(pts[:, 0], starts)], 1)
+    ext = np.stack([lo(u, starts), hi(u, starts), lo(v, starts), hi(v, starts)], 1)
+    return boxes.astype(float), ext.astype(float)
+
+
+def _chains(boxes: np.ndarray, ext: np.ndarray, gap: float):
+    """Collinear fragments joined across gaps up to ``gap`` px: boxes, extents, fragment counts and
+    the length the fragments cover."""
+    n = len(boxes)
+    covered = ext[:, 1] - ext[:, 0] + 1
+    if gap <= 0 or n < 2:
+        return boxes, ext, np.ones(n), covered
+    c0, c1, a0, a1 = ext[:, 2], ext[:, 3], ext[:, 0], ext[:, 1]
+    collinear = np.minimum(c1[:, None], c1[None]) - np.maximum(c0[:, None], c0[None]) >= -1
+    apart = np.maximum(a0[:, None], a0[None]) - np.minimum(a1[:, None], a1[None])
+    k, lab = connected_components(collinear & (apart <= gap), directed=False)
+    cb = np.empty((k, 4))
+    ce = np.empty((k, 4))
+    for out, src, low in ((cb, boxes, (0, 1)), (ce, ext, (0, 2))):
+        for j in range(4):
+            fill, op = (np.inf, np.minimum) if j in low else (-np.inf, np.maximum)
+            out[:, j] = fill
+            op.at(out[:, j], lab, src[:, j])
+    return cb, ce, np.bincount(lab, minlength=k).astype(float), np.bincount(lab, weights=covered, minlength=k)
+
+
+def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
+                     pixel: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """Strip candidates of one slice.
+
+    Parameters
+    ----------
+    image : (h, w) uint8
+        The slice (0 = empty).
+    pixel : float
+        Pixel size, m.
+
+    Returns
+    -------
+    boxes : (n, 4) float64
+        MOT boxes, each once.
+    shape : (n, N_SHAPE) float64
+        Per candidate: pair (1) or line (0), chain gap (m), direction index, fragments, log length
+        and log width along the direction (px), share of the length the fragments cover, log(1 + the
+        distance from one line of a pair to the other, px), the shorter line over the longer (1 for a line), and
+        the box's mean grey level over its occupied pixels (filled in by :func:`strip_features`: NaN).
+    """
+    p = params or StripParams()
+    img = np.asarray(image)
+    points = np.argwhere(img > 0)
+    if not len(points):
+        return np.zeros((0, 4)), np.zeros((0, N_SHAPE))
+    max_gap = p.max_pair_gap / pixel
+    out_b, out_s = [], []
+    for d, degrees in enumerate(p.directions):
+        frag, fext = _fragments(points, degrees, p, pixel)
+        if not len(frag):
+            continue
+        for gap_m in p.chain_gaps:
+            cb, ce, nfrag, covered = _chains(frag, fext, gap_m / pixel)
+            length = ce[:, 1] - ce[:, 0] + 1
+            width = ce[:, 3] - ce[:, 2] + 1
+            n = len(cb)
+            out_b.append(cb)
+            out_s.append(np.column_stack([np.zeros(n), np.full(n, gap_m), np.full(n, d), nfrag, np.log(length),
+                                          np.log(width), covered / length, np.zeros(n), np.ones(n),
+                                          np.full(n, np.nan)]))
+            order = np.argsort(ce[:, 2], kind="stable")
+            pb, ps = [], []
+            for i, a in enumerate(order):
+                for b in order[i + 1:]:
+                    g = ce[b, 2] - ce[a, 3]
+                    if g > max_gap:
+                        break
+                    overlap = min(ce[a, 1], ce[b, 1]) - max(ce[a, 0], ce[b, 0])
+                    if overlap < 0.5 * min(length[a], length[b]):
+                        continue
+                    pb.append([min(cb[a, 0], cb[b, 0]), min(cb[a, 1], cb[b, 1]),
+                               max(cb[a, 2], cb[b, 2]), max(cb[a, 3], cb[b, 3])])
+                    span = max(ce[a, 1], ce[b, 1]) - min(ce[a, 0], ce[b, 0]) + 1
+                    across = max(ce[a, 3], ce[b, 3]) - min(ce[a, 2], ce[b, 2]) + 1
+                    ps.append([1, gap_m, d, nfrag[a] + nfrag[b], np.log(span), np.log(across),
+                               (covered[a] + covered[b]) / (2 * span), np.log1p(max(g, 0.0)),
+                               min(length[a], length[b]) / max(length[a], length[b]), np.nan])
+                    break
+            if pb:
+                out_b.append(np.asarray(pb, float))
+                out_s.append(np.asarray(ps, float))
+    if not out_b:
+        return np.zeros((0, 4)), np.zeros((0, N_SHAPE))
+    b, s = np.concatenate(out_b), np.concatenate(out_s)
+    keep = (s[:, 4] >= np.log(p.min_length / pixel)) & (s[:, 4] - s[:, 5] >= np.log(p.min_aspect))
+    b, s = b[keep], s[keep]
+    key = b.astype(np.int64) @ np.array([1, 1 << 15, 1 << 30, 1 << 45], np.int64)
+    first = np.sort(np.unique(key, return_index=True)[1])      # each box once, its first candidate's shape
+    b, s = b[first], s[first]
+    return np.column_stack([b[:, 0] + 1, b[:, 1] + 1, b[:, 2] - b[:, 0] + 1, b[:, 3] - b[:, 1] + 1]), s
+
+
+def strip_features(image: np.ndarray, boxes: np.ndarray, shape: np.ndarray, integral: np.ndarray) -> np.ndarray:
+    """(n, N_SHAPE + n_context()) classifier rows: the shape (with its mean grey level) and the
+    context features of each box; ``integral`` is the slice's occupancy integral."""
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    s = np.array(shape, float).reshape(len(b), N_SHAPE)
+    if len(b):
+        grey = cv2.integral(np.asarray(image), sdepth=cv2.CV_64F)
+        x0, y0 = (b[:, 0] - 1).astype(np.int64), (b[:, 1] - 1).astype(np.int64)
+        x1, y1 = x0 + b[:, 2].astype(np.int64), y0 + b[:, 3].astype(np.int64)
+        total = grey[y1, x1] - grey[y0, x1] - grey[y1, x0] + grey[y0, x0]
+        occupied = (integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]).astype(float)
+        s[:, -1] = total / np.maximum(occupied, 1)
+    return np.concatenate([s, context_features(integral, b)], axis=1)
+
+
+#: classifier features per candidate
+N_FEATURES = N_SHAPE + n_context(True)
+
+
+def strip_rows(image: np.ndarray, integral: np.ndarray, params: StripParams, *,
+               pixel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes (n, 4) and classifier rows (n, N_FEATURES) of one slice's candidates."""
+    boxes, shape = strip_candidates(image, params, pixel=pixel)
+    return boxes, strip_features(image, boxes, shape, integral)
+
+
+class StripStage:
+    """Strip proposals scored by boosted trees (ours; the cascade merges them with its own).
+
+    Parameters
+    ----------
+    params : StripParams
+    trees : BoostedTrees
+        Fitted on :func:`strip_features` rows (1: the candidate is a variant ingredient's box).
+    pixel : float
+        The slices' pixel size, m.
+    """
+
+    def __init__(self, params: StripParams, trees: BoostedTrees, *, pixel: float) -> None:
+        if trees.n_features_ != N_FEATURES:
+            raise ParameterError(f"the strip classifier reads {trees.n_features_} features, the stage gives "
+                                 f"{N_FEATURES}")
+        self.params = params
+        self.trees = trees
+        self.pixel = float(pixel)
+
+    def score(self, image: np.ndarray, integral: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Boxes (n, 4) and probabilities (n,) of one slice's candidates."""
+        boxes, X = strip_rows(image, integral, self.params, pixel=self.pixel)
+        return boxes, (self.trees.predict_proba(X) if len(boxes) else np.zeros(0))

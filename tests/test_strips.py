@@ -1,0 +1,103 @@
+"""The strip stage: lines found per direction, chained, paired and trimmed; its classifier's files."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from slicetrack.detection.strips import N_FEATURES, N_SHAPE, StripParams, StripStage, strip_candidates, strip_rows
+from slicetrack.detection.trees import BoostedTrees
+from slicetrack.detection.windows import occupancy_integral
+from slicetrack.errors import ParameterError
+from slicetrack.geometry.boxes import iou_matrix
+
+
+def _mot(x0, y0, x1, y1):
+    """MOT box of the inclusive pixel range."""
+    return np.array([x0 + 1, y0 + 1, x1 - x0 + 1, y1 - y0 + 1], float)
+
+
+def _has(boxes: np.ndarray, box: np.ndarray) -> bool:
+    return bool(len(boxes)) and bool((np.abs(boxes - box).max(axis=1) == 0).any())
+
+
+def test_the_two_side_lines_of_a_pipe_give_their_union_box():
+    img = np.zeros((200, 400), np.uint8)
+    img[80, 50:350] = 60                 # the two side lines of a horizontal pipe, 16 px apart
+    img[96, 60:340] = 60
+    boxes, shape = strip_candidates(img)
+    assert _has(boxes, _mot(50, 80, 349, 80)) and _has(boxes, _mot(60, 96, 339, 96))
+    assert _has(boxes, _mot(50, 80, 349, 96))            # the pair: the pipe's box
+    pair = shape[(np.abs(boxes - _mot(50, 80, 349, 96)).max(axis=1) == 0)][0]
+    assert pair[0] == 1 and pair[7] == pytest.approx(np.log1p(16))
+    assert shape.shape == (len(boxes), N_SHAPE)
+
+
+def test_a_vertical_and_a_diagonal_strip_are_found():
+    img = np.zeros((300, 300), np.uint8)
+    img[20:220, 40] = 50                                   # vertical
+    for k in range(150):                                   # 45 degrees, down to the right
+        img[100 + k, 100 + k] = 50
+    boxes, _ = strip_candidates(img)
+    assert _has(boxes, _mot(40, 20, 40, 219))
+    diag = _mot(100, 100, 249, 249)
+    assert iou_matrix(diag[None], boxes).max() >= 0.9
+
+
+def test_rings_and_short_pieces_give_no_candidate():
+    img = np.zeros((200, 200), np.uint8)
+    cv2.circle(img, (60, 60), 10, 80, 1)          # a 0.2 m ring: no line 0.3 m long in it
+    img[150, 20:45] = 80                            # a 0.25 m piece
+    boxes, _ = strip_candidates(img)
+    assert len(boxes) == 0
+    assert len(strip_candidates(np.zeros((50, 50), np.uint8))[0]) == 0
+
+
+def test_a_broken_line_is_chained_and_stray_points_do_not_widen_it():
+    img = np.zeros((100, 600), np.uint8)
+    img[50, 20:200] = 40
+    img[50, 300:500] = 40                 # a 1 m gap: a support's shadow
+    img[52, 120] = 40                     # a stray point beside the line
+    boxes, shape = strip_candidates(img)
+    assert _has(boxes, _mot(20, 50, 199, 50)) and _has(boxes, _mot(300, 50, 499, 50))
+    chained = _mot(20, 50, 499, 50)
+    assert _has(boxes, chained)
+    row = shape[(np.abs(boxes - chained).max(axis=1) == 0)][0]
+    assert row[3] == 2 and row[1] == 1.5 and row[6] == pytest.approx(380 / 480)
+    # without trimming the stray point widens the first fragment's box past it
+    untrimmed, _ = strip_candidates(img, StripParams(trim=0.0))
+    assert _has(untrimmed, _mot(20, 50, 199, 52)) and not _has(untrimmed, _mot(20, 50, 199, 50))
+
+
+def test_pixel_size_scales_the_lengths():
+    img = np.zeros((100, 200), np.uint8)
+    img[50, 20:60] = 40                   # 40 px: 0.4 m at 1 cm, 0.2 m at 5 mm
+    assert len(strip_candidates(img, pixel=0.01)[0]) == 1
+    assert len(strip_candidates(img, pixel=0.005)[0]) == 0
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(ParameterError):
+        StripParams(min_aspect=0.5)
+    with pytest.raises(ParameterError):
+        StripParams(chain_gaps=(-1.0,))
+    p = StripParams(directions=(0.0, 90.0), chain_gaps=(0.0, 2.0))
+    assert StripParams.from_json(p.to_json()) == p
+
+
+def test_the_stage_scores_with_its_trees_and_checks_their_width():
+    rng = np.random.default_rng(0)
+    img = np.zeros((200, 400), np.uint8)
+    img[80, 50:350] = 60
+    img[96, 60:340] = 60
+    boxes, X = strip_rows(img, occupancy_integral(img), StripParams(), pixel=0.01)
+    assert X.shape == (len(boxes), N_FEATURES) and np.isfinite(X[:, N_SHAPE - 1]).all()
+    Xt = rng.normal(size=(200, N_FEATURES))
+    yt = (Xt[:, 0] > 0).astype(int)
+    stage = StripStage(StripParams(), BoostedTrees(max_iter=5).fit(Xt, yt), pixel=0.01)
+    b, p = stage.score(img, occupancy_integral(img))
+    np.testing.assert_array_equal(b, boxes)
+    np.testing.assert_allclose(p, stage.trees.predict_proba(X))
+    with pytest.raises(ParameterError):
+        StripStage(StripParams(), BoostedTrees(max_iter=5).fit(Xt[:, :10], yt), pixel=0.01)
