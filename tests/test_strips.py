@@ -66,7 +66,7 @@ def test_a_broken_line_is_chained_and_stray_points_do_not_widen_it():
     row = shape[(np.abs(boxes - chained).max(axis=1) == 0)][0]
     assert row[3] == 2 and row[1] == 1.5 and row[6] == pytest.approx(380 / 480)
     # without trimming the stray point widens the first fragment's box past it
-    untrimmed, _ = strip_candidates(img, StripParams(trim=0.0))
+    untrimmed, _ = strip_candidates(img, StripParams(trim=0.0, split_rows=0))
     assert _has(untrimmed, _mot(20, 50, 199, 52)) and not _has(untrimmed, _mot(20, 50, 199, 50))
 
 
@@ -101,3 +101,19 @@ def test_the_stage_scores_with_its_trees_and_checks_their_width():
     np.testing.assert_allclose(p, stage.trees.predict_proba(X))
     with pytest.raises(ParameterError):
         StripStage(StripParams(), BoostedTrees(max_iter=5).fit(Xt[:, :10], yt), pixel=0.01)
+
+
+def test_a_line_is_also_proposed_in_pieces_between_the_supports_that_cross_it():
+    img = np.zeros((300, 500), np.uint8)
+    img[150, 50:450] = 60                   # a pipe's side line ...
+    img[60:240, 250] = 60                   # ... crossed by a support
+    img[147:154, 120] = 60                  # and a flange's collar (too short to be a line of its own)
+    boxes, _ = strip_candidates(img)
+    assert _has(boxes, _mot(50, 150, 449, 150))                       # the whole line
+    left = boxes[(boxes[:, 0] == 51) & (boxes[:, 3] == 1) & (boxes[:, 0] + boxes[:, 2] < 252)]
+    right = boxes[(boxes[:, 0] > 250) & (boxes[:, 3] == 1)]
+    end = lambda b: b[0] + b[2] - 2                                  # noqa: E731  (0-based last column)
+    assert len(left) == 1 and 246 <= end(left[0]) <= 248             # ends at the support
+    assert len(right) == 1 and 252 <= right[0, 0] - 1 <= 254 and end(right[0]) == 449
+    whole, _ = strip_candidates(img, StripParams(split_at_crossings=False))
+    assert len(whole) < len(boxes)

@@ -38,6 +38,9 @@ from slicetrack.errors import ParameterError
 
 __all__ = ["StripParams", "strip_candidates", "strip_features", "strip_rows", "StripStage", "N_SHAPE", "N_FEATURES"]
 
+#: shortest line crossing a fragment that splits it, m
+MIN_CROSSING = 0.05
+
 #: shape features per candidate (see :func:`strip_candidates`)
 N_SHAPE = 10
 
@@ -67,6 +70,12 @@ class StripParams:
     trim : float
         A fragment's rows across the direction holding fewer than this share of its fullest row's
         pixels (and fewer than 2) are left out of its box.
+    split_rows : int
+        A fragment's rows further apart than this across the direction (after trimming) are split
+        into fragments (0: never).
+    split_at_crossings : bool
+        Also propose the pieces of each fragment between the perpendicular lines that cross it (a
+        support, a tee's branch: where one pipe run ends and the next begins).
     """
 
     directions: tuple[float, ...] = (0.0, 90.0, 45.0, 135.0)
@@ -78,6 +87,8 @@ class StripParams:
     max_pair_gap: float = 2.0
     min_aspect: float = 2.5
     trim: float = 0.1
+    split_rows: int = 3
+    split_at_crossings: bool = True
 
     def __post_init__(self) -> None:
         if not self.directions or self.across < 1 or self.along <= 0 or self.min_count < 1 \
@@ -95,23 +106,62 @@ class StripParams:
         return cls(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in doc.items()})
 
 
-def _rotated(points: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) int64 along and across coordinates (from 0) of pixels ``points`` (n, 2) rows, cols."""
+def _rotated(points: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray, tuple[float, int, int]]:
+    """(n,) int64 along and across coordinates (from 0) of pixels ``points`` (n, 2) rows, cols,
+    and the frame they are in (for :func:`_to_frame`)."""
     if degrees % 180 == 0:
-        return points[:, 1].copy(), points[:, 0].copy()
+        return points[:, 1].copy(), points[:, 0].copy(), (0.0, 0, 0)
     if degrees % 180 == 90:
-        return points[:, 0].copy(), points[:, 1].copy()
+        return points[:, 0].copy(), points[:, 1].copy(), (90.0, 0, 0)
     t = np.radians(degrees)
     x, y = points[:, 1].astype(float), points[:, 0].astype(float)
     u = np.rint(np.cos(t) * x + np.sin(t) * y).astype(np.int64)
     v = np.rint(-np.sin(t) * x + np.cos(t) * y).astype(np.int64)
-    return u - u.min(), v - v.min()
+    return u - u.min(), v - v.min(), (float(degrees), int(u.min()), int(v.min()))
+
+
+def _to_frame(x: np.ndarray, y: np.ndarray, frame) -> tuple[np.ndarray, np.ndarray]:
+    """Image coordinates (float) into a direction's along / across coordinates (unrounded)."""
+    degrees, u0, v0 = frame
+    if degrees % 180 == 0:
+        return x, y
+    if degrees % 180 == 90:
+        return y, x
+    t = np.radians(degrees)
+    return np.cos(t) * x + np.sin(t) * y - u0, -np.sin(t) * x + np.cos(t) * y - v0
+
+
+def _from_frame(u: np.ndarray, v: np.ndarray, frame) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`_to_frame`: image x, y."""
+    degrees, u0, v0 = frame
+    if degrees % 180 == 0:
+        return u, v
+    if degrees % 180 == 90:
+        return v, u
+    t = np.radians(degrees)
+    uu, vv = u + u0, v + v0
+    return np.cos(t) * uu - np.sin(t) * vv, np.sin(t) * uu + np.cos(t) * vv
+
+
+def _group(label, pts, u, v):
+    """Boxes (k, 4) x0, y0, x1, y1 and extents (k, 4) along0, along1, across0, across1 of pixels
+    grouped by ``label``."""
+    if not len(label):
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    order = np.argsort(label, kind="stable")
+    label, pts, u, v = label[order], pts[order], u[order], v[order]
+    starts = np.flatnonzero(np.r_[True, np.diff(label) != 0])
+    lo, hi = np.minimum.reduceat, np.maximum.reduceat
+    boxes = np.stack([lo(pts[:, 1], starts), lo(pts[:, 0], starts), hi(pts[:, 1], starts), hi(pts[:, 0], starts)], 1)
+    ext = np.stack([lo(u, starts), hi(u, starts), lo(v, starts), hi(v, starts)], 1)
+    return boxes.astype(float), ext.astype(float)
 
 
 def _fragments(points: np.ndarray, degrees: float, p: StripParams, pixel: float):
-    """Boxes (k, 4) x0, y0, x1, y1 (inclusive, image pixels) and extents (k, 4) along0, along1,
-    across0, across1 (rotated pixels) of the line fragments in one direction."""
-    u, v = _rotated(points, degrees)
+    """The line fragments in one direction: boxes (k, 4) x0, y0, x1, y1 (inclusive, image pixels),
+    extents (k, 4) along0, along1, across0, across1 (rotated pixels), and the pixels behind them
+    (fragment index, rows / cols, along, across) with the frame, for :func:`_pieces`."""
+    u, v, frame = _rotated(points, degrees)
     mask = np.zeros((int(v.max()) + 1, int(u.max()) + 1), np.float32)
     mask[v, u] = 1
     along = max(1, int(round(p.along / pixel)) | 1)
@@ -123,25 +173,78 @@ def _fragments(points: np.ndarray, degrees: float, p: StripParams, pixel: float)
     label = lab[v, u] - 1
     on = label >= 0
     label, pts, u, v = label[on], points[on], u[on], v[on]
-    if not len(label):
-        return np.zeros((0, 4)), np.zeros((0, 4))
-    k -= 1
-    if p.trim > 0:      # leave out the sparse rows at a fragment's sides
+    if len(label) and p.trim > 0:      # leave out the sparse rows at a fragment's sides
         rows = int(v.max()) + 1
         key = label.astype(np.int64) * rows + v
-        per_row = np.bincount(key, minlength=k * rows)
-        full = np.zeros(k, np.int64)
+        per_row = np.bincount(key, minlength=(k - 1) * rows)
+        full = np.zeros(k - 1, np.int64)
         np.maximum.at(full, label, per_row[key])
         n_row = per_row[key]
         keep = (n_row >= np.maximum(2, p.trim * full[label])) | (n_row == full[label])
         label, pts, u, v = label[keep], pts[keep], u[keep], v[keep]
-    order = np.argsort(label, kind="stable")
-    label, pts, u, v = label[order], pts[order], u[order], v[order]
-    starts = np.flatnonzero(np.r_[True, np.diff(label) != 0])
-    lo, hi = np.minimum.reduceat, np.maximum.reduceat
-    boxes = np.stack([lo(pts[:, 1], starts), lo(pts[:, 0], starts), hi(pts[:, 1], starts), hi(pts[:, 0], starts)], 1)
-    ext = np.stack([lo(u, starts), hi(u, starts), lo(v, starts), hi(v, starts)], 1)
-    return boxes.astype(float), ext.astype(float)
+    if len(label) and p.split_rows:
+        # rows left apart by an empty (or trimmed) row are two fragments: neighbouring pipes of a
+        # rack, which the counting box joins, and the two side lines of one pipe (paired again below)
+        order = np.lexsort((v, label))
+        label, pts, u, v = label[order], pts[order], u[order], v[order]
+        new = np.r_[True, (np.diff(label) != 0) | (np.diff(v) > p.split_rows)]
+        label = np.cumsum(new) - 1
+        k = int(label[-1]) + 2
+    # fragments numbered 0..k-1 in label order, as _group lists them
+    if len(label):
+        present = np.zeros(k, bool)
+        present[label] = True
+        label = (np.cumsum(present) - 1)[label]
+    boxes, ext = _group(label, pts, u, v)
+    return boxes, ext, (label, pts, u, v, frame)
+
+
+def _pieces(ext: np.ndarray, pixels, cross_ext: np.ndarray, cross_frame, p: StripParams, pixel: float):
+    """The pieces of each fragment between the perpendicular fragments that cross it (a support, a
+    tee's branch): boxes and extents as :func:`_fragments` gives, those at least ``min_length`` long.
+
+    A crossing runs through the fragment's band and out of it on at least one side (a support, a
+    tee's branch, a large flange's collar); the pixels under it belong to neither piece. A small
+    flange's collar is no line of its own (it is trimmed away as a sparse row of whatever line
+    holds it), so it does not split.
+    """
+    label, pts, u, v, frame = pixels
+    # the counting box smears a stray point beside a line into a crossing: 5 cm of its own at least
+    cross_ext = cross_ext[cross_ext[:, 1] - cross_ext[:, 0] + 1 >= MIN_CROSSING / pixel]
+    if not len(ext) or not len(cross_ext):
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    # each crossing's centre line (its own along axis, mid-across) in this direction's frame
+    mid = (cross_ext[:, 2] + cross_ext[:, 3]) / 2
+    xs, ys = _from_frame(np.r_[cross_ext[:, 0], cross_ext[:, 1]], np.r_[mid, mid], cross_frame)
+    cu, cv = _to_frame(xs, ys, frame)
+    n = len(cross_ext)
+    half = (cross_ext[:, 3] - cross_ext[:, 2]) / 2 + 1
+    at = (cu[:n] + cu[n:]) / 2                                  # along this direction
+    c_lo, c_hi = np.minimum(cv[:n], cv[n:]), np.maximum(cv[:n], cv[n:])
+    out = 2.0
+    hit = ((at[None] - half[None] > ext[:, :1] + 1) & (at[None] + half[None] < ext[:, 1:2] - 1)
+           & (c_lo[None] <= ext[:, 3:4]) & (c_hi[None] >= ext[:, 2:3])
+           & ((c_lo[None] <= ext[:, 2:3] - out) | (c_hi[None] >= ext[:, 3:4] + out)))
+    frag, cross = np.nonzero(hit)
+    if not len(frag):
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    keep_all = np.ones(len(label), bool)
+    piece = np.zeros(len(label), np.int64)
+    for f in np.unique(frag):
+        cuts = np.sort(at[cross[frag == f]])
+        widths = half[cross[frag == f]][np.argsort(at[cross[frag == f]])]
+        mine = label == f
+        uf = u[mine]
+        under = np.zeros(len(uf), bool)
+        for c, w in zip(cuts, widths):
+            under |= np.abs(uf - c) <= w
+        keep_all[np.flatnonzero(mine)[under]] = False
+        piece[mine] = np.searchsorted(cuts, uf)
+    split = np.isin(label, np.unique(frag)) & keep_all
+    key = label[split].astype(np.int64) * (len(cross_ext) + 1) + piece[split]
+    boxes, pext = _group(key, pts[split], u[split], v[split])
+    long = pext[:, 1] - pext[:, 0] + 1 >= p.min_length / pixel
+    return boxes[long], pext[long]
 
 
 def _chains(boxes: np.ndarray, ext: np.ndarray, gap: float):
@@ -193,10 +296,16 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
         return np.zeros((0, 4)), np.zeros((0, N_SHAPE))
     max_gap = p.max_pair_gap / pixel
     out_b, out_s = [], []
+    found = [_fragments(points, degrees, p, pixel) for degrees in p.directions]
     for d, degrees in enumerate(p.directions):
-        frag, fext = _fragments(points, degrees, p, pixel)
+        frag, fext, pixels = found[d]
         if not len(frag):
             continue
+        if p.split_at_crossings:       # pieces join the fragments: chained and paired as they are
+            perpendicular = [e for e, other in enumerate(p.directions) if (other - degrees) % 180 == 90]
+            for e in perpendicular:
+                pb, pe = _pieces(fext, pixels, found[e][1], found[e][2][4], p, pixel)
+                frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
         for gap_m in p.chain_gaps:
             cb, ce, nfrag, covered = _chains(frag, fext, gap_m / pixel)
             length = ce[:, 1] - ce[:, 0] + 1
@@ -213,6 +322,8 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
                     g = ce[b, 2] - ce[a, 3]
                     if g > max_gap:
                         break
+                    if g <= 0:              # overlapping across: not the other side of a pipe
+                        continue
                     overlap = min(ce[a, 1], ce[b, 1]) - max(ce[a, 0], ce[b, 0])
                     if overlap < 0.5 * min(length[a], length[b]):
                         continue
