@@ -6,7 +6,9 @@ part-based score ``s_d`` (eq. 1-2), the fern ensemble's mean posterior ``s_e`` (
 the verifier: boosted trees on what lies around the window and the earlier stages' evidence, whose
 probability is the proposal's score (the faithful version has no verifier and is scored by the
 ferns). Survivors are suppressed by NMS and labelled invariant or variant by a logistic classifier
-on their root features and shape. Features are computed a tile of windows at a time from integrals
+on their root features and shape. Beside the windows, ours again: strips found as lines
+(:mod:`~slicetrack.detection.strips`) with their own classifier join the proposals, labelled variant,
+before a last NMS. Features are computed a tile of windows at a time from integrals
 kept at the lines those windows read (:mod:`~slicetrack.detection.tiles`), so memory is bounded by
 a tile, not by the region or the slice.
 """

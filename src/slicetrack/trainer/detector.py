@@ -105,7 +105,7 @@ class DetectorTrainingParams:
     extend_arcs: bool = True
     strips: bool = True
     strip_trees: int = 200
-    strip_false_per_frame: float = 0.8
+    strip_false_per_frame: float = 1.2
 
     def __post_init__(self) -> None:
         if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:

@@ -48,7 +48,7 @@ def strip_examples(image: np.ndarray, truth, params: StripParams, *, pixel: floa
 
 def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel: float,
                     params: StripParams | None = None, trees: int = 200, seed: int = 0,
-                    max_added_false: float = 0.8,
+                    max_added_false: float = 1.2,
                     progress: Callable[[str, int, int], None] | None = None) -> tuple[CascadeDetector, dict]:
     """Fit the strip stage and set its threshold; the detector is returned with it.
 
