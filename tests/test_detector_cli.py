@@ -83,6 +83,7 @@ def test_proposals_write_det_files_that_find_the_cylinders(data, tmp_path):
     p = run("proposals", str(seq), "--model", str(data / "model"), "-q")
     assert p.returncode == 0, p.stderr
     assert "fern ensemble" in p.stdout and "verifier" in p.stdout and "after NMS" in p.stdout
+    assert "strip candidates" in p.stdout and "with the strips" in p.stdout
     folder = SequenceFolder(seq)
     det, props = folder.read_det(), folder.read_proposals()
     assert len(det) == len(props) > 0
