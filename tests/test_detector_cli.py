@@ -227,4 +227,10 @@ def test_the_strip_stage_adds_variant_ingredients_and_fits_afterwards_the_same(d
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     assert json.loads((bare / "detector" / "model.json").read_text())["params"] == doc["params"]
+    # fitted again on the model that has it: the stage it had is replaced, not built upon
+    p = run("train", "detector", "--strips-only", "--sequences", str(data / "seq"), "-o", str(bare), "-q")
+    assert p.returncode == 0, p.stderr
+    c = np.load(bare / "detector" / "arrays.npz")
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], c[k], err_msg=k)
     _expect_error(["train", "detector", "--strips-only", "-o", str(bare)], "--sequences")

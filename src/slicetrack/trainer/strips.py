@@ -46,6 +46,13 @@ def strip_examples(image: np.ndarray, truth, params: StripParams, *, pixel: floa
     return X[keep], pos[keep].astype(int)
 
 
+def _with_strips(detector: CascadeDetector, stage: StripStage | None) -> CascadeDetector:
+    """A copy of ``detector`` with ``stage`` as its strip stage."""
+    return CascadeDetector(detector.parts, detector.ferns, detector.orientation, thresholds=detector.thresholds,
+                           windows=detector.windows, verifier=detector.verifier, profiles=detector.profiles,
+                           extend=detector.extend, strips=stage)
+
+
 def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel: float,
                     params: StripParams | None = None, trees: int = 200, seed: int = 0,
                     max_added_false: float = 1.2,
@@ -55,7 +62,8 @@ def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel
     Parameters
     ----------
     detector : CascadeDetector
-        The calibrated cascade (its own proposals are what the strips add to).
+        The calibrated cascade (its own proposals are what the strips add to; a strip stage it
+        already has is replaced).
     train, held : list of (image (h, w) uint8 or a callable returning it, truth)
         Training and held-back slices, truth as in :func:`strip_examples`.
     pixel : float
@@ -83,12 +91,11 @@ def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel
     examples = {"positives": int(y.sum()), "negatives": int((y == 0).sum())}
     if not examples["positives"] or not examples["negatives"]:
         # nothing to learn from (no strip among the training slices): the model goes without
-        return detector, {"examples": examples, "skipped": "no variant ingredient and background among the "
+        return _with_strips(detector, None), {"examples": examples, "skipped": "no variant ingredient and background among the "
                                                             "training slices' strip candidates"}
     stage = StripStage(params, BoostedTrees(max_iter=trees, random_state=seed).fit(X, y), pixel=pixel)
-    out = CascadeDetector(detector.parts, detector.ferns, detector.orientation, thresholds=detector.thresholds,
-                          windows=detector.windows, verifier=detector.verifier, profiles=detector.profiles,
-                          extend=detector.extend, strips=stage)
+    # the cascade's own proposals are those without any strip stage the model had before
+    detector, out = _with_strips(detector, None), _with_strips(detector, stage)
     # the cascade's own proposals of each held-back slice, then the strips merged in at the lowest
     # cut with their probability as score (the strips' threshold at the cascade's makes the map of
     # strip_scores the identity): NMS is greedy in score order, so the strips kept at a higher cut
