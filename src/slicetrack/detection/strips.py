@@ -106,41 +106,37 @@ class StripParams:
         return cls(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in doc.items()})
 
 
-def _rotated(points: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray, tuple[float, int, int]]:
-    """(n,) int64 along and across coordinates (from 0) of pixels ``points`` (n, 2) rows, cols,
-    and the frame they are in (for :func:`_to_frame`)."""
+def _frame_matrix(degrees: float) -> np.ndarray:
+    """(2, 2) map of image x, y to along, across of a direction: a rotation, or for 0 and 90
+    degrees the identity and the swap of rows and columns (exact on pixels)."""
     if degrees % 180 == 0:
-        return points[:, 1].copy(), points[:, 0].copy(), (0.0, 0, 0)
+        return np.eye(2)
     if degrees % 180 == 90:
-        return points[:, 0].copy(), points[:, 1].copy(), (90.0, 0, 0)
-    t = np.radians(degrees)
-    x, y = points[:, 1].astype(float), points[:, 0].astype(float)
-    u = np.rint(np.cos(t) * x + np.sin(t) * y).astype(np.int64)
-    v = np.rint(-np.sin(t) * x + np.cos(t) * y).astype(np.int64)
-    return u - u.min(), v - v.min(), (float(degrees), int(u.min()), int(v.min()))
+        return np.array([[0.0, 1.0], [1.0, 0.0]])
+    c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+    return np.array([[c, s], [-s, c]])
+
+
+def _rotated(points: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, int, int]]:
+    """(n,) int64 along and across coordinates (from 0) of pixels ``points`` (n, 2) rows, cols,
+    and the frame they are in (its matrix and offsets, for :func:`_to_frame`)."""
+    m = _frame_matrix(degrees)
+    uv = np.rint(np.stack([points[:, 1], points[:, 0]], axis=1) @ m.T).astype(np.int64)
+    u0, v0 = int(uv[:, 0].min()), int(uv[:, 1].min())
+    return uv[:, 0] - u0, uv[:, 1] - v0, (m, u0, v0)
 
 
 def _to_frame(x: np.ndarray, y: np.ndarray, frame) -> tuple[np.ndarray, np.ndarray]:
     """Image coordinates (float) into a direction's along / across coordinates (unrounded)."""
-    degrees, u0, v0 = frame
-    if degrees % 180 == 0:
-        return x, y
-    if degrees % 180 == 90:
-        return y, x
-    t = np.radians(degrees)
-    return np.cos(t) * x + np.sin(t) * y - u0, -np.sin(t) * x + np.cos(t) * y - v0
+    m, u0, v0 = frame
+    return m[0, 0] * x + m[0, 1] * y - u0, m[1, 0] * x + m[1, 1] * y - v0
 
 
 def _from_frame(u: np.ndarray, v: np.ndarray, frame) -> tuple[np.ndarray, np.ndarray]:
     """The inverse of :func:`_to_frame`: image x, y."""
-    degrees, u0, v0 = frame
-    if degrees % 180 == 0:
-        return u, v
-    if degrees % 180 == 90:
-        return v, u
-    t = np.radians(degrees)
-    uu, vv = u + u0, v + v0
-    return np.cos(t) * uu - np.sin(t) * vv, np.sin(t) * uu + np.cos(t) * vv
+    m, u0, v0 = frame
+    inv = np.linalg.inv(m)
+    return inv[0, 0] * (u + u0) + inv[0, 1] * (v + v0), inv[1, 0] * (u + u0) + inv[1, 1] * (v + v0)
 
 
 def _group(label, pts, u, v):
