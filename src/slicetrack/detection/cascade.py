@@ -42,7 +42,8 @@ class Thresholds:
     The first, cheapest stages are look-ups in an integral image of the occupied pixels: the share
     of occupied pixels within the range the training ingredients had (TLD's patch-variance test, for
     slices), and, when ``edge_support`` is 1, an occupied pixel near each of the four sides (an
-    ingredient's box is the extent of its points; the faithful version sets it to 0).
+    ingredient's box is the extent of its points; the faithful version sets it to 0). ``strips`` is
+    the strip classifier's probability a strip needs (see :meth:`CascadeDetector.strip_scores`).
     """
 
     occupancy_min: float = 0.0
