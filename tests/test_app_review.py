@@ -264,8 +264,11 @@ def test_fused_cylinders_undo_redo_and_switching_axes(qtbot, tmp_path, multi):
     w, mode = _window(qtbot, tmp_path, out)
     r = mode.review
     assert list(r.sequences) == ["z", "x"]
-    # a cylinder fused from tracks of both axes: nudging one box of its x piece refits it from both
-    cid = next(c for c in r.ids() if r.tracks_of(c, "z") and r.tracks_of(c, "x"))
+    # a cylinder fused from tracks of both axes (its x pieces' group, which a refit uses, holds a z
+    # track too: a z track cut at a flange into two cylinders belongs to the first): nudging one box
+    # of its x piece refits it from both
+    cid = next(c for c in r.ids() if r.tracks_of(c, "z") and any(
+        n == "z" for t in r.tracks_of(c, "x") for n, _ in mode.track_group("x", t)))
     before = r.cylinder(cid)
     mode.select(cid)
     mode.seq_box.setCurrentIndex(1)
