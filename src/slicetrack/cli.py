@@ -246,8 +246,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         h = f["held_out"]
         print(f"{args.output}: strip stage fitted in {prov['strips_seconds']:.0f} s on {f['examples']['positives']:,} "
               f"positives and {f['examples']['negatives']:,} negatives, threshold {f['threshold']:.3f}")
-        print(f"held back {h['frames']} frames: recall {h['recall']} (invariant {h['recall_invariant']}, "
-              f"variant {h['recall_variant']}) at {h['false_per_frame']} false/frame")
+        print(_held_back(h["frames"], h))
         return 0
     if not args.patches and not args.sequences:
         raise SlicetrackError("train detector: give --patches, --sequences or both")
@@ -270,9 +269,14 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
           f"and {prov['mined_negatives']:,} mined")
     for name, f in (("", v), (" with strips", (v.get("strips") or {}).get("held_out"))):
         if f:
-            print(f"held back {prov['held_out_frames']} frames{name}: recall {f['recall']} (invariant "
-                  f"{f['recall_invariant']}, variant {f['recall_variant']}) at {f['false_per_frame']} false/frame")
+            print(_held_back(prov["held_out_frames"], f, name))
     return 0
+
+
+def _held_back(frames: int, f: dict, name: str = "") -> str:
+    """The line of a detector's held-back figures."""
+    return (f"held back {frames} frames{name}: recall {f['recall']} (invariant {f['recall_invariant']}, "
+            f"variant {f['recall_variant']}) at {f['false_per_frame']} false/frame")
 
 
 def _cmd_train_tracker(args: argparse.Namespace) -> int:

@@ -354,6 +354,13 @@ class CascadeDetector:
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
         return Detections(boxes, scores, orient, part_scores, stages)
 
+    def with_strips(self, strips: StripStage | None) -> "CascadeDetector":
+        """A detector of the same cascade (stages and thresholds shared) with ``strips`` as its strip
+        stage (None: the cascade alone)."""
+        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=self.thresholds,
+                               windows=self.windows, verifier=self.verifier, profiles=self.profiles,
+                               extend=self.extend, strips=strips)
+
     def strip_scores(self, probability: np.ndarray) -> np.ndarray:
         """(n,) proposal scores of strips of classifier ``probability`` (n,): a piecewise linear map
         of [0, 1] onto itself taking the strips' threshold to the cascade's final one, so one

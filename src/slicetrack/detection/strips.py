@@ -227,8 +227,9 @@ def _pieces(ext: np.ndarray, pixels, cross_ext: np.ndarray, cross_frame, p: Stri
     keep_all = np.ones(len(label), bool)
     piece = np.zeros(len(label), np.int64)
     for f in np.unique(frag):
-        cuts = np.sort(at[cross[frag == f]])
-        widths = half[cross[frag == f]][np.argsort(at[cross[frag == f]])]
+        mine_cross = cross[frag == f]
+        order = np.argsort(at[mine_cross])
+        cuts, widths = at[mine_cross][order], half[mine_cross][order]
         mine = label == f
         uf = u[mine]
         under = np.zeros(len(uf), bool)
@@ -262,6 +263,35 @@ def _chains(boxes: np.ndarray, ext: np.ndarray, gap: float):
             out[:, j] = fill
             op.at(out[:, j], lab, src[:, j])
     return cb, ce, np.bincount(lab, minlength=k).astype(float), np.bincount(lab, weights=covered, minlength=k)
+
+
+def _pairs(cb: np.ndarray, ce: np.ndarray, nfrag: np.ndarray, covered: np.ndarray, *, gap_m: float,
+           direction: int, max_gap: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each chain paired with the next one across (apart across, within ``max_gap`` px) that
+    overlaps it along for half the shorter's length: the union boxes (k, 4) and their shape rows
+    (k, N_SHAPE) as :func:`strip_candidates` lists them."""
+    length = ce[:, 1] - ce[:, 0] + 1
+    order = np.argsort(ce[:, 2], kind="stable")
+    pb, ps = [], []
+    for i, a in enumerate(order):
+        for b in order[i + 1:]:
+            g = ce[b, 2] - ce[a, 3]
+            if g > max_gap:          # sorted by the across start: the rest are further still
+                break
+            if g <= 0:              # overlapping across: not the other side of a pipe
+                continue
+            overlap = min(ce[a, 1], ce[b, 1]) - max(ce[a, 0], ce[b, 0])
+            if overlap < 0.5 * min(length[a], length[b]):
+                continue
+            pb.append([min(cb[a, 0], cb[b, 0]), min(cb[a, 1], cb[b, 1]),
+                       max(cb[a, 2], cb[b, 2]), max(cb[a, 3], cb[b, 3])])
+            span = max(ce[a, 1], ce[b, 1]) - min(ce[a, 0], ce[b, 0]) + 1
+            across = max(ce[a, 3], ce[b, 3]) - min(ce[a, 2], ce[b, 2]) + 1
+            ps.append([1, gap_m, direction, nfrag[a] + nfrag[b], np.log(span), np.log(across),
+                       (covered[a] + covered[b]) / (2 * span), np.log1p(max(g, 0.0)),
+                       min(length[a], length[b]) / max(length[a], length[b]), np.nan])
+            break
+    return np.asarray(pb, float).reshape(-1, 4), np.asarray(ps, float).reshape(-1, N_SHAPE)
 
 
 def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
@@ -311,29 +341,10 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
             out_s.append(np.column_stack([np.zeros(n), np.full(n, gap_m), np.full(n, d), nfrag, np.log(length),
                                           np.log(width), covered / length, np.zeros(n), np.ones(n),
                                           np.full(n, np.nan)]))
-            order = np.argsort(ce[:, 2], kind="stable")
-            pb, ps = [], []
-            for i, a in enumerate(order):
-                for b in order[i + 1:]:
-                    g = ce[b, 2] - ce[a, 3]
-                    if g > max_gap:
-                        break
-                    if g <= 0:              # overlapping across: not the other side of a pipe
-                        continue
-                    overlap = min(ce[a, 1], ce[b, 1]) - max(ce[a, 0], ce[b, 0])
-                    if overlap < 0.5 * min(length[a], length[b]):
-                        continue
-                    pb.append([min(cb[a, 0], cb[b, 0]), min(cb[a, 1], cb[b, 1]),
-                               max(cb[a, 2], cb[b, 2]), max(cb[a, 3], cb[b, 3])])
-                    span = max(ce[a, 1], ce[b, 1]) - min(ce[a, 0], ce[b, 0]) + 1
-                    across = max(ce[a, 3], ce[b, 3]) - min(ce[a, 2], ce[b, 2]) + 1
-                    ps.append([1, gap_m, d, nfrag[a] + nfrag[b], np.log(span), np.log(across),
-                               (covered[a] + covered[b]) / (2 * span), np.log1p(max(g, 0.0)),
-                               min(length[a], length[b]) / max(length[a], length[b]), np.nan])
-                    break
-            if pb:
-                out_b.append(np.asarray(pb, float))
-                out_s.append(np.asarray(ps, float))
+            pb, ps = _pairs(cb, ce, nfrag, covered, gap_m=gap_m, direction=d, max_gap=max_gap)
+            if len(pb):
+                out_b.append(pb)
+                out_s.append(ps)
     if not out_b:
         return np.zeros((0, 4)), np.zeros((0, N_SHAPE))
     b, s = np.concatenate(out_b), np.concatenate(out_s)

@@ -492,9 +492,9 @@ def train_strips(
     frames = list(_frames(folders, params.held_out_every, [n for _, n in seq_args]))
     ver_frames = list(_frames(ver_folders, params.held_out_every, [n for _, n in ver_args]))
     train = [(fo, f, tr) for fo, f, tr, h in frames + ver_frames if not h]
-    # the held-back order of train_detector: the training sequences' first, then the verifier's
-    held = [(fo.read_image(f), tr) for fo, f, tr, h in frames if h] + \
-        [(fo.read_image(f), tr) for fo, f, tr, h in ver_frames if h]
+    # the held-back order of train_detector (the training sequences' first, then the verifier's),
+    # each image read when it is needed
+    held = [(lambda fo=fo, f=f: fo.read_image(f), tr) for fo, f, tr, h in frames + ver_frames if h]
     p = doc["params"]
     detector, figures = _strip_stage(detector, train, held, params, pixel=float(p["pixel"]), progress=progress)
     prov = dict(doc.get("provenance", {}))

@@ -46,13 +46,6 @@ def strip_examples(image: np.ndarray, truth, params: StripParams, *, pixel: floa
     return X[keep], pos[keep].astype(int)
 
 
-def _with_strips(detector: CascadeDetector, stage: StripStage | None) -> CascadeDetector:
-    """A copy of ``detector`` with ``stage`` as its strip stage."""
-    return CascadeDetector(detector.parts, detector.ferns, detector.orientation, thresholds=detector.thresholds,
-                           windows=detector.windows, verifier=detector.verifier, profiles=detector.profiles,
-                           extend=detector.extend, strips=stage)
-
-
 def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel: float,
                     params: StripParams | None = None, trees: int = 200, seed: int = 0,
                     max_added_false: float = 1.2,
@@ -91,11 +84,11 @@ def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel
     examples = {"positives": int(y.sum()), "negatives": int((y == 0).sum())}
     if not examples["positives"] or not examples["negatives"]:
         # nothing to learn from (no strip among the training slices): the model goes without
-        return _with_strips(detector, None), {"examples": examples, "skipped": "no variant ingredient and background among the "
+        return detector.with_strips(None), {"examples": examples, "skipped": "no variant ingredient and background among the "
                                                             "training slices' strip candidates"}
     stage = StripStage(params, BoostedTrees(max_iter=trees, random_state=seed).fit(X, y), pixel=pixel)
     # the cascade's own proposals are those without any strip stage the model had before
-    detector, out = _with_strips(detector, None), _with_strips(detector, stage)
+    detector, out = detector.with_strips(None), detector.with_strips(stage)
     # the cascade's own proposals of each held-back slice, then the strips merged in at the lowest
     # cut with their probability as score (the strips' threshold at the cascade's makes the map of
     # strip_scores the identity): NMS is greedy in score order, so the strips kept at a higher cut
