@@ -188,6 +188,7 @@ def test_the_strip_stage_adds_variant_ingredients_and_fits_afterwards_the_same(d
     detector, doc = load_detector(data / "model")
     figures = doc["provenance"]["validation"]["strips"]
     assert detector.strips is not None and 0 < detector.thresholds.strips <= 1, figures
+    assert detector.strips.context is not None and figures["context"], figures
     assert figures["examples"]["positives"] > 10 and figures["held_out"]["frames"] > 0
     folder = SequenceFolder(data / "seq")
     truth = sequence_truth(folder)

@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from slicetrack.detection.strips import N_FEATURES, N_SHAPE, StripParams, StripStage, strip_candidates, strip_rows
+from slicetrack.detection.strips import N_FEATURES, N_RELATIONS, N_SHAPE, StripParams, StripStage, strip_candidates, \
+    strip_relations, strip_rows
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import occupancy_integral
 from slicetrack.errors import ParameterError
@@ -101,6 +102,38 @@ def test_the_stage_scores_with_its_trees_and_checks_their_width():
     np.testing.assert_allclose(p, stage.trees.predict_proba(X))
     with pytest.raises(ParameterError):
         StripStage(StripParams(), BoostedTrees(max_iter=5).fit(Xt[:, :10], yt), pixel=0.01)
+    # with context trees, they give the score, reading the rows and the first probabilities' relations
+    Xc = np.concatenate([Xt, rng.uniform(size=(200, N_RELATIONS))], axis=1)
+    yc = (Xc[:, -1] > 0.5).astype(int)
+    ctx = BoostedTrees(max_iter=5).fit(Xc, yc)
+    staged = StripStage(StripParams(), stage.trees, pixel=0.01, context=ctx)
+    b, pc = staged.score(img, occupancy_integral(img))
+    first = stage.trees.predict_proba(X)
+    np.testing.assert_allclose(pc, ctx.predict_proba(np.concatenate([X, strip_relations(boxes, first)], axis=1)))
+    assert staged.score_rows(np.zeros((0, 4)), np.zeros((0, N_FEATURES))).shape == (0,)
+    with pytest.raises(ParameterError, match="context"):
+        StripStage(StripParams(), stage.trees, pixel=0.01, context=stage.trees)
+
+
+def test_relations_say_which_candidate_holds_which():
+    boxes = np.array([[0, 0, 400, 10],        # a whole strip
+                      [10, 0, 150, 10],       # a piece of it
+                      [200, 0, 150, 10],      # another piece
+                      [0, 0, 390, 10],        # nearly the whole strip again
+                      [0, 500, 50, 50]], float)   # a ring elsewhere
+    p = np.array([0.3, 0.9, 0.6, 0.2, 0.7])
+    r = strip_relations(boxes, p)
+    assert r.shape == (5, N_RELATIONS)
+    np.testing.assert_allclose(r[:, 5], p)
+    # held by a larger candidate: the pieces by the whole strip (0.3) or its near copy (0.2)
+    np.testing.assert_allclose(r[:, 0], [0.0, 0.3, 0.3, 0.0, 0.0])
+    # holding a smaller one: the whole strip and its copy hold both pieces
+    np.testing.assert_allclose(r[:, 1], [0.9, 0.0, 0.0, 0.9, 0.0])
+    np.testing.assert_allclose(r[:, 4], [2, 0, 0, 2, 0])
+    # near duplicates (IoU >= 0.5) and neighbours (IoU >= 0.3) scoring higher
+    np.testing.assert_allclose(r[:, 2], [0.2, 0.0, 0.0, 0.3, 0.0])
+    np.testing.assert_allclose(r[:, 3], [2, 0, 0, 3, 0])     # the pieces overlap each by IoU 0.38
+    assert strip_relations(np.zeros((0, 4)), np.zeros(0)).shape == (0, N_RELATIONS)
 
 
 def test_a_line_is_also_proposed_in_pieces_between_the_supports_that_cross_it():

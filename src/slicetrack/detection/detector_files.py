@@ -37,6 +37,8 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
         arrays.update({f"verifier.{k}": v for k, v in detector.verifier.get_arrays().items()})
     if detector.strips is not None:
         arrays.update({f"strips.{k}": v for k, v in detector.strips.trees.get_arrays().items()})
+        if detector.strips.context is not None:
+            arrays.update({f"strips_context.{k}": v for k, v in detector.strips.context.get_arrays().items()})
     w = asdict(detector.windows)
     w["aspects"] = list(w["aspects"])
     params = {"parts": detector.parts.get_params(), "ferns": detector.ferns.get_params(), "windows": w,
@@ -44,8 +46,9 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
               "pixel": pixel, "render": render,
               "verifier": detector.verifier.get_params() if detector.verifier is not None else None,
               "profiles": detector.profiles, "extend_arcs": detector.extend,
-              "strips": None if detector.strips is None else {"params": detector.strips.params.to_json(),
-                                                               "trees": detector.strips.trees.get_params()}}
+              "strips": None if detector.strips is None else {
+                  "params": detector.strips.params.to_json(), "trees": detector.strips.trees.get_params(),
+                  "context": None if detector.strips.context is None else detector.strips.context.get_params()}}
     write_part(model_dir / "detector", kind="detector", version=DETECTOR_VERSION, params=params, arrays=arrays,
                provenance=provenance)
     parts = {"detector": "detector"}
@@ -79,7 +82,12 @@ def load_detector(model_dir: str | Path) -> tuple[CascadeDetector, dict]:
         if p.get("strips") is not None:
             trees = BoostedTrees.from_arrays(p["strips"]["trees"], {k[7:]: v for k, v in arrays.items()
                                                                     if k.startswith("strips.")})
-            strips = StripStage(StripParams.from_json(p["strips"]["params"]), trees, pixel=float(p["pixel"]))
+            context = None
+            if p["strips"].get("context") is not None:       # models before the context trees have none
+                context = BoostedTrees.from_arrays(p["strips"]["context"], {
+                    k[15:]: v for k, v in arrays.items() if k.startswith("strips_context.")})
+            strips = StripStage(StripParams.from_json(p["strips"]["params"]), trees, pixel=float(p["pixel"]),
+                                context=context)
         detector = CascadeDetector(parts, ferns, arrays["orientation"], thresholds=thresholds,
                                    windows=WindowParams(**w), verifier=verifier,
                                    profiles=bool(p.get("profiles", False)),

@@ -20,8 +20,16 @@ broken by occlusion into pieces along their length), so this stage finds them as
 Every fragment, chain and pair with aspect at least ``min_aspect`` along its direction is a
 candidate; boosted trees on its shape (kind, chain gap, direction, fragments, length, width, fill,
 pair gap and balance, grey level) and on what lies around its box (the cascade's context features)
-give its probability, the proposal's score. Candidates are dozens per slice, not the hundreds of
-thousands of windows the cascade places.
+give its probability. Candidates are about a hundred per slice, not the hundreds of thousands of
+windows the cascade places.
+
+A piece of a pipe's strip looks like the whole strip, and a strip that joins two pipes looks like
+either: whether a candidate is the ingredient depends on the candidates around it. So a second set
+of trees (stacking, as in auto-context) reads each candidate's features again with what the first
+probabilities of the others say of it (:func:`strip_relations`: the best probability of a larger
+candidate holding it, of a smaller one it holds, of a near duplicate, ...), and gives the
+proposal's score. It is trained on first probabilities the first trees gave on sequences they were
+not fitted on (:mod:`slicetrack.trainer.strips`).
 """
 
 from __future__ import annotations
@@ -36,7 +44,8 @@ from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.errors import ParameterError
 
-__all__ = ["StripParams", "strip_candidates", "strip_features", "strip_rows", "StripStage", "N_SHAPE", "N_FEATURES"]
+__all__ = ["StripParams", "strip_candidates", "strip_features", "strip_rows", "strip_relations", "StripStage",
+           "N_SHAPE", "N_FEATURES", "N_RELATIONS"]
 
 #: shortest line crossing a fragment that splits it, m
 MIN_CROSSING = 0.05
@@ -382,6 +391,58 @@ def strip_rows(image: np.ndarray, integral: np.ndarray, params: StripParams, *,
     return boxes, strip_features(image, boxes, shape, integral)
 
 
+#: relation features per candidate (see :func:`strip_relations`)
+N_RELATIONS = 6
+
+#: share of a candidate's box inside another's for the other to hold it
+HELD = 0.8
+
+
+def strip_relations(boxes: np.ndarray, probability: np.ndarray) -> np.ndarray:
+    """What the other candidates of a slice say of each one.
+
+    Parameters
+    ----------
+    boxes : (n, 4) float64
+        One slice's candidates, MOT boxes.
+    probability : (n,) float64
+        Their first probabilities.
+
+    Returns
+    -------
+    (n, N_RELATIONS) float64
+        Per candidate: the best probability of a larger candidate (by 1.2x the area) holding it
+        (``HELD`` of its area inside), of a smaller one it holds, of another at IoU >= 0.5; how
+        many at IoU >= 0.3 score higher; how many it holds score >= 0.5; its own probability
+        (0 where there is none).
+    """
+    b = np.asarray(boxes, float).reshape(-1, 4)
+    q = np.asarray(probability, float).ravel()
+    n = len(b)
+    out = np.zeros((n, N_RELATIONS))
+    if not n:
+        return out
+    x0 = np.maximum(b[:, None, 0], b[None, :, 0])
+    y0 = np.maximum(b[:, None, 1], b[None, :, 1])
+    x1 = np.minimum(b[:, None, 0] + b[:, None, 2], b[None, :, 0] + b[None, :, 2])
+    y1 = np.minimum(b[:, None, 1] + b[:, None, 3], b[None, :, 1] + b[None, :, 3])
+    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+    area = b[:, 2] * b[:, 3]
+    inside = inter / area[:, None]                      # [i, j]: share of i inside j
+    iou = inter / (area[:, None] + area[None] - inter)
+    other = ~np.eye(n, dtype=bool)
+    held_by = (inside >= HELD) & (area[None] > 1.2 * area[:, None])
+    holds = held_by.T
+    qq = np.broadcast_to(q[None], (n, n))
+    out[:, 0] = np.where(held_by, qq, 0).max(axis=1)
+    out[:, 1] = np.where(holds, qq, 0).max(axis=1)
+    out[:, 2] = np.where((iou >= 0.5) & other, qq, 0).max(axis=1)
+    out[:, 3] = ((iou >= 0.3) & other & (qq > q[:, None])).sum(axis=1)
+    out[:, 4] = (holds & (qq >= 0.5)).sum(axis=1)
+    out[:, 5] = q
+    return out
+
+
 class StripStage:
     """Strip proposals scored by boosted trees (ours; the cascade merges them with its own).
 
@@ -392,17 +453,34 @@ class StripStage:
         Fitted on :func:`strip_features` rows (1: the candidate is a variant ingredient's box).
     pixel : float
         The slices' pixel size, m.
+    context : BoostedTrees, optional
+        Fitted on those rows with their :func:`strip_relations` after them; its probability is the
+        score when there is one.
     """
 
-    def __init__(self, params: StripParams, trees: BoostedTrees, *, pixel: float) -> None:
+    def __init__(self, params: StripParams, trees: BoostedTrees, *, pixel: float,
+                 context: BoostedTrees | None = None) -> None:
         if trees.n_features_ != N_FEATURES:
             raise ParameterError(f"the strip classifier reads {trees.n_features_} features, the stage gives "
                                  f"{N_FEATURES}")
+        if context is not None and context.n_features_ != N_FEATURES + N_RELATIONS:
+            raise ParameterError(f"the strips' context classifier reads {context.n_features_} features, the stage "
+                                 f"gives {N_FEATURES + N_RELATIONS}")
         self.params = params
         self.trees = trees
+        self.context = context
         self.pixel = float(pixel)
+
+    def score_rows(self, boxes: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """(n,) probabilities of one slice's candidates, boxes (n, 4) and rows (n, N_FEATURES)."""
+        if not len(boxes):
+            return np.zeros(0)
+        p = self.trees.predict_proba(X)
+        if self.context is None:
+            return p
+        return self.context.predict_proba(np.concatenate([X, strip_relations(boxes, p)], axis=1))
 
     def score(self, image: np.ndarray, integral: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Boxes (n, 4) and probabilities (n,) of one slice's candidates."""
         boxes, X = strip_rows(image, integral, self.params, pixel=self.pixel)
-        return boxes, (self.trees.predict_proba(X) if len(boxes) else np.zeros(0))
+        return boxes, self.score_rows(boxes, X)

@@ -82,6 +82,12 @@ class DetectorTrainingParams:
         Boosting rounds of the strip classifier.
     strip_false_per_frame : float
         False proposals per held-back frame the strips may add to the cascade's.
+    strip_frame_step : int
+        The strip stage learns from every n-th frame of every training and verifier sequence (not
+        only the verifier's frames: a strip crosses one or two slices, and candidates are cheap),
+        leaving out the held-back frames.
+    strip_context : bool
+        Fit the strips' context trees (stacking on the candidates' relations) too.
     n_ferns, n_comparisons : int
         Base classifiers E and pixel comparisons Q of the ensemble (TLD: 10 and 13, for a tracker
         that learns online from thousands of patches; a detector trained once on ~10^4 windows fills
@@ -106,12 +112,16 @@ class DetectorTrainingParams:
     strips: bool = True
     strip_trees: int = 200
     strip_false_per_frame: float = 1.2
+    strip_frame_step: int = 1
+    strip_context: bool = True
 
     def __post_init__(self) -> None:
         if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:
             raise ParameterError("negatives-per-frame >= 1, mining rounds >= 0, held-out-every >= 2")
         if not all(0 < r <= 1 for r in self.stage_recall):
             raise ParameterError("stage recalls must be within (0, 1]")
+        if self.strip_frame_step < 1:
+            raise ParameterError("the strip frame step must be at least 1")
 
 
 def faithful(params: DetectorTrainingParams) -> tuple[DetectorTrainingParams, WindowParams]:
@@ -283,12 +293,25 @@ def calibrate_final(detector: CascadeDetector, held: list, max_false_per_frame: 
     return t, figures
 
 
+def _strip_frames(folders: list[SequenceFolder], frames: list, step: int) -> list:
+    """(folder, frame, truth) the strip stage learns from: every ``step``-th frame with gt of each
+    sequence but the held-back ones of ``frames`` (as :func:`_frames` gives them). Their neighbours
+    stay, as they do for every other stage (they are most of a sequence at its default step)."""
+    held = {(fo.path, f) for fo, f, _, h in frames if h}
+    out = []
+    for folder in folders:
+        truth = frame_truth(folder)
+        out.extend((folder, f, truth[f]) for f in sorted(truth)[::step] if (folder.path, f) not in held)
+    return out
+
+
 def _strip_stage(detector: CascadeDetector, frames: list, held: list, params: DetectorTrainingParams, *,
                  pixel: float, progress) -> tuple[CascadeDetector, dict]:
     """The strip stage fitted on training frames ``(folder, frame, truth)`` (read one at a time)."""
-    train = [(lambda fo=fo, f=f: fo.read_image(f), tr) for fo, f, tr in frames]
+    train = [(lambda fo=fo, f=f: fo.read_image(f), tr, str(fo.path)) for fo, f, tr in frames]
     return fit_strip_stage(detector, train, held, pixel=pixel, trees=params.strip_trees, seed=params.seed,
-                           max_added_false=params.strip_false_per_frame, progress=progress)
+                           max_added_false=params.strip_false_per_frame, context=params.strip_context,
+                           progress=progress)
 
 
 def _summary(figures: dict) -> str:
@@ -436,7 +459,8 @@ def train_detector(
         t_final, figures = calibrate_final(detector, held_all, params.max_false_per_frame)
         detector.thresholds = replace(detector.thresholds, **{"verifier" if params.verifier else "ferns": t_final})
         if params.strips:
-            detector, figures["strips"] = _strip_stage(detector, train_frames + ver_train, held_all, params,
+            strip_train = _strip_frames(folders + ver_folders, frames + ver_frames, params.strip_frame_step)
+            detector, figures["strips"] = _strip_stage(detector, strip_train, held_all, params,
                                                        pixel=pixel, progress=progress)
     else:
         figures = {}
@@ -491,7 +515,7 @@ def train_strips(
         raise ParameterError("give the training sequences the model was trained on")
     frames = list(_frames(folders, params.held_out_every, [n for _, n in seq_args]))
     ver_frames = list(_frames(ver_folders, params.held_out_every, [n for _, n in ver_args]))
-    train = [(fo, f, tr) for fo, f, tr, h in frames + ver_frames if not h]
+    train = _strip_frames(folders + ver_folders, frames + ver_frames, params.strip_frame_step)
     # the held-back order of train_detector (the training sequences' first, then the verifier's),
     # each image read when it is needed
     held = [(lambda fo=fo, f=f: fo.read_image(f), tr) for fo, f, tr, h in frames + ver_frames if h]
@@ -500,7 +524,8 @@ def train_strips(
     prov = dict(doc.get("provenance", {}))
     prov["validation"] = {**prov.get("validation", {}), "strips": figures}
     prov["training"] = {**prov.get("training", {}), **{k: getattr(params, k) for k in
-                                                        ("strips", "strip_trees", "strip_false_per_frame")}}
+                                                        ("strips", "strip_trees", "strip_false_per_frame",
+                                                         "strip_frame_step", "strip_context")}}
     prov["thresholds"] = asdict(detector.thresholds)
     prov["strips_seconds"] = round(time.perf_counter() - t0, 1)
     prov["summary"] = _summary(prov["validation"])
