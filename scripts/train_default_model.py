@@ -5,7 +5,8 @@ detector's sequences and of every slice of the first four verifier plants.
 
 Synthetic data only: medium plants of seeds 11 and 13 sliced along z, and 6,000 rotated-cut
 patches of seed 5, for every stage; every third slice of the medium plants of seeds 14 to 25 for the
-verifier too (``--verifier-sequences``); the trainer's own seed is 0. (Adding every third x slice of the same plants, with
+verifier too (``--verifier-sequences``), and every slice of all of them but the held-back ones for
+the strip stage; the trainer's own seed is 0. (Adding every third x slice of the same plants, with
 the verifier's profiles, lowered the unseen plants' variant recall from 0.23-0.32 to 0.03-0.06: see
 the README.) Data goes to ``datasets/generated/`` (kept between runs:
 every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
@@ -50,7 +51,7 @@ def main() -> int:
     ap.add_argument("--tracker-only", action="store_true",
                     help="keep the model's detector and train the tracker only (about 10 minutes)")
     ap.add_argument("--strips-only", action="store_true",
-                    help="keep the model's cascade, fit its strip stage and then the tracker (about 20 minutes)")
+                    help="keep the model's cascade, fit its strip stage and then the tracker (about 30 minutes)")
     args = ap.parse_args()
     if args.strips_only and (args.tracker_only or args.faithful):
         ap.error("--strips-only fits the strip stage and the tracker: not with --tracker-only or --faithful")

@@ -221,7 +221,7 @@ def test_the_strip_stage_adds_variant_ingredients_and_fits_afterwards_the_same(d
     assert load_detector(bare)[0].strips is None
     p = run("train", "detector", "--strips-only", "--sequences", str(data / "seq"), "-o", str(bare), "-q")
     assert p.returncode == 0, p.stderr
-    assert "strip stage fitted" in p.stdout and "variant" in p.stdout
+    assert "strip stage fitted" in p.stdout and "with context trees" in p.stdout and "variant" in p.stdout
     a = np.load(data / "model" / "detector" / "arrays.npz")
     b = np.load(bare / "detector" / "arrays.npz")
     assert sorted(a.files) == sorted(b.files) and any(k.startswith("strips.") for k in a.files)

@@ -244,8 +244,9 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
             print(f"{args.output}: no strip stage: {f['skipped']}")
             return 0
         h = f["held_out"]
+        ctx = "with context trees" if f.get("context") else f"without context trees ({f.get('no_context', 'none')})"
         print(f"{args.output}: strip stage fitted in {prov['strips_seconds']:.0f} s on {f['examples']['positives']:,} "
-              f"positives and {f['examples']['negatives']:,} negatives, threshold {f['threshold']:.3f}")
+              f"positives and {f['examples']['negatives']:,} negatives, {ctx}, threshold {f['threshold']:.3f}")
         print(_held_back(h["frames"], h))
         return 0
     if not args.patches and not args.sequences:
@@ -508,7 +509,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--patches", nargs="+", default=[], metavar="DIR", help="patch folders (slicetrack synth patches)")
     p.add_argument("--sequences", nargs="+", default=[], metavar="SEQ", help="sequence folders with gt/ (SEQ:N: every N-th frame only)")
     p.add_argument("--verifier-sequences", nargs="+", default=[], metavar="SEQ",
-                   help="more sequences with gt/ for the last stage (the verifier) only (SEQ:N as above)")
+                   help="more sequences with gt/ for the last stages only: the verifier (SEQ:N as above) and "
+                        "the strip stage (every frame)")
     p.add_argument("-o", "--output", required=True, help="model folder to write (MODEL/detector/)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mining-rounds", type=int, default=1, help="rounds of hard-negative mining (default 1)")
