@@ -297,14 +297,15 @@ def test_fused_cylinders_undo_redo_and_switching_axes(qtbot, tmp_path, multi):
     qtbot.waitUntil(lambda: r.cylinder(cid2).length < 0.7 * full, timeout=30_000)
 
     # an edit, then straight to the other axis: the fit still happens (the first box gone, the
-    # cylinder starts a slice higher)
+    # cylinder starts higher: by a slice for a vertical pipe, by less for a tilted one, whose ends
+    # are its inliers' extent along its axis; without the refit it would not move at all)
     _idle(qtbot, mode)
     low = min(r.cylinder(cid2).p0[2], r.cylinder(cid2).p1[2])
     w.push(cmd.DeleteOnFrame(tid, a))
     mode.seq_box.setCurrentIndex(1)
     assert mode.seq_name == "x"
     _idle(qtbot, mode)
-    assert min(r.cylinder(cid2).p0[2], r.cylinder(cid2).p1[2]) > low + 0.05
+    assert min(r.cylinder(cid2).p0[2], r.cylinder(cid2).p1[2]) > low + 0.02
 
     # switching back and forth neither piles up observers nor changes the selection
     mode.seq_box.setCurrentIndex(0)

@@ -240,7 +240,7 @@ def test_train_detector_writes_the_model_and_plots_its_validation(qtbot, data, t
     dlg.det_patches.set_paths([data / "patches"])
     dlg.det_sequences.set_paths([data / "seq25"])
     dlg.det_verifier.setChecked(False)
-    got = _finish(qtbot, dlg)
+    got = _finish(qtbot, dlg, timeout=180_000)      # the strip stage fits three more sets of trees
     out = tmp_path / "model"
     assert got == [str(out)]
     doc = json.loads((out / "detector" / "model.json").read_text())
@@ -270,7 +270,7 @@ def test_train_tracker_with_the_shipped_detector(qtbot, data, tmp_path):
     qtbot.addWidget(dlg)
     dlg.set_mode("tracker")
     dlg.trk_sequences.set_paths([seq])
-    got = _finish(qtbot, dlg)
+    got = _finish(qtbot, dlg, timeout=120_000)      # 37 s beside another test's work on 2 cores
     out = tmp_path / "model"
     assert got == [str(out)]
     assert json.loads((out / "model.json").read_text())["parts"] == {"detector": "detector", "tracker": "tracker"}
