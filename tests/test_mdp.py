@@ -9,6 +9,7 @@ from slicetrack.datasets.sidecars import Proposals
 from slicetrack.detection.mdp import MDPTracker, TrackerModel, TrackerParams, area_change
 from slicetrack.detection.mdp_features import ASSOCIATION_NAMES, association_features, positive_features
 from slicetrack.detection.template_tracker import TemplateTracker
+from slicetrack.errors import ParameterError
 
 SHAPE = (160, 220)
 
@@ -147,3 +148,27 @@ def test_features_have_the_documented_sizes_and_ranges():
     v = positive_features(cand, np.array([0.5, 1.0]), np.array([False, True]), image_size=(220, 160),
                           max_size=(21.0, 21.0), max_score=1.0)
     assert v.shape == (2, 6) and v[1, 5] == 1 and v[0, 4] == 0.5 and v[0, 2] == 1.0
+
+
+def test_a_lost_strip_is_linked_along_its_line_but_not_across_to_the_next_pipe_of_a_rack():
+    from slicetrack.detection.mdp import _Target
+
+    # a rack pipe's strip, 1585 x 11 px (last seen at frame 57); in frame 58 its own strip again,
+    # shifted along its length, and the strip of the pipe 1.58 m across (a box of the same size,
+    # well inside the distance gate of 3 lengths)
+    t = _Target(1, 57, np.array([147.0, 631, 1585, 11]), 0.99, True, 10)
+    boxes = np.array([[260.0, 633, 1500, 9],       # the same pipe, along its line
+                      [84.0, 789, 1728, 10],       # the next pipe across
+                      [150.0, 647, 1600, 12]])     # a box beside it, 16 px across: more than 11 + 2
+    def gated(target, boxes, **params):
+        return MDPTracker(hand_model(**params))._gate(target, 58, boxes).tolist()
+
+    assert gated(t, boxes) == [0]
+    assert gated(t, boxes, gate_across=0) == [0, 1, 2]
+    assert gated(t, boxes, gate_across=2) == [0, 2]
+    # a ring (not elongated) keeps the distance gate only
+    ring_t = _Target(2, 57, np.array([100.0, 100, 40, 36]), 0.99, True, 10)
+    near = np.array([[110.0, 130, 40, 36], [100.0, 100, 40, 38]])
+    assert gated(ring_t, near) == [0, 1]
+    with pytest.raises(ParameterError, match="gate_across"):
+        TrackerParams(gate_across=-1)

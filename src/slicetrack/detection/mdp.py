@@ -73,6 +73,12 @@ class TrackerParams:
     gate_ratio : float
         ... whose size is within this ratio (smaller over larger; MDP_Tracking's height ratio 0.6):
         both sides for invariant ingredients, the larger side for variant ones (their width changes).
+    gate_across : float
+        A variant ingredient whose box is elongated (aspect >= 3) is linked only to boxes whose
+        centre lies within this many of the thicker of the two boxes' thin sides across it, plus 2
+        px: a strip does not move across between slices (a pipe's cut moves along its axis's
+        horizontal direction, which is the strip's length), and a long box's distance gate of
+        3 lengths would link it to any pipe of a rack (0: no such gate).
     association_templates : int
         Templates used for the association feature (the last ones; at most K).
     min_frames : int
@@ -88,6 +94,7 @@ class TrackerParams:
     snap_iou: float = 0.4
     gate_distance: float = 3.0
     gate_ratio: float = 0.5
+    gate_across: float = 1.0
     association_templates: int = 5
     min_frames: int = 2
 
@@ -103,6 +110,8 @@ class TrackerParams:
             v = getattr(self, name)
             if not 0 < v <= 1:
                 raise ParameterError(f"{name} = {v}: must be in (0, 1]")
+        if self.gate_across < 0:
+            raise ParameterError(f"gate_across = {self.gate_across}: must be >= 0 (0: no gate across strips)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -503,6 +512,10 @@ class MDPTracker:
             big, lbig = boxes[:, 2:].max(axis=1), lb[2:].max()
             size = np.minimum(big, lbig) / np.maximum(big, lbig) >= p.gate_ratio
             rule = np.ones(len(boxes), bool) if len(past) < 2 else change > p.e2
+            thin = int(np.argmin(lb[2:]))                   # 0: the box is long along x (thin in y is 1)
+            if p.gate_across > 0 and lb[2 + 1 - thin] >= 3 * lb[2 + thin]:
+                across = np.abs(centres[:, thin] - t.predicted_centre(frame)[thin])
+                near &= across <= p.gate_across * np.maximum(boxes[:, 2 + thin], lb[2 + thin]) + 2.0
         else:
             size = (rw >= p.gate_ratio) & (rh >= p.gate_ratio)
             rule = ~(change >= p.e1)
