@@ -502,7 +502,8 @@ class MDPTracker:
             return np.zeros(0, np.int64)
         lb = t.box
         centres = boxes[:, :2] - 1 + (boxes[:, 2:] - 1) / 2
-        dist = np.linalg.norm(centres - t.predicted_centre(frame), axis=1)
+        predicted = t.predicted_centre(frame)
+        dist = np.linalg.norm(centres - predicted, axis=1)
         near = dist <= p.gate_distance * max(float(lb[2:].max()), 3.0)
         rw = np.minimum(boxes[:, 2], lb[2]) / np.maximum(boxes[:, 2], lb[2])
         rh = np.minimum(boxes[:, 3], lb[3]) / np.maximum(boxes[:, 3], lb[3])
@@ -514,7 +515,7 @@ class MDPTracker:
             rule = np.ones(len(boxes), bool) if len(past) < 2 else change > p.e2
             thin = int(np.argmin(lb[2:]))                   # 0: the box is long along x (thin in y is 1)
             if p.gate_across > 0 and lb[2 + 1 - thin] >= 3 * lb[2 + thin]:
-                across = np.abs(centres[:, thin] - t.predicted_centre(frame)[thin])
+                across = np.abs(centres[:, thin] - predicted[thin])
                 near &= across <= p.gate_across * np.maximum(boxes[:, 2 + thin], lb[2 + thin]) + 2.0
         else:
             size = (rw >= p.gate_ratio) & (rh >= p.gate_ratio)
