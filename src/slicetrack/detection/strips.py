@@ -43,6 +43,7 @@ from scipy.sparse.csgraph import connected_components
 from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.errors import ParameterError
+from slicetrack.geometry.boxes import intersection_matrix, iou_matrix
 
 __all__ = ["StripParams", "strip_candidates", "strip_features", "strip_rows", "strip_relations", "StripStage",
            "N_SHAPE", "N_FEATURES", "N_RELATIONS"]
@@ -422,14 +423,10 @@ def strip_relations(boxes: np.ndarray, probability: np.ndarray) -> np.ndarray:
     out = np.zeros((n, N_RELATIONS))
     if not n:
         return out
-    x0 = np.maximum(b[:, None, 0], b[None, :, 0])
-    y0 = np.maximum(b[:, None, 1], b[None, :, 1])
-    x1 = np.minimum(b[:, None, 0] + b[:, None, 2], b[None, :, 0] + b[None, :, 2])
-    y1 = np.minimum(b[:, None, 1] + b[:, None, 3], b[None, :, 1] + b[None, :, 3])
-    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+    inter = intersection_matrix(b, b)
     area = b[:, 2] * b[:, 3]
     inside = inter / area[:, None]                      # [i, j]: share of i inside j
-    iou = inter / (area[:, None] + area[None] - inter)
+    iou = iou_matrix(b, b)
     other = ~np.eye(n, dtype=bool)
     held_by = (inside >= HELD) & (area[None] > 1.2 * area[:, None])
     holds = held_by.T
