@@ -49,6 +49,14 @@ def test_training_is_deterministic_and_records_its_provenance(data, tmp_path):
     assert prov["seed"] == 0 and prov["examples"]["positives"] > 50 and prov["held_out_frames"] > 0
     v = prov["validation"]
     assert 0 <= v["recall"] <= 1 and v["false_per_frame"] <= 1.6 and len(v["curve"]["recall"]) > 5
+    # the verifier's per size band thresholds: stored, and no worse on the held-back slices than
+    # the one threshold at the same budget of false proposals
+    bands = v["bands"]
+    assert bands["edges"] == [10.0, 30.0, 100.0] and len(bands["thresholds"]) == 4
+    assert da["params"]["thresholds"]["verifier_bands"] == bands["thresholds"]
+    assert sum(bands["false"]) <= bands["allowed_false"]
+    assert sum(bands["hits"]) >= sum(bands["single_hits"])
+    assert da["params"]["thresholds"]["verifier"] == bands["single_threshold"]
     assert json.loads((data / "model" / "model.json").read_text())["parts"]["detector"] == "detector"
 
 

@@ -23,6 +23,7 @@ from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.hog import CHANNELS, channels
 from slicetrack.detection.parts import PartModel
+from slicetrack.detection.score_maps import onto_threshold, size_bands
 from slicetrack.detection.shape import extend_arcs
 from slicetrack.detection.strips import StripStage
 from slicetrack.detection.tiles import tiles_of
@@ -44,6 +45,11 @@ class Thresholds:
     slices), and, when ``edge_support`` is 1, an occupied pixel near each of the four sides (an
     ingredient's box is the extent of its points; the faithful version sets it to 0). ``strips`` is
     the strip classifier's probability a strip needs (see :meth:`CascadeDetector.strip_scores`).
+
+    ``bands`` and ``verifier_bands`` give the verifier a threshold per size band of window (edges
+    in px of its longest side; one more threshold than edges; empty: ``verifier`` for every
+    window). Each band's probability is mapped onto ``verifier``
+    (:func:`~slicetrack.detection.score_maps.onto_threshold`), which stays the one cut.
     """
 
     occupancy_min: float = 0.0
@@ -56,6 +62,18 @@ class Thresholds:
     orientation: float = 0.5
     verifier: float = 0.5
     strips: float = 0.5
+    bands: tuple[float, ...] = ()
+    verifier_bands: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bands", tuple(float(v) for v in self.bands))
+        object.__setattr__(self, "verifier_bands", tuple(float(v) for v in self.verifier_bands))
+        if self.bands or self.verifier_bands:
+            if len(self.verifier_bands) != len(self.bands) + 1:
+                raise ParameterError(f"{len(self.bands)} band edges need {len(self.bands) + 1} verifier "
+                                     f"thresholds, not {len(self.verifier_bands)}")
+            if any(b <= a for a, b in zip(self.bands, self.bands[1:])) or self.bands[0] <= 0:
+                raise ParameterError(f"band edges must be positive and increasing, not {self.bands}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,6 +89,8 @@ class Detections:
     orientation : tuple of str
     stages : dict of str to int
         Windows entering each stage and surviving it.
+    bands : (n,) int64
+        Size band (:attr:`Thresholds.bands`) of the window each proposal came from; -1 for a strip.
     """
 
     boxes: np.ndarray
@@ -78,6 +98,7 @@ class Detections:
     orientation: tuple[str, ...]
     part_scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     stages: dict = field(default_factory=dict)
+    bands: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 def verifier_features(context: np.ndarray, parts: np.ndarray, ferns: np.ndarray, root: np.ndarray,
@@ -302,7 +323,12 @@ class CascadeDetector:
         """(n,) the proposal score of each scored window: the verifier's probability, or without a
         verifier the fern posterior with ties broken by the part score (-inf where not scored)."""
         if self.verifier is not None:
-            return np.nan_to_num(s["verifier"], nan=-np.inf)
+            p = np.nan_to_num(s["verifier"], nan=-np.inf)
+            t = self.thresholds
+            if not t.bands:
+                return p
+            band_t = np.asarray(t.verifier_bands)[size_bands(s["windows"], t.bands)]
+            return onto_threshold(p, band_t, t.verifier)
         return np.nan_to_num(s["ferns"], nan=-np.inf) + 1e-3 / (1 + np.exp(-np.clip(np.nan_to_num(s["parts"]),
                                                                                      -50, 50)))
 
@@ -340,11 +366,12 @@ class CascadeDetector:
             again = nms(boxes, score[keep], threshold=t.nms_iou)
             keep, boxes = keep[again], boxes[again]
         scores, part_scores = score[keep], s["parts"][keep]
+        bands = size_bands(s["windows"][keep], t.bands)
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
         strip_counts = {}
         if self.strips is not None and s.get("image") is not None:
-            boxes, scores, part_scores, orient, strip_counts = self.merge_strips(
-                s["image"], boxes, scores, part_scores, orient,
+            boxes, scores, part_scores, orient, bands, strip_counts = self.merge_strips(
+                s["image"], boxes, scores, part_scores, orient, bands=bands,
                 cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor))
         counts = s.get("counts", {"edges": n, "root": int(pass_root.sum())})    # compact scores count apart
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": counts["edges"],
@@ -352,7 +379,13 @@ class CascadeDetector:
                   "ferns": int(pass_ferns.sum()), **({"verifier": int(final.sum())} if self.verifier is not None
                                                       else {}), "nms": len(keep), **strip_counts}
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
-        return Detections(boxes, scores, orient, part_scores, stages)
+        return Detections(boxes, scores, orient, part_scores, stages, bands)
+
+    def with_thresholds(self, thresholds: Thresholds) -> "CascadeDetector":
+        """A detector of the same stages (shared) cut at ``thresholds``."""
+        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=thresholds,
+                               windows=self.windows, verifier=self.verifier, profiles=self.profiles,
+                               extend=self.extend, strips=self.strips)
 
     def with_strips(self, strips: StripStage | None) -> "CascadeDetector":
         """A detector of the same cascade (stages and thresholds shared) with ``strips`` as its strip
@@ -366,18 +399,15 @@ class CascadeDetector:
         of [0, 1] onto itself taking the strips' threshold to the cascade's final one, so one
         threshold cuts every proposal as each stage was calibrated, and a sweep of it (the
         precision-recall curve, ``ferns_floor``) moves both together."""
-        p = np.asarray(probability, float)
-        ts, tv = float(self.thresholds.strips), float(np.clip(self.final_threshold, 0.0, 1.0))
-        lo = p * (tv / ts) if ts > 0 else np.full(p.shape, tv)
-        hi = tv + (p - ts) * ((1 - tv) / (1 - ts)) if ts < 1 else np.full(p.shape, 1.0)
-        return np.where(p < ts, lo, hi)
+        return onto_threshold(probability, float(self.thresholds.strips), self.final_threshold)
 
     def merge_strips(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
-                    orient: tuple[str, ...], *, cut: float):
+                    orient: tuple[str, ...], *, cut: float, bands: np.ndarray | None = None):
         """The cascade's proposals (boxes (n, 4), scores, part scores and labels, best first) and the
         strips whose score (:meth:`strip_scores`) is at least ``cut``, suppressed together (best
-        score first; a strip's part score is NaN), with the strip counts of the stage table
-        (``strips``: candidates, ``strips kept``: above the cut, ``proposals``: after the last NMS)."""
+        score first; a strip's part score is NaN, its band -1), with the strip counts of the stage
+        table (``strips``: candidates, ``strips kept``: above the cut, ``proposals``: after the last
+        NMS): ``(boxes, scores, part_scores, labels, bands, counts)``."""
         sb, sp = self.strips.score(image, occupancy_integral(image))
         ss = self.strip_scores(sp)
         up = ss >= cut
@@ -388,5 +418,7 @@ class CascadeDetector:
         keep = nms(allb, alls, threshold=self.thresholds.nms_iou) if len(allb) else np.zeros(0, np.int64)
         labels = orient + ("variant",) * len(sb)
         ps = np.concatenate([part_scores, np.full(len(sb), np.nan)])
+        bd = np.concatenate([np.zeros(len(scores), np.int64) if bands is None else np.asarray(bands, np.int64),
+                             np.full(len(sb), -1, np.int64)])
         counts["proposals"] = int(len(keep))
-        return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), counts
+        return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), bd[keep], counts

@@ -42,7 +42,8 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
     w = asdict(detector.windows)
     w["aspects"] = list(w["aspects"])
     params = {"parts": detector.parts.get_params(), "ferns": detector.ferns.get_params(), "windows": w,
-              "thresholds": {k: _finite(v) for k, v in asdict(detector.thresholds).items()},
+              "thresholds": {k: [float(x) for x in v] if isinstance(v, tuple) else _finite(v)
+                             for k, v in asdict(detector.thresholds).items()},
               "pixel": pixel, "render": render,
               "verifier": detector.verifier.get_params() if detector.verifier is not None else None,
               "profiles": detector.profiles, "extend_arcs": detector.extend,
@@ -73,7 +74,8 @@ def load_detector(model_dir: str | Path) -> tuple[CascadeDetector, dict]:
         w = dict(p["windows"])
         w["aspects"] = tuple(w["aspects"])
         w["links"] = tuple(tuple(int(v) for v in k) for k in w.get("links", ()))
-        thresholds = Thresholds(**{k: float(v) for k, v in p["thresholds"].items()})
+        thresholds = Thresholds(**{k: tuple(float(x) for x in v) if isinstance(v, list) else float(v)
+                                   for k, v in p["thresholds"].items()})
         verifier = None
         if p.get("verifier") is not None:
             verifier = BoostedTrees.from_arrays(p["verifier"], {k[9:]: v for k, v in arrays.items()

@@ -35,6 +35,7 @@ from slicetrack.errors import ModelError, ParameterError
 from slicetrack.evaluation.proposals import FrameTruth, ProposalEvaluation, evaluate, match_frame
 from slicetrack.geometry.boxes import iou_matrix
 from slicetrack.slicing.mapping import SliceMapping
+from slicetrack.trainer.band_thresholds import calibrate_bands
 from slicetrack.trainer.strips import fit_strip_stage
 from slicetrack.trainer.examples import Examples, frame_examples, frame_truth, patch_examples, read_patch_meta, \
     window_crop_features
@@ -88,6 +89,10 @@ class DetectorTrainingParams:
         leaving out the held-back frames.
     strip_context : bool
         Fit the strips' context trees (stacking on the candidates' relations) too.
+    verifier_bands : tuple of float
+        Edges (px, the window's longest side) of the size bands that each get their own verifier
+        threshold, calibrated together for the most held-back hits at ``max_false_per_frame``
+        (:func:`~slicetrack.trainer.band_thresholds.calibrate_bands`); empty: one threshold.
     n_ferns, n_comparisons : int
         Base classifiers E and pixel comparisons Q of the ensemble (TLD: 10 and 13, for a tracker
         that learns online from thousands of patches; a detector trained once on ~10^4 windows fills
@@ -114,6 +119,7 @@ class DetectorTrainingParams:
     strip_false_per_frame: float = 1.2
     strip_frame_step: int = 1
     strip_context: bool = True
+    verifier_bands: tuple[float, ...] = (10.0, 30.0, 100.0)
 
     def __post_init__(self) -> None:
         if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:
@@ -122,6 +128,10 @@ class DetectorTrainingParams:
             raise ParameterError("stage recalls must be within (0, 1]")
         if self.strip_frame_step < 1:
             raise ParameterError("the strip frame step must be at least 1")
+        object.__setattr__(self, "verifier_bands", tuple(float(v) for v in self.verifier_bands))
+        if any(b <= a for a, b in zip(self.verifier_bands, self.verifier_bands[1:])) or \
+                any(v <= 0 for v in self.verifier_bands):
+            raise ParameterError(f"verifier band edges must be positive and increasing, not {self.verifier_bands}")
 
 
 def faithful(params: DetectorTrainingParams) -> tuple[DetectorTrainingParams, WindowParams]:
@@ -264,7 +274,7 @@ def held_evaluation(detector: CascadeDetector, held: list, *, floor: float | Non
     the windows entering each stage summed over the slices."""
     matches, stages = [], {}
     for image, (boxes, flags, variant) in held:
-        det = detector.detect(image, ferns_floor=floor)
+        det = detector.detect(image() if callable(image) else image, ferns_floor=floor)
         for k, v in det.stages.items():
             stages[k] = stages.get(k, 0) + v
         truth = FrameTruth(boxes, flags, variant)
@@ -285,12 +295,23 @@ def calibrate_final(detector: CascadeDetector, held: list, max_false_per_frame: 
     thinned precision-recall curve)."""
     ev, stages = held_evaluation(detector, held, floor=0.0)
     t = max(0.0, ev.threshold_for(max_false_per_frame))
+    return t, _figures(ev, t, stages)
+
+
+def _figures(ev, t: float, stages: dict) -> dict:
+    """Held-back figures at threshold ``t`` with a thinned precision-recall curve."""
     figures = {**ev.at(t), "stages": stages}
     c = ev.curve()
     if len(c["threshold"]):
         pick = np.unique(np.linspace(0, len(c["threshold"]) - 1, 60).round().astype(int))
         figures["curve"] = {k: [round(float(x), 4) for x in v[pick]] for k, v in c.items()}
-    return t, figures
+    return figures
+
+
+def validate_curve(detector: CascadeDetector, held: list) -> dict:
+    """The figures of :func:`calibrate_final` at the detector's own final threshold."""
+    ev, stages = held_evaluation(detector, held, floor=0.0)
+    return _figures(ev, detector.final_threshold, stages)
 
 
 def _strip_frames(folders: list[SequenceFolder], frames: list, step: int) -> list:
@@ -456,8 +477,18 @@ def train_detector(
             X, y = np.concatenate(Xs), np.concatenate(ys)
             counts["verifier_positives"], counts["verifier_negatives"] = int(y.sum()), int((y == 0).sum())
             detector.verifier = BoostedTrees(max_iter=params.verifier_trees, random_state=params.seed).fit(X, y)
-        t_final, figures = calibrate_final(detector, held_all, params.max_false_per_frame)
+        bands = {}
+        if params.verifier and params.verifier_bands:
+            if progress:
+                progress("calibrating bands", 0, 1)
+            detector.thresholds, bands = calibrate_bands(detector, held_all, params.max_false_per_frame,
+                                                         params.verifier_bands)
+            t_final, figures = detector.thresholds.verifier, validate_curve(detector, held_all)
+        else:
+            t_final, figures = calibrate_final(detector, held_all, params.max_false_per_frame)
         detector.thresholds = replace(detector.thresholds, **{"verifier" if params.verifier else "ferns": t_final})
+        if bands:
+            figures["bands"] = bands
         if params.strips:
             strip_train = _strip_frames(folders + ver_folders, frames + ver_frames, params.strip_frame_step)
             detector, figures["strips"] = _strip_stage(detector, strip_train, held_all, params,
@@ -489,7 +520,9 @@ def train_strips(
     params: DetectorTrainingParams | None = None,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> dict:
-    """Fit the strip stage of a trained model's cascade and write the model back (its cascade kept).
+    """Fit the strip stage of a trained model's cascade and write the model back (its cascade kept;
+    with ``params.verifier_bands`` its verifier's band thresholds calibrated again first, as
+    :func:`train_detector` does before the strips).
 
     The training and held-back frames are those :func:`train_detector` takes from the same
     sequences with the same ``params``, so a model trained with the strip stage and one given it
@@ -520,12 +553,22 @@ def train_strips(
     # each image read when it is needed
     held = [(lambda fo=fo, f=f: fo.read_image(f), tr) for fo, f, tr, h in frames + ver_frames if h]
     p = doc["params"]
-    detector, figures = _strip_stage(detector, train, held, params, pixel=float(p["pixel"]), progress=progress)
     prov = dict(doc.get("provenance", {}))
-    prov["validation"] = {**prov.get("validation", {}), "strips": figures}
+    validation = dict(prov.get("validation", {}))
+    if params.verifier_bands:
+        # the verifier's band thresholds first, as train_detector sets them before the strips
+        if progress:
+            progress("calibrating bands", 0, 1)
+        cascade = detector.with_strips(None)
+        thresholds, bands = calibrate_bands(cascade, held, params.max_false_per_frame, params.verifier_bands)
+        detector = detector.with_thresholds(thresholds)
+        validation = {**validate_curve(cascade.with_thresholds(thresholds), held), "bands": bands}
+    detector, figures = _strip_stage(detector, train, held, params, pixel=float(p["pixel"]), progress=progress)
+    prov["validation"] = {**validation, "strips": figures}
     prov["training"] = {**prov.get("training", {}), **{k: getattr(params, k) for k in
                                                         ("strips", "strip_trees", "strip_false_per_frame",
-                                                         "strip_frame_step", "strip_context")}}
+                                                         "strip_frame_step", "strip_context",
+                                                         "verifier_bands", "max_false_per_frame")}}
     prov["thresholds"] = asdict(detector.thresholds)
     prov["strips_seconds"] = round(time.perf_counter() - t0, 1)
     prov["summary"] = _summary(prov["validation"])

@@ -146,7 +146,7 @@ def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel
         img = image() if callable(image) else image
         det = detector.detect(img)
         held_props.append((det, FrameTruth(*truth)))
-        boxes, scores, part_scores, _, _ = out.merge_strips(img, det.boxes, det.scores, det.part_scores,
+        boxes, scores, part_scores, _, _, _ = out.merge_strips(img, det.boxes, det.scores, det.part_scores,
                                                             det.orientation, cut=0.0)
         m = match_frame(held_props[-1][1], boxes, scores)
         false_strip.append(scores[(m.kind == 0) & np.isnan(part_scores)])
