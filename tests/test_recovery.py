@@ -376,3 +376,77 @@ def test_boxes_and_beams_fitted_as_cylinders_are_refused_and_noisy_pipes_are_not
     assert departure > 0.025 * fit.radius + 0.15 * noise
     kept, refused = reject_out_of_round(recovered, xyz, RecoveryParams(max_out_of_round=0))
     assert refused == [] and len(kept) == 5
+
+
+def _slab_points(pts, interval=0.1, half_width=0.035):
+    """The points z slices keep: within ``half_width`` of a plane every ``interval``."""
+    off = np.abs((pts[:, 2] + interval / 2) % interval - interval / 2)
+    return pts[off < half_width]
+
+
+def test_a_tilted_pipe_seen_all_round_cuts_at_a_flange_seen_on_one_side():
+    """A 45-degree pipe in z slices (medium plant 12's pipes 34 and 35): the stations see the pipe
+    all round over the slices near its flange, but the slabs and the scanners' lines of sight leave
+    only one side of the flange's thin disc, tightly at one distance from the axis."""
+    rng = np.random.default_rng(11)
+    axis = np.array([0.0, 1.0, 1.0]) / np.sqrt(2)
+    a, b = np.array([0.0, 0.0, 0.0]), np.array([0.0, 1.5, 1.5])
+    pipe = cylinder_surface(a, b, 0.05, 30000.0, rng)
+    centre = a + axis * (0.7 / axis[2])                              # in a slab's middle
+    rim = cylinder_surface(centre - 0.02 * axis, centre + 0.02 * axis, 0.08, 400000.0, rng)
+    side = np.cross(axis, [1.0, 0.0, 0.0])
+    q = rim - centre
+    q -= (q @ axis)[:, None] * axis
+    rim = rim[(q @ side) / np.linalg.norm(q, axis=1) > np.cos(np.radians(65))]   # a 130-degree arc
+    pts = _slab_points(np.concatenate([pipe, rim]))
+    pts += rng.normal(0, 0.0005, pts.shape)
+    fit = fit_cylinder(_slab_points(pipe))
+    brk = flange_breaks(fit, pts)
+    assert 1 <= len(brk) <= 2, brk                                   # the 4 cm disc may straddle two bins
+    assert all(np.linalg.norm(fit.p0 + t * fit.axis - centre) < 0.05 for t in brk), brk
+    # the ring in that slab covers one side only: fewer sectors than the pipe is seen in nearby
+    from slicetrack.detection.cylinder_checks import axial_radial
+    t, rho, ang = axial_radial(pts, fit)
+    ring = (rho > 1.25 * fit.radius) & (np.abs(t - brk[0]) < 0.05)
+    sectors = np.unique(np.floor((ang[ring] + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
+    assert 4 <= len(sectors) <= 8, sectors
+    # a flat face as wide (rho = d / cos) in the same sectors is no flange
+    d = 0.08
+    face_ang = rng.uniform(ang[ring].min(), ang[ring].max(), 300)
+    e1 = np.cross(fit.axis, [1.0, 0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(fit.axis, e1)
+    mid = float(np.median(ang[ring]))
+    r_face = d / np.cos(face_ang - mid)
+    tt = brk[0] + rng.uniform(-0.02, 0.02, 300)
+    # axial_radial measures angles from its own frame: rebuild the points from (t, rho, angle)
+    t0, r0, a0 = axial_radial(pts[ring][:1], fit)
+    q = pts[ring][0] - fit.p0 - t0[0] * fit.axis
+    u = q / np.linalg.norm(q)
+    w = np.cross(fit.axis, u)
+    face = fit.p0 + tt[:, None] * fit.axis + (r_face * np.cos(face_ang - a0[0]))[:, None] * u \
+        + (r_face * np.sin(face_ang - a0[0]))[:, None] * w
+    flat = np.concatenate([pts[~ring], face])
+    assert len(flange_breaks(fit, flat)) == 0
+
+
+def test_a_flange_just_short_of_a_runs_end_cuts_off_the_next_pipes_stub():
+    """A track that ran one slice past a flange into the next pipe: the cylinder ends at the flange
+    (the stub beyond it is the next pipe's, too short to stand alone), so it is not fused across
+    with the track of that pipe."""
+    rng = np.random.default_rng(5)
+    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
+    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 40000.0, rng)
+    xyz = np.concatenate([pipe, rim]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim), 2)]
+    cloud = PointCloud(xyz)
+    result = slice_cloud(cloud, params=SliceParams())
+    full = gt_track(result, xyz, owner, 1)
+    z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+    past = int(np.flatnonzero(z > 2.1)[0]) + 1                # the slices up to one past the flange
+    a = Track(1, False, full.frames[:past], full.boxes[:past], full.scores[:past], full.online[:past], None)
+    rest = int(np.flatnonzero(z > 2.2)[0])
+    b = Track(2, False, full.frames[rest:], full.boxes[rest:], full.scores[rest:], full.online[rest:], None)
+    rec = recover_tracks([a, b], xyz, cloud.origin, result.mapping, result.offsets, result.indices)
+    ends = sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
+    assert len(ends) == 2 and ends[0][1] < 2.02 and ends[1][0] > 2.0, ends

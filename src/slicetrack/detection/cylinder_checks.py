@@ -55,7 +55,9 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     sectors: a neighbouring pipe covers one or two), most of them at one distance from the axis
     (concentric, unlike a beam the pipe rests on), clear of the scatter of the pipe's own surface
     (their median over 4 robust standard deviations of it from the pipe) and on the sides where the
-    pipe itself is seen (as many of them as that many points spread evenly would reach).
+    pipe itself is seen (as many of them as that many points spread evenly would reach), unless
+    they are tightly concentric in four sectors or more (95 % of them at one distance, every
+    sector agreeing: a slice across a tilted pipe holds one side of its flange's disc).
 
     Parameters
     ----------
@@ -96,7 +98,8 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         if med < r + 4 * noise:                   # the tail of the pipe's own noisy surface
             continue
         tol = 0.12 * r + 0.003
-        if float(np.mean(np.abs(rr[m] - med) < tol)) < 0.6:
+        concentric = float(np.mean(np.abs(rr[m] - med) < tol))
+        if concentric < 0.6:
             continue
         per_sector = [float(np.median(rr[m][s[m] == k])) for k in sectors if int((s[m] == k).sum()) >= 2]
         agree = sum(abs(v - med) < 0.2 * r + 0.003 for v in per_sector)
@@ -105,11 +108,15 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         # ... and it surrounds the pipe where the pipe is seen nearby (a beam the pipe rests on
         # covers a few sectors on one side of it): 70 % of the sectors that many points spread
         # evenly over the seen ones would reach (a thin slab holds a dozen points of a flange)
+        # A ring that tight in four sectors or more is no beam (a flat face over 120 degrees is
+        # twice as far at its edges as at its middle), and a slice crossing a tilted pipe sees a
+        # flange's disc on one side only, however much of the pipe around it the other slices see
         centre = (k + 0.5) * bin_size
         near = np.abs(tp - centre) < max(0.3, 3 * r)
         seen = set(np.unique(sp[near]).tolist())
         reach = len(seen) * (1.0 - (1.0 - 1.0 / max(len(seen), 1)) ** int(m.sum()))
-        if seen and len(sectors & seen) < 0.7 * reach:
+        tight = len(sectors) >= 4 and concentric >= 0.95 and agree == len(per_sector)
+        if seen and len(sectors & seen) < 0.7 * reach and not tight:
             continue
         out.append(centre)
     return np.array(out)

@@ -414,7 +414,9 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     # every flange found is kept with the pieces, those at an end too: the run a track began at a
     # flange must not be fused across it with the track that ended there
     break_points = fit.p0 + brk[:, None] * fit.axis
-    inner = brk[(brk > 2 * rp.min_piece) & (brk < fit.length - 2 * rp.min_piece)]
+    # a flange short of an end cuts the run too: what lies beyond it is the next pipe's (a track
+    # that reached one slice past the flange), and a stub shorter than a piece is dropped
+    inner = brk[(brk > rp.min_piece) & (brk < fit.length - rp.min_piece)]
     if not len(inner):
         return [replace(rec, breaks=break_points)]
     pts = np.asarray(xyz[rec.points], dtype=np.float64)
