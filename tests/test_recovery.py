@@ -450,3 +450,87 @@ def test_a_flange_just_short_of_a_runs_end_cuts_off_the_next_pipes_stub():
     rec = recover_tracks([a, b], xyz, cloud.origin, result.mapping, result.offsets, result.indices)
     ends = sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
     assert len(ends) == 2 and ends[0][1] < 2.02 and ends[1][0] > 2.0, ends
+
+
+def test_end_frames_whose_points_miss_the_fit_are_left_out():
+    from slicetrack.detection.recovery import end_frames_off
+
+    frames = np.arange(10, 20)
+    pf = np.repeat(frames, 10)
+    inl = np.ones(100, bool)
+    assert end_frames_off(frames, pf, inl, 0.3) == (0, 0)
+    inl[:10] = False                       # frame 10: none inliers
+    inl[10:18] = False                     # frame 11: 2 of 10
+    inl[95:] = False                       # frame 19: half: kept
+    assert end_frames_off(frames, pf, inl, 0.3) == (2, 0)
+    inl[90:] = False                       # frame 19 none
+    assert end_frames_off(frames, pf, inl, 0.3) == (2, 1)
+    # a frame with too few points to judge is passed over, and dropped with the bad one beyond it
+    few = pf != 12
+    few[np.flatnonzero(pf == 12)[:2]] = True
+    assert end_frames_off(frames, pf[few], inl[few], 0.3) == (2, 1)
+    # no frame agrees: nothing to cut; at least three judged frames stay
+    assert end_frames_off(frames, pf, np.zeros(100, bool), 0.3) == (0, 0)
+    bad_all_but_two = np.zeros(100, bool)
+    bad_all_but_two[40:60] = True
+    assert sum(end_frames_off(frames, pf, bad_all_but_two, 0.3)) <= 7
+
+
+def test_a_track_born_on_another_object_is_fitted_without_its_first_frames():
+    """A track that began on a box beside the pipe and was bridged to it: its first frames hold
+    the box's points, which are left out, and the fit is the pipe's."""
+    from slicetrack.geometry.sampling import box_surface
+
+    rng = np.random.default_rng(12)
+    pipe = cylinder_surface((1, 1, 1.0), (1, 1, 2.5), 0.1, 6000.0, rng)
+    block = box_surface((1.05, 0.85, 0.75), (1.3, 1.15, 0.98), 6000.0, rng)    # two slices below it
+    xyz = np.concatenate([pipe, block]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(block), 2)]
+    cloud = PointCloud(xyz)
+    result = slice_cloud(cloud, params=SliceParams())
+    p = gt_track(result, xyz, owner, 1)
+    q = gt_track(result, xyz, owner, 2)
+    lead = q.frames < p.frames[0]
+    frames = np.r_[q.frames[lead], p.frames]
+    boxes = np.r_[q.boxes[lead], p.boxes]
+    n = len(frames)
+    track = Track(1, False, frames, boxes, np.full(n, 0.9), np.ones(n, bool), None)
+    args = (xyz, cloud.origin, result.mapping, result.offsets, result.indices)
+    rec = recover_tracks([track], *args)
+    assert len(rec.cylinders) == 1, rec.failures
+    c = rec.cylinders[0]
+    assert min(c.p0[2], c.p1[2]) > 0.95 and c.radius == pytest.approx(0.1, rel=0.05)
+    off = recover_tracks([track], *args, params=RecoveryParams(min_end_share=0))
+    assert len(off.cylinders) == 1 and min(off.cylinders[0].p0[2], off.cylinders[0].p1[2]) < 0.95
+
+
+def test_a_flange_in_the_frames_a_trim_leaves_out_still_ends_the_cylinder(monkeypatch):
+    """The track of the pipe above a dense flange begins in the flange's slice, where few of its
+    points are the pipe's: that frame is left out of the fit, but the flange found on the whole run
+    stays with it, so the pipe below is not fused across it."""
+    import slicetrack.detection.recovery as recovery
+
+    rng = np.random.default_rng(5)
+    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
+    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 400000.0, rng)
+    xyz = np.concatenate([pipe, rim]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim), 2)]
+    cloud = PointCloud(xyz)
+    result = slice_cloud(cloud, params=SliceParams())
+    full = gt_track(result, xyz, owner, 1)
+    z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+    at = int(np.argmin(np.abs(z - 2.0)))                   # the slice holding the flange
+    a = Track(1, False, full.frames[:at - 1], full.boxes[:at - 1], full.scores[:at - 1], full.online[:at - 1], None)
+    b = Track(2, False, full.frames[at:], full.boxes[at:], full.scores[at:], full.online[at:], None)
+    args = (xyz, cloud.origin, result.mapping, result.offsets, result.indices)
+    trims = []
+    original = recovery.end_frames_off
+    monkeypatch.setattr(recovery, "end_frames_off", lambda *p, **k: trims.append(original(*p, **k)) or trims[-1])
+    rec = recover_tracks([a, b], *args)
+    assert (1, 0) in trims                                  # b's flange slice was left out
+    ends = sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
+    assert len(ends) == 2 and ends[0][1] < 2.0 and ends[1][0] > 2.0, ends
+    # without the flanges found before the trim, nothing stops the fusion
+    split = recovery._split
+    monkeypatch.setattr(recovery, "_split", lambda *p, known=None, **k: split(*p, **k))
+    assert len(recover_tracks([a, b], *args).cylinders) == 1

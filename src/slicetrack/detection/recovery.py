@@ -97,6 +97,13 @@ class RecoveryParams:
         The second arc holds at least this share of the fit's inliers.
     max_part_radius : float
         The larger arc's own circle is at most this times the fit's radius.
+    min_end_share : float
+        A track's first and last frames are left out, and the run fitted again, while under this
+        share of their points are the fit's inliers (0: off): a track born on a tee or a flange
+        and bridged to the pipe by association, or one that ran past the pipe's end, brings another
+        object's points at its ends (medium plant 12's pipe 56, r 0.2 m, was refused for the rms
+        of five bridged frames below it). Invariant tracks only: a variant track's frames cross
+        its pipe, its ends are not at its first and last slices.
     fit : CylinderFitParams
     """
 
@@ -121,6 +128,7 @@ class RecoveryParams:
     one_object: bool = True
     min_cluster_share: float = 0.1
     max_part_radius: float = 0.85
+    min_end_share: float = 0.3
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -210,8 +218,9 @@ class _FramePoints:
         return hit
 
 
-def track_points(track: Track, frame_points: _FramePoints, *, margin: int = 1, grow: float = 0.0) -> np.ndarray:
-    """Indices of the cloud's points inside a track's boxes (each in its own frame).
+def track_points(track: Track, frame_points: _FramePoints, *, margin: int = 1, grow: float = 0.0,
+                 frames: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Indices of the cloud's points inside a track's boxes (each in its own frame), increasing.
 
     Parameters
     ----------
@@ -220,15 +229,57 @@ def track_points(track: Track, frame_points: _FramePoints, *, margin: int = 1, g
     grow : float
         Each side grown by this fraction of the box's size too (the ring of a flange is wider than
         its pipe's box).
+    frames : bool
+        Also return the frame of each point ((n,) int64; a slab holds each point once).
     """
-    out = []
+    out, fr = [], []
     for f, (left, top, w, h) in zip(track.frames.tolist(), track.boxes):
         idx, col, row = frame_points.get(int(f))
         mx, my = margin + grow * w, margin + grow * h
         c0, r0 = left - 1 - mx, top - 1 - my
         inside = (col >= c0) & (col < left - 1 + w + mx) & (row >= r0) & (row < top - 1 + h + my)
         out.append(idx[inside])
-    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+        fr.append(np.full(int(inside.sum()), int(f), np.int64))
+    if not out:
+        return (np.zeros(0, np.int64), np.zeros(0, np.int64)) if frames else np.zeros(0, np.int64)
+    idx, first = np.unique(np.concatenate(out), return_index=True)
+    return (idx, np.concatenate(fr)[first]) if frames else idx
+
+
+def end_frames_off(frames: np.ndarray, point_frames: np.ndarray, inlier: np.ndarray, min_share: float,
+                   *, min_points: int = 5, keep: int = 3) -> tuple[int, int]:
+    """How many of a track's first and last frames to leave out: those whose points are under
+    ``min_share`` inliers of the fit, from each end inwards (frames with fewer than ``min_points``
+    points are passed over, at least ``keep`` frames with points stay, and nothing is left out when
+    no frame agrees with the fit).
+
+    Parameters
+    ----------
+    frames : (m,) int
+        The track's frames, in order.
+    point_frames, inlier : (n,) int, (n,) bool
+        Each fitted point's frame and whether it is an inlier.
+    """
+    order = np.asarray(frames, np.int64)
+    pos = np.searchsorted(order, point_frames)
+    n = np.bincount(pos, minlength=len(order))
+    good = np.bincount(pos, weights=inlier.astype(float), minlength=len(order))
+    counted = n >= min_points
+    bad = counted & (good < min_share * np.maximum(n, 1))
+    seen = np.flatnonzero(counted)
+    if len(seen) <= keep or bad[seen].all():           # a fit no frame agrees with is no better cut
+        return 0, 0
+    lo = 0
+    while lo < len(seen) - keep and bad[seen[lo]]:
+        lo += 1
+    hi = len(seen)
+    while hi - lo > keep and bad[seen[hi - 1]]:
+        hi -= 1
+    if lo == 0 and hi == len(seen):
+        return 0, 0
+    first = seen[lo - 1] + 1 if lo else 0                  # frames up to the last bad one at each end
+    last = seen[hi] if hi < len(seen) else len(order)
+    return int(first), int(len(order) - last)
 
 
 def _box_centres_3d(track: Track, mapping: SliceMapping) -> np.ndarray:
@@ -275,7 +326,8 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
         ``reason`` is a failure.
     """
     rp = params or RecoveryParams()
-    idx = track_points(track, frame_points, margin=rp.margin)
+    known = np.zeros((0, 3))                                    # flanges found before a trim
+    idx, point_frames = track_points(track, frame_points, margin=rp.margin, frames=True)
     key = ((sequence, int(track.id)),)
     score = float(np.mean(track.scores))
     if len(idx) < rp.min_points:
@@ -285,6 +337,25 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
     pts = np.asarray(xyz[idx], dtype=np.float64)
     axis, centre, radius = _initial(track, pts, frame_points.mapping)
     rec = _fit(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
+    if rec.ok and rp.min_end_share > 0 and not track.variant:
+        # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
+        # sides, they do not reach past its ends)
+        # the fit's points and inliers are those it kept (one object of several): their frames
+        pf = point_frames[np.searchsorted(idx, rec.points)]
+        head, tail = end_frames_off(track.frames, pf, rec.fit.inliers, rp.min_end_share)
+        if (head or tail) and rp.split_at_flanges and rec.fit.radius <= rp.max_flange_pipe_radius:
+            # a flange's slice holds few of the pipe's inliers too, and may be among the frames
+            # left out: the flanges are looked for on the whole run, and kept with what is left
+            wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
+            brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64))
+            known = rec.fit.p0 + brk[:, None] * rec.fit.axis
+        if head or tail:
+            track = _trimmed(track, head, tail)
+            idx, point_frames = track_points(track, frame_points, margin=rp.margin, frames=True)
+            again = _fit(idx, xyz, key, track.orientation, score, rp, axis=rec.fit.axis, centre=rec.fit.p0,
+                         radius=rec.fit.radius)
+            if again.ok:
+                rec = again
     if rec.ok:
         px = frame_points.mapping.pixel
         widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
@@ -294,7 +365,14 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
     if not rec.ok or not rp.split_at_flanges:
         return [rec]
     wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
-    return _split(rec, wide, xyz, rp)
+    return _split(rec, wide, xyz, rp, known=known)
+
+
+def _trimmed(track: Track, head: int, tail: int) -> Track:
+    """``track`` without its first ``head`` and last ``tail`` frames."""
+    sl = slice(head, len(track.frames) - tail)
+    return replace(track, frames=track.frames[sl], boxes=track.boxes[sl], scores=track.scores[sl],
+                   online=track.online[sl])
 
 
 def _fit(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, rp: RecoveryParams, *,
@@ -403,12 +481,17 @@ def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[
     return None
 
 
-def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams) -> list[Recovered]:
-    """Cut a fitted run at its flanges and fit each piece again."""
+def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams, *,
+           known: np.ndarray | None = None) -> list[Recovered]:
+    """Cut a fitted run at its flanges (those found among ``wide`` points and the ``known`` ones,
+    (k, 3) points found before the run's ends were trimmed) and fit each piece again."""
     fit = rec.fit
     if fit.radius > rp.max_flange_pipe_radius:
         return [rec]
     brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64))
+    if known is not None and len(known):
+        t = (np.asarray(known, float) - fit.p0) @ fit.axis
+        brk = np.unique(np.r_[brk, t[np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)] if len(brk) else t])
     if not len(brk):
         return [rec]
     # every flange found is kept with the pieces, those at an end too: the run a track began at a
