@@ -286,7 +286,14 @@ def test_fused_cylinders_undo_redo_and_switching_axes(qtbot, tmp_path, multi):
     cid2 = next(c for c in r.ids() if r.tracks_of(c, "z") and not r.tracks_of(c, "x"))
     mode.select(cid2)
     assert mode.seq_name == "z"
-    tid = r.tracks_of(cid2, "z")[0]
+    tracks = r.tracks_of(cid2, "z")
+    tid = max(tracks, key=lambda t: w.doc.tracks[t].count())
+    # the cylinder of its longest track alone (another piece beside it would hold its far end)
+    for other in tracks:
+        if other != tid:
+            w.push(cmd.DeleteTrack(other))
+    _idle(qtbot, mode)
+    assert r.tracks_of(cid2, "z") == [tid]
     a, b = w.doc.tracks[tid].span()
     full = r.cylinder(cid2).length
     w.push(cmd.EndTrackHere(tid, (a + b) // 2))
