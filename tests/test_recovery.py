@@ -413,13 +413,11 @@ def test_a_tilted_pipe_seen_all_round_cuts_at_a_flange_seen_on_one_side():
     # a flat face as wide (rho = d / cos) in the same sectors is no flange
     d = 0.08
     face_ang = rng.uniform(ang[ring].min(), ang[ring].max(), 300)
-    e1 = np.cross(fit.axis, [1.0, 0, 0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(fit.axis, e1)
     mid = float(np.median(ang[ring]))
     r_face = d / np.cos(face_ang - mid)
     tt = brk[0] + rng.uniform(-0.02, 0.02, 300)
     # axial_radial measures angles from its own frame: rebuild the points from (t, rho, angle)
+    # about the first ring point (mirrored or not, rho = d / cos(angle - mid) is a straight face)
     t0, r0, a0 = axial_radial(pts[ring][:1], fit)
     q = pts[ring][0] - fit.p0 - t0[0] * fit.axis
     u = q / np.linalg.norm(q)
@@ -430,19 +428,26 @@ def test_a_tilted_pipe_seen_all_round_cuts_at_a_flange_seen_on_one_side():
     assert len(flange_breaks(fit, flat)) == 0
 
 
-def test_a_flange_just_short_of_a_runs_end_cuts_off_the_next_pipes_stub():
-    """A track that ran one slice past a flange into the next pipe: the cylinder ends at the flange
-    (the stub beyond it is the next pipe's, too short to stand alone), so it is not fused across
-    with the track of that pipe."""
+def _pipe_with_flange(rim_density: float):
+    """A vertical pipe (r 0.05 m, z 0.1-3.0) with a flange's rim at z = 2, sliced along z: the
+    points, cloud, slicing, the pipe's perfect track and the median z of each of its frames."""
     rng = np.random.default_rng(5)
     pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
-    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 40000.0, rng)
+    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, rim_density, rng)
     xyz = np.concatenate([pipe, rim]).astype(np.float32)
     owner = np.r_[np.ones(len(pipe), int), np.full(len(rim), 2)]
     cloud = PointCloud(xyz)
     result = slice_cloud(cloud, params=SliceParams())
     full = gt_track(result, xyz, owner, 1)
     z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+    return xyz, cloud, result, full, z
+
+
+def test_a_flange_just_short_of_a_runs_end_cuts_off_the_next_pipes_stub():
+    """A track that ran one slice past a flange into the next pipe: the cylinder ends at the flange
+    (the stub beyond it is the next pipe's, too short to stand alone), so it is not fused across
+    with the track of that pipe."""
+    xyz, cloud, result, full, z = _pipe_with_flange(40000.0)
     past = int(np.flatnonzero(z > 2.1)[0]) + 1                # the slices up to one past the flange
     a = Track(1, False, full.frames[:past], full.boxes[:past], full.scores[:past], full.online[:past], None)
     rest = int(np.flatnonzero(z > 2.2)[0])
@@ -510,15 +515,7 @@ def test_a_flange_in_the_frames_a_trim_leaves_out_still_ends_the_cylinder(monkey
     stays with it, so the pipe below is not fused across it."""
     import slicetrack.detection.recovery as recovery
 
-    rng = np.random.default_rng(5)
-    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
-    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 400000.0, rng)
-    xyz = np.concatenate([pipe, rim]).astype(np.float32)
-    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim), 2)]
-    cloud = PointCloud(xyz)
-    result = slice_cloud(cloud, params=SliceParams())
-    full = gt_track(result, xyz, owner, 1)
-    z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+    xyz, cloud, result, full, z = _pipe_with_flange(400000.0)
     at = int(np.argmin(np.abs(z - 2.0)))                   # the slice holding the flange
     a = Track(1, False, full.frames[:at - 1], full.boxes[:at - 1], full.scores[:at - 1], full.online[:at - 1], None)
     b = Track(2, False, full.frames[at:], full.boxes[at:], full.scores[at:], full.online[at:], None)
