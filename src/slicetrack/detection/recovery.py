@@ -350,12 +350,11 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
             brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64))
             known = rec.fit.p0 + brk[:, None] * rec.fit.axis
         if head or tail:
-            track = _trimmed(track, head, tail)
-            idx, point_frames = track_points(track, frame_points, margin=rp.margin, frames=True)
-            again = _fit(idx, xyz, key, track.orientation, score, rp, axis=rec.fit.axis, centre=rec.fit.p0,
-                         radius=rec.fit.radius)
-            if again.ok:
-                rec = again
+            trimmed = _trimmed(track, head, tail)
+            again = _fit(track_points(trimmed, frame_points, margin=rp.margin), xyz, key, track.orientation,
+                         score, rp, axis=rec.fit.axis, centre=rec.fit.p0, radius=rec.fit.radius)
+            if again.ok:                   # the checks below and the flange cuts read the trimmed track
+                rec, track = again, trimmed
     if rec.ok:
         px = frame_points.mapping.pixel
         widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
