@@ -23,7 +23,7 @@ from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.hog import CHANNELS, channels
 from slicetrack.detection.parts import PartModel
-from slicetrack.detection.score_maps import onto_threshold, size_bands
+from slicetrack.detection.score_maps import band_edges, onto_threshold, size_bands
 from slicetrack.detection.shape import extend_arcs
 from slicetrack.detection.strips import StripStage
 from slicetrack.detection.tiles import tiles_of
@@ -66,14 +66,11 @@ class Thresholds:
     verifier_bands: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "bands", tuple(float(v) for v in self.bands))
+        object.__setattr__(self, "bands", band_edges(self.bands))
         object.__setattr__(self, "verifier_bands", tuple(float(v) for v in self.verifier_bands))
-        if self.bands or self.verifier_bands:
-            if len(self.verifier_bands) != len(self.bands) + 1:
-                raise ParameterError(f"{len(self.bands)} band edges need {len(self.bands) + 1} verifier "
-                                     f"thresholds, not {len(self.verifier_bands)}")
-            if any(b <= a for a, b in zip(self.bands, self.bands[1:])) or self.bands[0] <= 0:
-                raise ParameterError(f"band edges must be positive and increasing, not {self.bands}")
+        if (self.bands or self.verifier_bands) and len(self.verifier_bands) != len(self.bands) + 1:
+            raise ParameterError(f"{len(self.bands)} band edges need {len(self.bands) + 1} verifier "
+                                 f"thresholds, not {len(self.verifier_bands)}")
 
 
 @dataclass(frozen=True, eq=False)

@@ -490,7 +490,8 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64))
     if known is not None and len(known):
         t = (np.asarray(known, float) - fit.p0) @ fit.axis
-        brk = np.unique(np.r_[brk, t[np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)] if len(brk) else t])
+        new = np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)      # all True when brk is empty
+        brk = np.unique(np.r_[brk, t[new]])
     if not len(brk):
         return [rec]
     # every flange found is kept with the pieces, those at an end too: the run a track began at a

@@ -11,7 +11,17 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["onto_threshold", "size_bands"]
+from slicetrack.errors import ParameterError
+
+__all__ = ["band_edges", "onto_threshold", "size_bands"]
+
+
+def band_edges(edges) -> tuple[float, ...]:
+    """``edges`` as a tuple of floats, checked: positive and increasing (px; empty: no bands)."""
+    out = tuple(float(v) for v in edges)
+    if any(b <= a for a, b in zip(out, out[1:])) or any(v <= 0 for v in out):
+        raise ParameterError(f"band edges must be positive and increasing, not {out}")
+    return out
 
 
 def onto_threshold(p: np.ndarray, t_from: np.ndarray | float, t_to: float) -> np.ndarray:

@@ -88,7 +88,7 @@ def band_thresholds(hits: list[np.ndarray], false: list[np.ndarray], allowed: in
     n_false = [min(len(np.asarray(f)), allowed) for f in false]
     best = np.full((B, A), -1, np.int64)
     pick = np.zeros((B, A), np.int64)
-    for a in range(min(n_false[0], allowed) + 1):
+    for a in range(n_false[0] + 1):
         best[0, a] = curves[0][1][a]
         pick[0, a] = a
     for b in range(1, B):

@@ -29,6 +29,7 @@ from slicetrack.detection.cascade import CascadeDetector, Thresholds, orientatio
 from slicetrack.detection.detector_files import save_detector
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.parts import PartLayout, PartModel
+from slicetrack.detection.score_maps import band_edges
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import FAITHFUL_WINDOWS, WindowParams
 from slicetrack.errors import ModelError, ParameterError
@@ -128,10 +129,7 @@ class DetectorTrainingParams:
             raise ParameterError("stage recalls must be within (0, 1]")
         if self.strip_frame_step < 1:
             raise ParameterError("the strip frame step must be at least 1")
-        object.__setattr__(self, "verifier_bands", tuple(float(v) for v in self.verifier_bands))
-        if any(b <= a for a, b in zip(self.verifier_bands, self.verifier_bands[1:])) or \
-                any(v <= 0 for v in self.verifier_bands):
-            raise ParameterError(f"verifier band edges must be positive and increasing, not {self.verifier_bands}")
+        object.__setattr__(self, "verifier_bands", band_edges(self.verifier_bands))
 
 
 def faithful(params: DetectorTrainingParams) -> tuple[DetectorTrainingParams, WindowParams]:
