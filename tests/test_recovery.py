@@ -192,6 +192,13 @@ def test_fits_far_noisier_than_the_scene_are_refused():
     assert refused == [] and len(kept) == 4
     kept, refused = reject_rms_outliers(pipes + [edge], RecoveryParams(rms_outlier_factor=0))
     assert refused == []
+    # a noise-free scan: a pipe whose band holds a tee's points stands, a circle through a rack does not
+    clean = [rec(k, r, 0.004 * r) for k, r in enumerate((0.03, 0.05, 0.1, 0.2, 0.5, 0.08), start=1)]
+    teed, rack = rec(7, 0.25, 0.02 * 0.25), rec(8, 0.225, 0.036 * 0.225)
+    kept, refused = reject_rms_outliers(clean + [teed, rack])
+    assert [r.tracks for r in refused] == [rack.tracks] and "floor of 0.03" in refused[0].reason
+    kept, refused = reject_rms_outliers(clean + [teed, rack], RecoveryParams(rms_outlier_floor=0))
+    assert [r.tracks for r in refused] == [teed.tracks, rack.tracks]
 
 
 def test_a_circle_through_two_pipes_side_by_side_is_fitted_again_on_one():
@@ -531,3 +538,66 @@ def test_a_flange_in_the_frames_a_trim_leaves_out_still_ends_the_cylinder(monkey
     split = recovery._split
     monkeypatch.setattr(recovery, "_split", lambda *p, known=None, **k: split(*p, **k))
     assert len(recover_tracks([a, b], *args).cylinders) == 1
+
+
+def test_a_fit_on_fewer_inliers_than_a_track_needs_is_a_failure():
+    """A box of clutter holding a few points of a thin pipe: the fit finds a circle on a handful of
+    points (at 5 % noise medium plant 12 kept such a 0.4 m piece on 13 inliers of 39 points)."""
+    rng = np.random.default_rng(7)
+    pipe = cylinder_surface((1, 1, 0.2), (1, 1, 0.8), 0.03, 200.0, rng)
+    clutter = rng.uniform((0.9, 0.9, 0.2), (1.1, 1.1, 0.8), (60, 3))
+    xyz = np.concatenate([pipe, clutter]).astype(np.float32)
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    track = gt_track(result, xyz, np.ones(len(xyz), int), 1)
+    rec = recover_tracks([track], xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+    assert rec.cylinders == [] and len(rec.failures) == 1
+    assert "inliers (fewer than 30)" in rec.failures[0].reason
+    # the same fit stands when fewer inliers are enough: the inlier count refused it
+    loose = recover_tracks([track], xyz, np.zeros(3), result.mapping, result.offsets, result.indices,
+                           params=RecoveryParams(min_points=10))
+    assert len(loose.cylinders) == 1 and 10 <= loose.cylinders[0].n_points < 30
+
+
+def test_a_fit_a_plane_explains_as_well_is_flat_whatever_its_arc():
+    """At 5 % noise a 1.07 m circle through the arcs of two rack pipes, its axis 10 degrees off
+    theirs, covered 220 degrees of arc while a plane fitted its inliers as well as it did; the arc
+    rule alone let it through."""
+    from slicetrack.detection.cylinder_checks import arc_and_flatness
+    from slicetrack.detection.recovery import shape_failure
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    rng = np.random.default_rng(8)
+    plate = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(-0.4, 0.4, 4000), rng.normal(0, 0.01, 4000)]
+    # an axis crossing the plate, steeply: its points lie all round it
+    p0, p1 = np.array([-0.3, 0, -1.0]), np.array([0.3, 0, 1.0])
+    fit = CylinderFit(True, "", p0, p1, 0.5, np.ones(len(plate), bool), 0.012, len(plate))
+    arc, flat = arc_and_flatness(fit, plate)
+    assert arc >= RecoveryParams().min_arc_deg and flat < 2.0
+    assert "flat" in shape_failure(fit, plate)
+    assert shape_failure(fit, plate, RecoveryParams(max_flat_any_arc=0.0)) == ""   # the arc rule passes it
+    # a pipe's own fit stands: a plane is far worse on its arc
+    pipe = cylinder_surface((0, 0, 0), (0, 0, 2), 0.1, 3000.0, rng)
+    pipe += rng.normal(0, 0.005, pipe.shape)
+    own = fit_cylinder(pipe)
+    assert own.ok and shape_failure(own, pipe) == ""
+
+
+def test_the_edge_of_a_tees_branch_is_no_flange():
+    """Medium plant 12 at 0 % noise: the run of pipe 103 (r 0.25 m) that begins at a tee. z slabs
+    cut the tee's downward branch into rings at one distance from the pipe's axis, tight in four
+    sectors at the branch's edge; the pipe was cut there (twice: at both edges), and its two halves
+    were never fused. The branch's side goes on along the pipe where a flange's ring ends."""
+    from pathlib import Path
+
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    d = np.load(Path(__file__).parent / "data" / "tee_edge_medium12.npz")
+    pts = d["points"].astype(np.float64)                  # the cloud around the run, from its p0
+    fit = CylinderFit(True, "", np.zeros(3), d["axis"] * float(d["length"]), float(d["radius"]),
+                      np.ones(len(pts), bool), 0.005, len(pts))
+    assert len(flange_breaks(fit, pts)) == 0
+    # the same ring, alone (the branch's side cut away beyond it), is a flange seen on one side
+    t = (pts - fit.p0) @ fit.axis
+    rho = np.linalg.norm(pts - np.outer(t, fit.axis), axis=1)
+    lone = pts[~((rho > 1.25 * fit.radius) & (t < -0.1))]
+    assert np.allclose(flange_breaks(fit, lone), [-0.025])

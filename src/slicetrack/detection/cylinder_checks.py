@@ -72,12 +72,15 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     r = fit.radius
     t, rho, ang = axial_radial(np.asarray(pts, dtype=np.float64), fit)
     length = fit.length
-    ring = (rho >= 1.25 * r) & (rho <= 2.2 * r + 0.01) & (t > -bin_size) & (t < length + bin_size)
+    wide = (rho >= 1.25 * r) & (rho <= 2.2 * r + 0.01)          # beyond the run's ends too
+    ring = wide & (t > -bin_size) & (t < length + bin_size)
     if ring.sum() < min_points:
         return np.zeros(0)
     b = np.floor(t[ring] / bin_size).astype(np.int64)
     s = np.floor((ang[ring] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
     rr = rho[ring]
+    t_wide = t[wide]
+    s_wide = np.floor((ang[wide] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
     pipe = np.abs(rho - r) < 0.15 * r
     tp = t[pipe]
     sp = np.floor((ang[pipe] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
@@ -115,11 +118,28 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         near = np.abs(tp - centre) < max(0.3, 3 * r)
         seen = set(np.unique(sp[near]).tolist())
         reach = len(seen) * (1.0 - (1.0 - 1.0 / max(len(seen), 1)) ** int(m.sum()))
-        tight = len(sectors) >= 4 and concentric >= 0.95 and agree == len(per_sector)
+        tight = (len(sectors) >= 4 and concentric >= 0.95 and agree == len(per_sector)
+                 and _short_along(t_wide, s_wide, sectors, centre, r, int(m.sum()), bin_size))
         if seen and len(sectors & seen) < 0.7 * reach and not tight:
             continue
         out.append(centre)
     return np.array(out)
+
+
+def _short_along(t_ring: np.ndarray, s_ring: np.ndarray, sectors: set, centre: float, r: float,
+                 count: int, bin_size: float) -> bool:
+    """Whether a ring at ``centre`` ends along the axis as a flange does: a flange is at most half a
+    radius long (4 cm at least), so a bin's length beyond that on either side, its sectors hold under
+    a third of its ``count`` ring points. The side of a tee's branch rises from the pipe over twice
+    the branch's radius, in the same sectors (medium plant 12's r 0.25 m pipe 103 was cut at both
+    edges of its tee's branch at 0 % noise)."""
+    d = 0.5 * max(0.04, 0.5 * r) + bin_size
+    same = np.isin(s_ring, list(sectors))
+    for side in (-1.0, 1.0):
+        lo, hi = sorted((centre + side * d, centre + side * (d + bin_size)))
+        if int((same & (t_ring >= lo) & (t_ring < hi)).sum()) >= count / 3:
+            return False
+    return True
 
 
 def arc_and_flatness(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:

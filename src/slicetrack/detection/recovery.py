@@ -45,7 +45,9 @@ class RecoveryParams:
     margin : int
         Pixels added around each box when gathering its points.
     min_points : int
-        Tracks with fewer points are not fitted.
+        Tracks with fewer points are not fitted, and a fit (or a piece cut at a flange) with fewer
+        inliers is a failure (at 5 % noise a 0.4 m piece of clutter was kept on 13 inliers of its
+        39 points; the fewest a true cylinder of medium plant 12 had was 181).
     max_radius : float
         Fits with a larger radius are failures, m.
     min_length_over_radius : float
@@ -64,6 +66,11 @@ class RecoveryParams:
         A fit whose inliers cover less than this arc around the axis and that a plane fits nearly
         as well (plane rms under ``min_flatness`` times the cylinder's) is a flat patch (a platform
         or a beam in a strip), not a cylinder.
+    max_flat_any_arc : float
+        Whatever the arc, a fit that a plane fits about as well (plane rms under this times the
+        cylinder's) is not a cylinder: the curvature is not in its points (at 5 % noise a 1.07 m
+        circle through the arcs of two rack pipes 0.41 m apart covered 220 degrees at a ratio of
+        1.0; the true cylinders of medium plant 12 are at 4.5 or more at 5 %, 2.9 at 10 %).
     max_radius_over_box : float
         A track's cylinder may not be wider than its boxes: its radius is at most this times half
         the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
@@ -73,6 +80,12 @@ class RecoveryParams:
         refused clean fits of 0.25 m rack pipes at 0 % noise, whose bands held 5 mm of clutter (0.02
         radii, the scene's median 0.007), and the box edges and bridged circles it was for are now
         refused as not round.
+    rms_outlier_floor : float
+        The bar of :func:`reject_rms_outliers` is never under this many radii. In a noise-free
+        scan the median is a millimetre or two, and 3 times it refused pipes whose inlier bands hold
+        a few millimetres of a tee's, a flange's or a support's points: at 0 % noise medium plant 12
+        lost four true cylinders at 0.016-0.029 radii, while the misfits the rule is for (a circle
+        through three rack pipes, a pipe's cap) were at 0.036 and 0.040.
     max_out_of_round, out_of_round_noise : float
         A fit whose surface departs from its circle (:func:`out_of_round`) by more than
         ``max_out_of_round`` radii plus ``out_of_round_noise`` times the noise is refused: a box, an
@@ -116,8 +129,10 @@ class RecoveryParams:
     max_radius_change: float = 0.04
     min_arc_deg: float = 150.0
     min_flatness: float = 6.0
+    max_flat_any_arc: float = 2.0
     max_radius_over_box: float = 1.5
     rms_outlier_factor: float = 3.0
+    rms_outlier_floor: float = 0.03
     max_out_of_round: float = 0.025
     out_of_round_noise: float = 0.15
     fuse: bool = True
@@ -390,22 +405,38 @@ def _fit(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, 
         if single is not None:
             fit, sel = single
             idx, pts = idx[sel], pts[sel]
+    return Recovered(key, fit, idx, shape_failure(fit, pts, rp), orientation, score)
+
+
+def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None) -> str:
+    """Why a fit is not a cylinder ("" when nothing speaks against it): too few inliers, too wide,
+    too short, too noisy, flat (a plane fits its inliers nearly as well) or tapering.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+        A successful fit of ``pts``.
+    pts : (n, 3) float64
+        The points it was fitted on (``fit.inliers`` indexes them).
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    if fit.n_inliers < rp.min_points:
+        return f"{fit.n_inliers} inliers (fewer than {rp.min_points})"
     if fit.radius > rp.max_radius:
-        return Recovered(key, fit, idx, f"radius {fit.radius:.3f} m above {rp.max_radius} m", orientation, score)
+        return f"radius {fit.radius:.3f} m above {rp.max_radius} m"
     if fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
-        return Recovered(key, fit, idx, f"length {fit.length:.3f} m under {rp.min_length} m or "
-                         f"{rp.min_length_over_radius} radii", orientation, score)
+        return f"length {fit.length:.3f} m under {rp.min_length} m or {rp.min_length_over_radius} radii"
     if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
-        return Recovered(key, fit, idx, f"rms {fit.rms:.4f} m: not a cylinder", orientation, score)
+        return f"rms {fit.rms:.4f} m: not a cylinder"
     arc, flat = arc_and_flatness(fit, pts[fit.inliers])
-    if arc < rp.min_arc_deg and flat < rp.min_flatness:
-        return Recovered(key, fit, idx, f"a {arc:.0f} degree arc that a plane fits nearly as well "
-                         f"(plane / cylinder rms {flat:.1f}): flat, not a cylinder", orientation, score)
+    if (arc < rp.min_arc_deg and flat < rp.min_flatness) or flat < rp.max_flat_any_arc:
+        return (f"a {arc:.0f} degree arc that a plane fits nearly as well (plane / cylinder rms "
+                f"{flat:.1f}): flat, not a cylinder")
     change = radius_change(fit, pts)
     if change > rp.max_radius_change * fit.radius + 0.002:
-        return Recovered(key, fit, idx, f"radius changes by {change:.3f} m along the axis: not a cylinder "
-                         "(a sphere, a cone)", orientation, score)
-    return Recovered(key, fit, idx, "", orientation, score)
+        return f"radius changes by {change:.3f} m along the axis: not a cylinder (a sphere, a cone)"
+    return ""
 
 
 def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> CylinderFit:
@@ -590,20 +621,22 @@ def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | Non
     as a thin cylinder, a cylinder through several objects).
 
     Noise differs from scan to scan, so the bar is the median of rms / radius over the fitted
-    cylinders (most of them pipes), times ``rms_outlier_factor``, plus 0.5 mm; with fewer than 5 fits
-    nothing is refused.
+    cylinders (most of them pipes), times ``rms_outlier_factor`` but at least ``rms_outlier_floor``,
+    plus 0.5 mm; with fewer than 5 fits nothing is refused.
     """
     rp = params or RecoveryParams()
     good = [r for r in recovered if r.ok]
     if rp.rms_outlier_factor <= 0 or len(good) < 5:
         return good, []
-    bar = rp.rms_outlier_factor * float(np.median([r.fit.rms / max(r.fit.radius, 1e-9) for r in good]))
+    median = float(np.median([r.fit.rms / max(r.fit.radius, 1e-9) for r in good]))
+    bar = max(rp.rms_outlier_factor * median, rp.rms_outlier_floor)
+    why = (f"{rp.rms_outlier_factor:g} x the scene's median {median:.3f}" if bar > rp.rms_outlier_floor
+           else f"the floor of {rp.rms_outlier_floor:g} (the scene's median {median:.3f})")
 
     def reason(r: Recovered) -> str:
         if r.fit.rms <= bar * r.fit.radius + 0.0005:
             return ""
-        return (f"rms {r.fit.rms * 1000:.1f} mm = {r.fit.rms / max(r.fit.radius, 1e-9):.3f} radii, above "
-                f"{rp.rms_outlier_factor:g} x the scene's median {bar / rp.rms_outlier_factor:.3f}")
+        return f"rms {r.fit.rms * 1000:.1f} mm = {r.fit.rms / max(r.fit.radius, 1e-9):.3f} radii, above {why}"
 
     return _refuse_where(good, reason)
 
