@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -601,3 +603,61 @@ def test_the_edge_of_a_tees_branch_is_no_flange():
     rho = np.linalg.norm(pts - np.outer(t, fit.axis), axis=1)
     lone = pts[~((rho > 1.25 * fit.radius) & (t < -0.1))]
     assert np.allclose(flange_breaks(fit, lone), [-0.025])
+
+
+def test_no_fusion_reaches_across_a_flange_through_a_third_piece():
+    """Medium plant 12 at 3 % noise: the run below a flange reached 9 cm past it (too near its end
+    to cut), a short piece of the pipe above lay half a metre on, clear of the flange, and once
+    those two were fused, the long run above overlapped the result and joined it as "the same pipe
+    found twice": pipes 47 and 68 came out fused with the pipes below them."""
+    from slicetrack.detection.recovery import Recovered, fuse
+
+    rng = np.random.default_rng(6)
+    xyz = cylinder_surface((1, 1, 3.9), (1, 1, 7.6), 0.05, 8000.0, rng)
+    xyz += rng.normal(0, 0.0015, xyz.shape)
+    flange = np.array([[1.0, 1.0, 6.07]])
+
+    def piece(k, lo, hi, breaks):
+        idx = np.flatnonzero((xyz[:, 2] >= lo) & (xyz[:, 2] <= hi))
+        fit = fit_cylinder(xyz[idx])
+        assert fit.ok
+        return Recovered((("z", k),), fit, idx, breaks=breaks)
+
+    below = piece(1, 3.9, 6.16, flange)
+    short = piece(2, 6.7, 7.16, np.zeros((0, 3)))
+    above = piece(3, 6.13, 7.56, flange)
+    out = fuse([below, short, above], xyz=xyz)
+    spans = sorted((round(min(r.fit.p0[2], r.fit.p1[2]), 1), round(max(r.fit.p0[2], r.fit.p1[2]), 1)) for r in out)
+    assert spans == [(3.9, 6.2), (6.1, 7.6)], spans
+    assert sorted(len(r.tracks) for r in out) == [1, 2]
+    # with no flange found, the three are one pipe
+    plain = [replace(r, breaks=np.zeros((0, 3))) for r in (below, short, above)]
+    assert len(fuse(plain, xyz=xyz)) == 1
+
+
+def test_a_fit_across_a_flange_another_fit_found_is_cut_there():
+    """Two tracks follow one pipe over a flange and only one finds it: the other is cut there too
+    (at 0 % noise medium plant 12's track 37 spanned the flange at x = 15.44 m that track 40 found,
+    and came out as a false 12 m cylinder across it)."""
+    from slicetrack.detection.recovery import Recovered, cut_at_shared_flanges, fuse
+
+    rng = np.random.default_rng(9)
+    xyz = cylinder_surface((1, 1, 3.9), (1, 1, 7.6), 0.05, 8000.0, rng)
+    flange = np.array([[1.0, 1.0, 6.07]])
+
+    def piece(k, lo, hi, breaks):
+        idx = np.flatnonzero((xyz[:, 2] >= lo) & (xyz[:, 2] <= hi))
+        return Recovered((("z", k),), fit_cylinder(xyz[idx]), idx, breaks=breaks)
+
+    across, lower, upper = piece(1, 3.9, 7.6, np.zeros((0, 3))), piece(2, 3.9, 6.05, flange), piece(3, 6.1, 7.6, flange)
+    cut = cut_at_shared_flanges([across, lower, upper], xyz)
+    spans = sorted((round(min(r.fit.p0[2], r.fit.p1[2]), 1), round(max(r.fit.p0[2], r.fit.p1[2]), 1)) for r in cut)
+    assert spans == [(3.9, 6.0), (3.9, 6.0), (6.1, 7.6), (6.1, 7.6)], spans
+    assert all(len(r.breaks) == 1 for r in cut)
+    out = fuse([across, lower, upper], xyz=xyz)
+    assert sorted(sorted(k for _, k in r.tracks) for r in out) == [[1, 2], [1, 3]]
+    # a parallel pipe's flange beside it is not its own; nor is one at its very end
+    beside = replace(lower, breaks=flange + [0.3, 0, 0])
+    assert len(cut_at_shared_flanges([across, beside], xyz)) == 2
+    at_end = replace(lower, breaks=np.array([[1.0, 1.0, 7.55]]))
+    assert len(cut_at_shared_flanges([across, at_end], xyz)) == 2

@@ -523,6 +523,13 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
         t = (np.asarray(known, float) - fit.p0) @ fit.axis
         new = np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)      # all True when brk is empty
         brk = np.unique(np.r_[brk, t[new]])
+    return _cut_at(rec, brk, xyz, rp)
+
+
+def _cut_at(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams) -> list[Recovered]:
+    """Cut a fitted run at the flanges at axial positions ``brk`` (from ``rec.fit.p0``, increasing)
+    and fit each piece again; every piece keeps all the flanges as its ``breaks``."""
+    fit = rec.fit
     if not len(brk):
         return [rec]
     # every flange found is kept with the pieces, those at an end too: the run a track began at a
@@ -741,7 +748,11 @@ def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, map
     return RecoveryResult(cylinders, {t: c for (_, t), c in cyl_of.items()}, labels, bad)
 
 
-def _fusable(a: Recovered, b: Recovered, max_gap: float) -> bool:
+def _fusable(a: Recovered, b: Recovered, max_gap: float, min_piece: float = 0.1) -> bool:
+    """Whether two fits are pieces of one cylinder: parallel, of one radius, on one line, at most
+    ``max_gap`` apart, and with no flange either found between them or inside what their union
+    would be (more than ``min_piece`` from its ends: the pieces were cut there, and a fit that
+    overlaps both would otherwise join them across it)."""
     fa, fb = a.fit, b.fit
     ax, bx = fa.axis, fb.axis
     if abs(float(ax @ bx)) < np.cos(np.radians(5.0)):
@@ -764,6 +775,12 @@ def _fusable(a: Recovered, b: Recovered, max_gap: float) -> bool:
     gap = max(tb[0] - ta[1], ta[0] - tb[1])
     if gap > max_gap:
         return False
+    lo_u, hi_u = min(ta[0], tb[0]), max(ta[1], tb[1])
+    for brk in (a.breaks, b.breaks):
+        if len(brk):
+            tk = (brk - fa.p0) @ ax
+            if np.any((tk > lo_u + min_piece) & (tk < hi_u - min_piece)):
+                return False
     overlap = min(ta[1], tb[1]) - max(ta[0], tb[0])
     if overlap >= 0.5 * min(ta[1] - ta[0], tb[1] - tb[0]):
         return True                                    # one cylinder found twice
@@ -787,21 +804,70 @@ def _merge(a: Recovered, b: Recovered, idx: np.ndarray, xyz: np.ndarray, rp: Rec
     return merged if ok else None
 
 
+def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                          ) -> list[Recovered]:
+    """Cut each fit at the flanges that the fits on its line found and it did not.
+
+    Two tracks often follow one pipe over a flange, and only one of them finds it (the other's
+    boxes miss its ring, or its slabs do): the one that spans the flange would join the pipes on
+    either side. A flange counts for a fit when a parallel fit (within 5 degrees) found it within
+    ``max(r / 2, 0.03)`` of its axis and more than ``min_piece`` inside its ends; the pieces are
+    fitted again as :func:`_split` does, and keep every flange they were cut at.
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+        Successful fits (failures are dropped).
+    xyz : (N, 3)
+        The cloud the fits' ``points`` index.
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    items = [r for r in recovered if r.ok]
+    if not rp.split_at_flanges:
+        return items
+    out = []
+    for i, r in enumerate(items):
+        fit = r.fit
+        if fit.radius > rp.max_flange_pipe_radius:
+            out.append(r)
+            continue
+        foreign = [o.breaks for j, o in enumerate(items)
+                   if j != i and len(o.breaks) and abs(float(o.fit.axis @ fit.axis)) >= np.cos(np.radians(5.0))]
+        if not foreign:
+            out.append(r)
+            continue
+        pts = np.concatenate(foreign)
+        t = (pts - fit.p0) @ fit.axis
+        off = np.linalg.norm(pts - fit.p0 - np.outer(t, fit.axis), axis=1)
+        own = (np.asarray(r.breaks, float) - fit.p0) @ fit.axis if len(r.breaks) else np.zeros(0)
+        new = ((off < max(fit.radius / 2, 0.03)) & (t > rp.min_piece) & (t < fit.length - rp.min_piece)
+               & np.all(np.abs(t[:, None] - own[None, :]) > 0.05, axis=1))
+        if not new.any():
+            out.append(r)
+            continue
+        brk = np.unique(np.r_[own, t[new]])
+        out.extend(_cut_at(r, brk, xyz, rp))
+    return out
+
+
 def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xyz: np.ndarray | None = None
          ) -> list[Recovered]:
     """Merge fragments of one cylinder (and the same cylinder seen along several axes) until no
-    pair is fusable; each merge is fitted again on the union of their points."""
+    pair is fusable; each merge is fitted again on the union of their points. Fits are first cut at
+    the flanges the fits on their line found (:func:`cut_at_shared_flanges`)."""
     rp = params or RecoveryParams()
     items = [r for r in recovered if r.ok]
     if xyz is None or len(items) < 2:
         return items
+    items = cut_at_shared_flanges(items, xyz, rp)
     changed = True
     while changed:
         changed = False
         for i in range(len(items)):
             for j in range(i + 1, len(items)):
                 a, b = items[i], items[j]
-                if not _fusable(a, b, rp.max_gap):
+                if not _fusable(a, b, rp.max_gap, rp.min_piece):
                     continue
                 # all their points; when the clutter in both tracks' boxes pulls that fit off the
                 # pipe (fragments metres apart on a rack), their inliers alone
