@@ -661,3 +661,33 @@ def test_a_fit_across_a_flange_another_fit_found_is_cut_there():
     assert len(cut_at_shared_flanges([across, beside], xyz)) == 2
     at_end = replace(lower, breaks=np.array([[1.0, 1.0, 7.55]]))
     assert len(cut_at_shared_flanges([across, at_end], xyz)) == 2
+    # a short fit across it whose pieces are too short to stand goes: the others hold both pipes
+    stub = piece(4, 5.85, 6.3, np.zeros((0, 3)))
+    assert stub.fit.ok and stub.fit.length > RecoveryParams().min_length
+    assert [r.tracks for r in cut_at_shared_flanges([stub, lower, upper], xyz)] == [lower.tracks, upper.tracks]
+
+
+def test_a_short_piece_is_fused_on_the_longer_runs_line():
+    """At 10 % noise a 0.46 m piece continuing a 2 m run was fitted 2.7 degrees off it: its own line
+    put the run's far end 0.11 m away, and the two were left apart (one of them a false detection)."""
+    from slicetrack.detection.recovery import Recovered, fuse
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    rng = np.random.default_rng(10)
+    xyz = cylinder_surface((1, 1, 8.84), (1, 1, 11.2), 0.08, 6000.0, rng)
+    xyz += rng.normal(0, 0.008, xyz.shape)
+    run = np.flatnonzero(xyz[:, 2] <= 10.81)
+    piece = np.flatnonzero(xyz[:, 2] >= 10.75)
+    long_fit = fit_cylinder(xyz[run])
+    tilt = np.radians(2.7)
+    p0 = np.array([1.0, 1.0, 10.75])
+    p1 = p0 + 0.46 * np.array([np.sin(tilt), 0, np.cos(tilt)])
+    short_fit = CylinderFit(True, "", p0, p1, 0.082, np.ones(len(piece), bool), 0.004, len(piece))
+    a = Recovered((("z", 1),), long_fit, run)
+    b = Recovered((("z", 2),), short_fit, piece)
+    out = fuse([a, b], xyz=xyz)
+    assert len(out) == 1 and sorted(k for _, k in out[0].tracks) == [1, 2]
+    assert out[0].fit.length > 2.2
+    # a parallel pipe beside it is still another pipe
+    beside = replace(b, fit=replace(short_fit, p0=p0 + [0.2, 0, 0], p1=p1 + [0.2, 0, 0]))
+    assert len(fuse([a, beside], xyz=xyz)) == 2

@@ -76,10 +76,11 @@ class RecoveryParams:
         the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
     rms_outlier_factor : float
         Fits whose rms / radius exceeds this times the median over the scene's fits (plus 0.5 mm) are
-        refused (0: off); see :func:`reject_rms_outliers`. 3 since the roundness check below: 2
+        refused (0: off); see :func:`reject_rms_outliers`. 2 again since the floor below: 2 had
         refused clean fits of 0.25 m rack pipes at 0 % noise, whose bands held 5 mm of clutter (0.02
-        radii, the scene's median 0.007), and the box edges and bridged circles it was for are now
-        refused as not round.
+        radii, the scene's median 0.007), which the floor now keeps, and 3 let through thin box
+        edges at 10 % noise (0.15-0.17 radii, the scene's median 0.054). On medium plant 12 at 0-10 %
+        noise no true cylinder's fit came above 0.86 of the bar at 2.
     rms_outlier_floor : float
         The bar of :func:`reject_rms_outliers` is never under this many radii. In a noise-free
         scan the median is a millimetre or two, and 3 times it refused pipes whose inlier bands hold
@@ -131,7 +132,7 @@ class RecoveryParams:
     min_flatness: float = 6.0
     max_flat_any_arc: float = 2.0
     max_radius_over_box: float = 1.5
-    rms_outlier_factor: float = 3.0
+    rms_outlier_factor: float = 2.0
     rms_outlier_floor: float = 0.03
     max_out_of_round: float = 0.025
     out_of_round_noise: float = 0.15
@@ -526,9 +527,11 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     return _cut_at(rec, brk, xyz, rp)
 
 
-def _cut_at(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams) -> list[Recovered]:
+def _cut_at(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams, *,
+            keep_whole: bool = True) -> list[Recovered]:
     """Cut a fitted run at the flanges at axial positions ``brk`` (from ``rec.fit.p0``, increasing)
-    and fit each piece again; every piece keeps all the flanges as its ``breaks``."""
+    and fit each piece again; every piece keeps all the flanges as its ``breaks``. When no piece
+    stands, the whole run (``keep_whole``) or nothing."""
     fit = rec.fit
     if not len(brk):
         return [rec]
@@ -550,7 +553,7 @@ def _cut_at(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
                     centre=fit.p0, radius=fit.radius)
         if part.ok and part.fit.length >= rp.min_piece:
             pieces.append(replace(part, breaks=break_points))
-    return pieces or [replace(rec, breaks=break_points)]
+    return pieces or ([replace(rec, breaks=break_points)] if keep_whole else [])
 
 
 def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray,
@@ -766,9 +769,11 @@ def _fusable(a: Recovered, b: Recovered, max_gap: float, min_piece: float = 0.1)
         v = p - q0
         return float(np.linalg.norm(v - (v @ d) * d))
 
-    if max(dist_to_line(fb.p0, fa.p0, ax), dist_to_line(fb.p1, fa.p0, ax)) > reach:
-        return False
-    if max(dist_to_line(fa.p0, fb.p0, bx), dist_to_line(fa.p1, fb.p0, bx)) > reach:
+    # the shorter one's ends near the longer one's line: a short piece's own axis is the less sure
+    # (at 10 % noise a 0.46 m piece's 2.7 degrees put the far end of the 2 m run it continued 0.11 m
+    # off its line)
+    long_, short_ = (fa, fb) if fa.length >= fb.length else (fb, fa)
+    if max(dist_to_line(short_.p0, long_.p0, long_.axis), dist_to_line(short_.p1, long_.p0, long_.axis)) > reach:
         return False
     ta = sorted([0.0, float((fa.p1 - fa.p0) @ ax)])
     tb = sorted([float((fb.p0 - fa.p0) @ ax), float((fb.p1 - fa.p0) @ ax)])
@@ -812,7 +817,9 @@ def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: R
     boxes miss its ring, or its slabs do): the one that spans the flange would join the pipes on
     either side. A flange counts for a fit when a parallel fit (within 5 degrees) found it within
     ``max(r / 2, 0.03)`` of its axis and more than ``min_piece`` inside its ends; the pieces are
-    fitted again as :func:`_split` does, and keep every flange they were cut at.
+    fitted again as :func:`_split` does, and keep every flange they were cut at. A fit none of
+    whose pieces stands is dropped (1 % noise, medium plant 12: a 0.67 m fit across the flange
+    between pipes 61 and 62, both found by other fits, was a false detection).
 
     Parameters
     ----------
@@ -847,7 +854,9 @@ def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: R
             out.append(r)
             continue
         brk = np.unique(np.r_[own, t[new]])
-        out.extend(_cut_at(r, brk, xyz, rp))
+        # pieces too short to stand are the stubs of the pipes on either side, which the fits that
+        # found the flange hold: the run across it goes
+        out.extend(_cut_at(r, brk, xyz, rp, keep_whole=False))
     return out
 
 
