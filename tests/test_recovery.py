@@ -691,3 +691,27 @@ def test_a_short_piece_is_fused_on_the_longer_runs_line():
     # a parallel pipe beside it is still another pipe
     beside = replace(b, fit=replace(short_fit, p0=p0 + [0.2, 0, 0], p1=p1 + [0.2, 0, 0]))
     assert len(fuse([a, beside], xyz=xyz)) == 2
+
+
+def test_a_short_run_across_a_flange_is_two_stubs_not_a_cylinder():
+    """A 0.6 m track across a flange: neither side is long enough to stand, so there is no cylinder
+    (at 1 % noise medium plant 12 kept such a run whole, a false detection beside the two pipes)."""
+    rng = np.random.default_rng(11)
+    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
+    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(0.05 ** 2, 0.08 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, 1.98, 2.02)]
+    xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)]
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    full = gt_track(result, xyz, owner, 1)
+    z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+    near = np.flatnonzero(np.abs(z - 2.0) < 0.27)
+    short = Track(1, False, full.frames[near], full.boxes[near], full.scores[near], full.online[near], None)
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+    rp = RecoveryParams(max_radius_change=1.0)    # the flange's faces taper so short a run: that rule aside
+    rec = recover_tracks([short], *args, params=rp)
+    assert rec.cylinders == [] and len(rec.failures) == 1 and "stubs of two pipes" in rec.failures[0].reason
+    # without cuts at flanges it is one (wrong) cylinder across the flange
+    rec = recover_tracks([short], *args, params=replace(rp, split_at_flanges=False))
+    assert len(rec.cylinders) == 1

@@ -530,8 +530,11 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
 def _cut_at(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams, *,
             keep_whole: bool = True) -> list[Recovered]:
     """Cut a fitted run at the flanges at axial positions ``brk`` (from ``rec.fit.p0``, increasing)
-    and fit each piece again; every piece keeps all the flanges as its ``breaks``. When no piece
-    stands, the whole run (``keep_whole``) or nothing."""
+    and fit each piece again; every piece keeps all the flanges as its ``breaks``. When every piece
+    is too short to stand, the run is the stubs of two pipes on either side of a flange and is
+    returned as a failure (1 % noise, medium plant 12: a 0.67 m fit across the flange between
+    pipes 61 and 62 was a false detection); when the pieces fail otherwise, the whole run
+    (``keep_whole``) or nothing."""
     fit = rec.fit
     if not len(brk):
         return [rec]
@@ -543,6 +546,11 @@ def _cut_at(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     inner = brk[(brk > rp.min_piece) & (brk < fit.length - rp.min_piece)]
     if not len(inner):
         return [replace(rec, breaks=break_points)]
+    spans = np.diff(np.concatenate([[0.0], inner, [fit.length]])) - 0.06       # less the cut margins
+    if np.all(spans < max(rp.min_length, rp.min_length_over_radius * fit.radius)):
+        where = ", ".join(f"{v:.2f}" for v in inner)
+        return [replace(rec, breaks=break_points, reason=f"a flange {where} m inside a {fit.length:.2f} m run "
+                        "and no piece long enough: the stubs of two pipes")]
     pts = np.asarray(xyz[rec.points], dtype=np.float64)
     t, _, _ = axial_radial(pts, fit)
     edges = np.concatenate([[-np.inf], inner, [np.inf]])
@@ -856,7 +864,7 @@ def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: R
         brk = np.unique(np.r_[own, t[new]])
         # pieces too short to stand are the stubs of the pipes on either side, which the fits that
         # found the flange hold: the run across it goes
-        out.extend(_cut_at(r, brk, xyz, rp, keep_whole=False))
+        out.extend(p for p in _cut_at(r, brk, xyz, rp, keep_whole=False) if p.ok)
     return out
 
 
