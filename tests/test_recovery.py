@@ -709,9 +709,38 @@ def test_a_short_run_across_a_flange_is_two_stubs_not_a_cylinder():
     near = np.flatnonzero(np.abs(z - 2.0) < 0.27)
     short = Track(1, False, full.frames[near], full.boxes[near], full.scores[near], full.online[near], None)
     args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
-    rp = RecoveryParams(max_radius_change=1.0)    # the flange's faces taper so short a run: that rule aside
+    # the flange's faces taper so short a run, and the pipe goes on beyond the track: those rules aside
+    rp = RecoveryParams(max_radius_change=1.0, extend_share=0.0)
     rec = recover_tracks([short], *args, params=rp)
     assert rec.cylinders == [] and len(rec.failures) == 1 and "stubs of two pipes" in rec.failures[0].reason
     # without cuts at flanges it is one (wrong) cylinder across the flange
     rec = recover_tracks([short], *args, params=replace(rp, split_at_flanges=False))
     assert len(rec.cylinders) == 1
+
+
+def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_flange():
+    rng = np.random.default_rng(12)
+    pipe = cylinder_surface((1, 1, 0.2), (1, 1, 2.8), 0.06, 8000.0, rng)
+    pipe += rng.normal(0, 0.0006, pipe.shape)
+    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.096, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(0.06 ** 2, 0.096 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, 1.98, 2.02)]
+
+    def run(xyz, owner):
+        result = slice_cloud(PointCloud(xyz), params=SliceParams())
+        full = gt_track(result, xyz, owner, 1)
+        z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+        keep = np.flatnonzero((z > 1.0) & (z < 1.6))                 # the frames the tracker held
+        part = Track(1, False, full.frames[keep], full.boxes[keep], full.scores[keep], full.online[keep], None)
+        args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+        ends = lambda rec: sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)  # noqa: E731
+        return ends(recover_tracks([part], *args)), ends(recover_tracks([part], *args, params=RecoveryParams(extend_share=0)))
+
+    plain = pipe.astype(np.float32)
+    grown, held = run(plain, np.ones(len(plain), int))
+    assert len(grown) == 1 and grown[0][0] < 0.3 and grown[0][1] > 2.7, grown
+    assert len(held) == 1 and held[0][0] > 0.9 and held[0][1] < 1.7, held
+    # a flange above: followed down to the pipe's end and up to the flange, not across it
+    xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
+    grown, _ = run(xyz, np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)])
+    assert len(grown) == 1 and grown[0][0] < 0.3 and 1.8 < grown[0][1] < 2.02, grown

@@ -118,6 +118,11 @@ class RecoveryParams:
         object's points at its ends (medium plant 12's pipe 56, r 0.2 m, was refused for the rms
         of five bridged frames below it). Invariant tracks only: a variant track's frames cross
         its pipe, its ends are not at its first and last slices.
+    extend_share : float
+        A run along the slicing axis is followed past its track's first and last frames, a frame at
+        a time, while the frame holds on the fitted surface at least this share of the inliers a
+        track frame holds (median), around as many sectors, and more there than off it within a
+        flange's reach (0: off); see :func:`extend_run`.
     fit : CylinderFitParams
     """
 
@@ -145,6 +150,7 @@ class RecoveryParams:
     min_cluster_share: float = 0.1
     max_part_radius: float = 0.85
     min_end_share: float = 0.3
+    extend_share: float = 0.5
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -343,6 +349,7 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
     """
     rp = params or RecoveryParams()
     known = np.zeros((0, 3))                                    # flanges found before a trim
+    frames = np.asarray(track.frames)                           # the track's own, before a trim
     idx, point_frames = track_points(track, frame_points, margin=rp.margin, frames=True)
     key = ((sequence, int(track.id)),)
     score = float(np.mean(track.scores))
@@ -377,10 +384,91 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
         if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:
             return [replace(rec, reason=f"radius {rec.fit.radius:.3f} m wider than its boxes "
                                         f"({widest:.3f} m across): several objects")]
+    if rec.ok and rp.extend_share > 0:
+        rec = extend_run(rec, frames, frame_points, rp)
     if not rec.ok or not rp.split_at_flanges:
         return [rec]
     wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
     return _split(rec, wide, xyz, rp, known=known)
+
+
+def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
+               params: RecoveryParams | None = None) -> Recovered:
+    """Follow a fitted run along the slicing axis past the frames its track covered.
+
+    A track is lost where the proposals miss a few slices of its pipe (occlusion, a thin or tilted
+    pipe), and its cylinder covers part of the pipe: at 3 % noise on medium plant 777 four of six
+    false detections were such runs, a third or less of their pipe. Beyond the track's first and last
+    frames (``frames``: the track's own, before any trim), each next frame is read where the axis
+    crosses it: it continues the run while its points on the fitted surface (within
+    ``max(2.5 rms, 0.1 r, a pixel)``) number ``extend_share`` of the median inliers of a track frame,
+    cover half as many of 12 sectors around the axis, and outnumber the points off the surface within
+    2.2 radii (a flange's ring, a tee, an elbow's turn or another object stops it). The run is
+    fitted again on its points and the new ones, and kept when that fit is as good (rms under 1.5
+    times the old plus 2 mm). Runs across the slicing axis (under 60 degrees to it) are left as
+    they are: their frames do not step along them.
+
+    Parameters
+    ----------
+    rec : Recovered
+        A successful fit of a track.
+    frames : (k,) int
+        The track's frames.
+    frame_points : _FramePoints
+    params : RecoveryParams, optional
+
+    Returns
+    -------
+    Recovered
+        ``rec`` or its longer fit.
+    """
+    rp = params or RecoveryParams()
+    fit, m = rec.fit, frame_points.mapping
+    a, d = fit.axis, np.asarray(m.axis, float)
+    cos = abs(float(a @ d))
+    if cos < 0.5 or not len(frames):
+        return rec
+    xyz = frame_points.xyz
+    inl = np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64)
+    inl_frames = m.frame_of_c(inl @ d)
+    _, _, ang = axial_radial(inl, fit)
+    sec = np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    own = [f for f in np.unique(inl_frames) if f > 0]
+    if not own:
+        return rec
+    per_frame = np.array([int((inl_frames == f).sum()) for f in own])
+    sectors = np.array([len(np.unique(sec[inl_frames == f])) for f in own])
+    need_n, need_s = max(rp.extend_share * float(np.median(per_frame)), 5.0), 0.5 * float(np.median(sectors))
+    r = fit.radius
+    band = max(2.5 * fit.rms, 0.1 * r, m.pixel)
+    reach_px = (2.2 * r + 0.01) / cos / m.pixel + 2
+    added = []
+    for step, start in ((-1, int(np.min(frames)) - 1), (1, int(np.max(frames)) + 1)):
+        k = start
+        while 1 <= k <= m.frames:
+            # where the axis crosses frame k's plane, in its pixels
+            centre = fit.p0 + a * ((float(m.frame_c(k)) - float(fit.p0 @ d)) / float(a @ d))
+            col0, row0 = (centre @ m.u - m.a_min) / m.pixel, (m.b_max - centre @ m.v) / m.pixel
+            idx, col, row = frame_points.get(k)
+            box = (np.abs(col - col0) <= reach_px) & (np.abs(row - row0) <= reach_px)
+            if not box.any():
+                break
+            cand = idx[box]
+            _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
+            on = np.abs(rho - r) < band
+            off = (rho >= r + band) & (rho <= 2.2 * r + 0.01)
+            n_sec = len(np.unique(np.floor((ang_k[on] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12))
+            if on.sum() < need_n or n_sec < need_s or off.sum() >= on.sum():
+                break
+            added.append(cand[on])
+            k += step
+    if not added:
+        return rec
+    idx = np.union1d(rec.points, np.concatenate(added))
+    longer = _fit(idx, xyz, rec.tracks, rec.orientation, rec.score, rp, axis=a, centre=fit.p0, radius=r)
+    if longer.ok and longer.fit.length > fit.length and longer.fit.rms <= 1.5 * fit.rms + 0.002:
+        return longer
+    return rec
 
 
 def _trimmed(track: Track, head: int, tail: int) -> Track:
