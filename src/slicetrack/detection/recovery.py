@@ -384,16 +384,18 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
         if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:
             return [replace(rec, reason=f"radius {rec.fit.radius:.3f} m wider than its boxes "
                                         f"({widest:.3f} m across): several objects")]
+    around = np.zeros(0, np.int64)
     if rec.ok and rp.extend_share > 0:
-        rec = extend_run(rec, frames, frame_points, rp)
+        rec, around = extend_run(rec, frames, frame_points, rp)
     if not rec.ok or not rp.split_at_flanges:
         return [rec]
-    wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
+    # the flanges are looked for around the frames the run was followed into too
+    wide = np.union1d(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
     return _split(rec, wide, xyz, rp, known=known)
 
 
 def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
-               params: RecoveryParams | None = None) -> Recovered:
+               params: RecoveryParams | None = None) -> tuple[Recovered, np.ndarray]:
     """Follow a fitted run along the slicing axis past the frames its track covered.
 
     A track is lost where the proposals miss a few slices of its pipe (occlusion, a thin or tilted
@@ -419,15 +421,19 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
 
     Returns
     -------
-    Recovered
+    rec : Recovered
         ``rec`` or its longer fit.
+    around : (m,) int64
+        The points within 2.2 radii of the axis in the frames it was followed into (where the
+        flanges of the longer run are looked for), increasing; empty when it was not extended.
     """
     rp = params or RecoveryParams()
     fit, m = rec.fit, frame_points.mapping
     a, d = fit.axis, np.asarray(m.axis, float)
     cos = abs(float(a @ d))
+    none = np.zeros(0, np.int64)
     if cos < 0.5 or not len(frames):
-        return rec
+        return rec, none
     xyz = frame_points.xyz
     inl = np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64)
     inl_frames = m.frame_of_c(inl @ d)
@@ -435,14 +441,14 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     sec = np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
     own = [f for f in np.unique(inl_frames) if f > 0]
     if not own:
-        return rec
+        return rec, none
     per_frame = np.array([int((inl_frames == f).sum()) for f in own])
     sectors = np.array([len(np.unique(sec[inl_frames == f])) for f in own])
     need_n, need_s = max(rp.extend_share * float(np.median(per_frame)), 5.0), 0.5 * float(np.median(sectors))
     r = fit.radius
     band = max(2.5 * fit.rms, 0.1 * r, m.pixel)
     reach_px = (2.2 * r + 0.01) / cos / m.pixel + 2
-    added = []
+    added, near = [], []
     for step, start in ((-1, int(np.min(frames)) - 1), (1, int(np.max(frames)) + 1)):
         k = start
         while 1 <= k <= m.frames:
@@ -461,14 +467,15 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
             if on.sum() < need_n or n_sec < need_s or off.sum() >= on.sum():
                 break
             added.append(cand[on])
+            near.append(cand[rho <= 2.2 * r + 0.01])
             k += step
     if not added:
-        return rec
+        return rec, none
     idx = np.union1d(rec.points, np.concatenate(added))
     longer = _fit(idx, xyz, rec.tracks, rec.orientation, rec.score, rp, axis=a, centre=fit.p0, radius=r)
     if longer.ok and longer.fit.length > fit.length and longer.fit.rms <= 1.5 * fit.rms + 0.002:
-        return longer
-    return rec
+        return longer, np.unique(np.concatenate(near))
+    return rec, none
 
 
 def _trimmed(track: Track, head: int, tail: int) -> Track:
