@@ -740,6 +740,11 @@ def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_fla
     grown, held = run(plain, np.ones(len(plain), int))
     assert len(grown) == 1 and grown[0][0] < 0.3 and grown[0][1] > 2.7, grown
     assert len(held) == 1 and held[0][0] > 0.9 and held[0][1] < 1.7, held
+    # hidden for 0.3 m behind something, and seen at half its density beyond: followed across
+    z = pipe[:, 2]
+    seen = ((z < 1.9) | (z > 2.2)) & ((z < 2.2) | (np.arange(len(pipe)) % 2 == 0))
+    grown, _ = run(pipe[seen].astype(np.float32), np.ones(int(seen.sum()), int))
+    assert len(grown) == 1 and grown[0][0] < 0.3 and grown[0][1] > 2.7, grown
     # a flange above: followed down to the pipe's end and up to the flange, not across it
     xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
     grown, _ = run(xyz, np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)])

@@ -118,11 +118,12 @@ class RecoveryParams:
         object's points at its ends (medium plant 12's pipe 56, r 0.2 m, was refused for the rms
         of five bridged frames below it). Invariant tracks only: a variant track's frames cross
         its pipe, its ends are not at its first and last slices.
-    extend_share : float
+    extend_share, extend_gap : float, int
         A run along the slicing axis is followed past its track's first and last frames, a frame at
-        a time, while the frame holds on the fitted surface at least this share of the inliers a
-        track frame holds (median), around as many sectors, and more there than off it within a
-        flange's reach (0: off); see :func:`extend_run`.
+        a time, through frames holding on the fitted surface at least ``extend_share`` of the
+        inliers a track frame holds (median) around half as many sectors, over at most
+        ``extend_gap`` frames without, and up to a frame with more off the surface than on it
+        within a flange's reach (``extend_share`` 0: off); see :func:`extend_run`.
     fit : CylinderFitParams
     """
 
@@ -150,7 +151,8 @@ class RecoveryParams:
     min_cluster_share: float = 0.1
     max_part_radius: float = 0.85
     min_end_share: float = 0.3
-    extend_share: float = 0.5
+    extend_share: float = 0.3
+    extend_gap: int = 5
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -402,10 +404,12 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     pipe), and its cylinder covers part of the pipe: at 3 % noise on medium plant 777 four of six
     false detections were such runs, a third or less of their pipe. Beyond the track's first and last
     frames (``frames``: the track's own, before any trim), each next frame is read where the axis
-    crosses it: it continues the run while its points on the fitted surface (within
-    ``max(2.5 rms, 0.1 r, a pixel)``) number ``extend_share`` of the median inliers of a track frame,
-    cover half as many of 12 sectors around the axis, and outnumber the points off the surface within
-    2.2 radii (a flange's ring, a tee, an elbow's turn or another object stops it). The run is
+    crosses it: it continues the run when its points on the fitted surface (within
+    ``max(2.5 rms, 0.1 r, a pixel)``) number ``extend_share`` of the median inliers of a track frame
+    and cover half as many of 12 sectors around the axis; up to ``extend_gap`` frames in a row may
+    hold fewer (a pipe hidden for 0.4 m behind another, then seen at half its density: medium plant
+    777's pipe 74), and a frame with as many points off the surface as on it within 2.2 radii (a
+    flange's ring, a tee, an elbow's turn or another object) ends it. The run is
     fitted again on its points and the new ones, and kept when that fit is as good (rms under 1.5
     times the old plus 2 mm). Runs across the slicing axis (under 60 degrees to it) are left as
     they are: their frames do not step along them.
@@ -450,24 +454,25 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     reach_px = (2.2 * r + 0.01) / cos / m.pixel + 2
     added, near = [], []
     for step, start in ((-1, int(np.min(frames)) - 1), (1, int(np.max(frames)) + 1)):
-        k = start
-        while 1 <= k <= m.frames:
+        k, gap = start, 0
+        while 1 <= k <= m.frames and gap <= rp.extend_gap:
             # where the axis crosses frame k's plane, in its pixels
             centre = fit.p0 + a * ((float(m.frame_c(k)) - float(fit.p0 @ d)) / float(a @ d))
             col0, row0 = (centre @ m.u - m.a_min) / m.pixel, (m.b_max - centre @ m.v) / m.pixel
             idx, col, row = frame_points.get(k)
-            box = (np.abs(col - col0) <= reach_px) & (np.abs(row - row0) <= reach_px)
-            if not box.any():
-                break
-            cand = idx[box]
+            cand = idx[(np.abs(col - col0) <= reach_px) & (np.abs(row - row0) <= reach_px)]
             _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
             on = np.abs(rho - r) < band
             off = (rho >= r + band) & (rho <= 2.2 * r + 0.01)
+            if off.sum() >= max(on.sum(), 5):
+                break                             # a flange, a tee, an elbow's turn, another object
             n_sec = len(np.unique(np.floor((ang_k[on] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12))
-            if on.sum() < need_n or n_sec < need_s or off.sum() >= on.sum():
-                break
-            added.append(cand[on])
-            near.append(cand[rho <= 2.2 * r + 0.01])
+            if on.sum() < need_n or n_sec < need_s:
+                gap += 1                          # hidden behind something, or the pipe's end
+            else:
+                added.append(cand[on])
+                near.append(cand[rho <= 2.2 * r + 0.01])
+                gap = 0
             k += step
     if not added:
         return rec, none
