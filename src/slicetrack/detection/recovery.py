@@ -408,8 +408,10 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     ``max(2.5 rms, 0.1 r, a pixel)``) number ``extend_share`` of the median inliers of a track frame
     and cover half as many of 12 sectors around the axis; up to ``extend_gap`` frames in a row may
     hold fewer (a pipe hidden for 0.4 m behind another, then seen at half its density: medium plant
-    777's pipe 74), and a frame with as many points off the surface as on it within 2.2 radii (a
-    flange's ring, a tee, an elbow's turn or another object) ends it. The run is
+    777's pipe 74), and a frame with as many points off the surface as on it within 2.2 radii, in
+    four of 12 sectors or more (a flange's ring, another object around it), ends it; a tee's branch
+    on one side does not (the truth's pipe goes on through a tee), and an elbow's turn leaves the
+    surface empty. The run is
     fitted again on its points and the new ones, and kept when that fit is as good (rms under 1.5
     times the old plus 2 mm). Runs across the slicing axis (under 60 degrees to it) are left as
     they are: their frames do not step along them.
@@ -464,9 +466,10 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
             _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
             on = np.abs(rho - r) < band
             off = (rho >= r + band) & (rho <= 2.2 * r + 0.01)
-            if off.sum() >= max(on.sum(), 5):
-                break                             # a flange, a tee, an elbow's turn, another object
-            n_sec = len(np.unique(np.floor((ang_k[on] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12))
+            sec_k = np.floor((ang_k + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+            if off.sum() >= max(on.sum(), 5) and len(np.unique(sec_k[off])) >= 4:
+                break                             # a ring around it: a flange, or another object
+            n_sec = len(np.unique(sec_k[on]))
             if on.sum() < need_n or n_sec < need_s:
                 gap += 1                          # hidden behind something, or the pipe's end
             else:
