@@ -122,8 +122,8 @@ class RecoveryParams:
         A run along the slicing axis is followed past its track's first and last frames, a frame at
         a time, through frames holding on the fitted surface at least ``extend_share`` of the
         inliers a track frame holds (median) around half as many sectors, over at most
-        ``extend_gap`` frames without, and up to a frame with more off the surface than on it
-        within a flange's reach (``extend_share`` 0: off); see :func:`extend_run`.
+        ``extend_gap`` frames without, and up to a frame with as many points off the surface as on
+        it within a flange's reach, around it (``extend_share`` 0: off); see :func:`extend_run`.
     fit : CylinderFitParams
     """
 
@@ -411,10 +411,9 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     777's pipe 74), and a frame with as many points off the surface as on it within 2.2 radii, in
     four of 12 sectors or more (a flange's ring, another object around it), ends it; a tee's branch
     on one side does not (the truth's pipe goes on through a tee), and an elbow's turn leaves the
-    surface empty. The run is
-    fitted again on its points and the new ones, and kept when that fit is as good (rms under 1.5
-    times the old plus 2 mm). Runs across the slicing axis (under 60 degrees to it) are left as
-    they are: their frames do not step along them.
+    surface empty. The run is fitted again on its points and the new ones, and kept when that fit
+    is as good (rms under 1.5 times the old plus 2 mm). Runs more than 60 degrees from the slicing
+    axis are left as they are: their frames do not step along them.
 
     Parameters
     ----------
