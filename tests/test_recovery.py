@@ -9,7 +9,7 @@ import pytest
 
 from slicetrack.datasets.pointcloud import PointCloud
 from slicetrack.detection.mdp import Track
-from slicetrack.detection.recovery import RecoveryParams, flange_breaks, recover_tracks
+from slicetrack.detection.recovery import RecoveryParams, flange_breaks, recover_boxes, recover_tracks
 from slicetrack.geometry.cylinder_fit import fit_cylinder
 from slicetrack.geometry.sampling import cylinder_surface
 from slicetrack.slicing.params import SliceParams
@@ -734,6 +734,10 @@ def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_fla
         part = Track(1, False, full.frames[keep], full.boxes[keep], full.scores[keep], full.online[keep], None)
         args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
         ends = lambda rec: sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)  # noqa: E731
+        # a track a person ended by hand is not followed past their frames
+        by_hand = recover_boxes(part.frames, part.boxes, xyz, result.mapping, result.offsets, result.indices,
+                                orientation="invariant")
+        assert [max(r.fit.p0[2], r.fit.p1[2]) < 1.7 for r in by_hand if r.ok] == [True]
         return ends(recover_tracks([part], *args)), ends(recover_tracks([part], *args, params=RecoveryParams(extend_share=0)))
 
     plain = pipe.astype(np.float32)
@@ -749,3 +753,17 @@ def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_fla
     xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
     grown, _ = run(xyz, np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)])
     assert len(grown) == 1 and grown[0][0] < 0.3 and 1.8 < grown[0][1] < 2.02, grown
+
+
+def test_a_frames_points_near_a_pixel_are_those_a_scan_of_the_frame_finds(scene):
+    from slicetrack.detection.recovery import _FramePoints
+
+    cloud, result, _, _ = scene
+    fp = _FramePoints(cloud.xyz, result.mapping, result.offsets, result.indices)
+    rng = np.random.default_rng(13)
+    for frame in (1, result.mapping.frames // 2, result.mapping.frames):
+        idx, col, row = fp.get(frame)
+        for col0, row0, reach in [(rng.uniform(-20, result.mapping.width + 20), rng.uniform(-20, result.mapping.height + 20),
+                                   rng.uniform(0, 80)) for _ in range(30)] + [(-500.0, 10.0, 5.0)]:
+            want = np.sort(idx[(np.abs(col - col0) <= reach) & (np.abs(row - row0) <= reach)])
+            assert np.array_equal(fp.near(frame, col0, row0, reach), want)

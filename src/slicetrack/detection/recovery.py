@@ -223,9 +223,43 @@ class RecoveryResult:
 class _FramePoints:
     """Per frame, the indices and pixel coordinates of its points (computed once per frame)."""
 
+    CELL = 32           # pixels a side of the cells :meth:`near` indexes a frame's points by
+
     def __init__(self, xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray, indices: np.ndarray) -> None:
         self.xyz, self.mapping, self.offsets, self.indices = xyz, mapping, offsets, indices
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cells: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def near(self, frame: int, col: float, row: float, reach: float) -> np.ndarray:
+        """Indices of frame ``frame``'s points within ``reach`` pixels of (``col``, ``row``) in both
+        directions, increasing.
+
+        The frame's points are sorted into cells of :attr:`CELL` pixels once (4 bytes a point), so
+        a probe reads only the cells it overlaps: the floor's frame holds millions of points.
+        """
+        m, c = self.mapping, self.CELL
+        ncol = m.width // c + 1
+        hit = self._cells.get(frame)
+        if hit is None:
+            idx, cc, rr = self.get(frame)
+            key = np.clip(rr, 0, m.height - 1) // c * ncol + np.clip(cc, 0, m.width - 1) // c
+            order = np.argsort(key, kind="stable")
+            hit = (idx[order].astype(np.int32 if len(self.xyz) < 2 ** 31 else np.int64),
+                   np.searchsorted(key[order], np.arange(ncol * (m.height // c + 1) + 1)))
+            self._cells[frame] = hit
+        pts, starts = hit
+        if col + reach < 0 or row + reach < 0 or col - reach > m.width or row - reach > m.height:
+            return np.zeros(0, np.int64)
+        c0, c1 = (int(np.clip(np.floor(v / c), 0, (m.width - 1) // c)) for v in (col - reach, col + reach))
+        r0, r1 = (int(np.clip(np.floor(v / c), 0, (m.height - 1) // c)) for v in (row - reach, row + reach))
+        parts = [pts[starts[rc * ncol + c0]:starts[rc * ncol + c1 + 1]] for rc in range(r0, r1 + 1)]
+        cand = np.sort(np.concatenate(parts).astype(np.int64)) if parts else np.zeros(0, np.int64)
+        if not len(cand):
+            return cand
+        p = np.asarray(self.xyz[cand], dtype=np.float64)
+        cc = np.floor((p @ m.u - m.a_min) / m.pixel)
+        rr = np.floor((m.b_max - p @ m.v) / m.pixel)
+        return cand[(np.abs(cc - col) <= reach) & (np.abs(rr - row) <= reach)]
 
     def get(self, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         hit = self._cache.get(frame)
@@ -460,8 +494,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
             # where the axis crosses frame k's plane, in its pixels
             centre = fit.p0 + a * ((float(m.frame_c(k)) - float(fit.p0 @ d)) / float(a @ d))
             col0, row0 = (centre @ m.u - m.a_min) / m.pixel, (m.b_max - centre @ m.v) / m.pixel
-            idx, col, row = frame_points.get(k)
-            cand = idx[(np.abs(col - col0) <= reach_px) & (np.abs(row - row0) <= reach_px)]
+            cand = frame_points.near(k, col0, row0, reach_px)
             _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
             on = np.abs(rho - r) < band
             off = (rho >= r + band) & (rho <= 2.2 * r + 0.01)
@@ -688,6 +721,9 @@ def recover_boxes(frames: np.ndarray, boxes: np.ndarray, xyz: np.ndarray, mappin
                   track_id: int = 0, sequence: str = "", params: RecoveryParams | None = None) -> list[Recovered]:
     """Fit the cylinder of one track given as boxes (a track a person corrected or drew).
 
+    The person's frames are the run's: it is not followed past them (``extend_share`` is 0 here,
+    whatever ``params`` say; a track ended by hand at a pipe's half must give half the pipe).
+
     Parameters
     ----------
     frames : (n,) int
@@ -721,7 +757,8 @@ def recover_boxes(frames: np.ndarray, boxes: np.ndarray, xyz: np.ndarray, mappin
     sc = np.ones(len(frames)) if scores is None else np.asarray(scores, dtype=np.float64).reshape(-1)
     track = Track(int(track_id), orientation == "variant", frames[order], boxes[order], sc[order],
                   np.ones(len(frames), bool), None)
-    return recover_track(track, _FramePoints(xyz, mapping, offsets, indices), params=params, sequence=sequence)
+    rp = replace(params or RecoveryParams(), extend_share=0.0)
+    return recover_track(track, _FramePoints(xyz, mapping, offsets, indices), params=rp, sequence=sequence)
 
 
 def recovered_cylinders(recovered: list[Recovered], origin: np.ndarray) -> list[Cylinder]:
