@@ -437,14 +437,19 @@ def test_a_tilted_pipe_seen_all_round_cuts_at_a_flange_seen_on_one_side():
     assert len(flange_breaks(fit, flat)) == 0
 
 
-def _pipe_with_flange(rim_density: float):
-    """A vertical pipe (r 0.05 m, z 0.1-3.0) with a flange's rim at z = 2, sliced along z: the
-    points, cloud, slicing, the pipe's perfect track and the median z of each of its frames."""
-    rng = np.random.default_rng(5)
+def _pipe_with_flange(rim_density: float, *, faces: bool = False, seed: int = 5):
+    """A vertical pipe (r 0.05 m, z 0.1-3.0) with a flange's rim at z = 2 (and its two annular
+    faces), sliced along z: the points, cloud, slicing, the pipe's perfect track and the median z
+    of each of its frames."""
+    rng = np.random.default_rng(seed)
     pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
-    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, rim_density, rng)
-    xyz = np.concatenate([pipe, rim]).astype(np.float32)
-    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim), 2)]
+    parts = [cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, rim_density, rng)]
+    if faces:
+        rho, phi = np.sqrt(rng.uniform(0.05 ** 2, 0.08 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+        parts.append(np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, 1.98, 2.02)])
+    flange = np.concatenate(parts)
+    xyz = np.concatenate([pipe, flange]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(flange), 2)]
     cloud = PointCloud(xyz)
     result = slice_cloud(cloud, params=SliceParams())
     full = gt_track(result, xyz, owner, 1)
@@ -696,16 +701,7 @@ def test_a_short_piece_is_fused_on_the_longer_runs_line():
 def test_a_short_run_across_a_flange_is_two_stubs_not_a_cylinder():
     """A 0.6 m track across a flange: neither side is long enough to stand, so there is no cylinder
     (at 1 % noise medium plant 12 kept such a run whole, a false detection beside the two pipes)."""
-    rng = np.random.default_rng(11)
-    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
-    rim = cylinder_surface((1, 1, 1.98), (1, 1, 2.02), 0.08, 40000.0, rng)
-    rho, phi = np.sqrt(rng.uniform(0.05 ** 2, 0.08 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
-    faces = np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, 1.98, 2.02)]
-    xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
-    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)]
-    result = slice_cloud(PointCloud(xyz), params=SliceParams())
-    full = gt_track(result, xyz, owner, 1)
-    z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+    xyz, _, result, full, z = _pipe_with_flange(40000.0, faces=True, seed=11)
     near = np.flatnonzero(np.abs(z - 2.0) < 0.27)
     short = Track(1, False, full.frames[near], full.boxes[near], full.scores[near], full.online[near], None)
     args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
