@@ -9,7 +9,7 @@ import pytest
 
 from slicetrack.datasets.pointcloud import PointCloud
 from slicetrack.detection.mdp import Track
-from slicetrack.detection.recovery import RecoveryParams, flange_breaks, recover_boxes, recover_tracks
+from slicetrack.detection.recovery import Recovered, RecoveryParams, flange_breaks, recover_boxes, recover_tracks
 from slicetrack.geometry.cylinder_fit import fit_cylinder
 from slicetrack.geometry.sampling import cylinder_surface
 from slicetrack.slicing.params import SliceParams
@@ -669,7 +669,10 @@ def test_a_fit_across_a_flange_another_fit_found_is_cut_there():
     # a short fit across it whose pieces are too short to stand goes: the others hold both pipes
     stub = piece(4, 5.85, 6.3, np.zeros((0, 3)))
     assert stub.fit.ok and stub.fit.length > RecoveryParams().min_length
-    assert [r.tracks for r in cut_at_shared_flanges([stub, lower, upper], xyz)] == [lower.tracks, upper.tracks]
+    dropped = []
+    kept = cut_at_shared_flanges([stub, lower, upper], xyz, failures=dropped)
+    assert [r.tracks for r in kept] == [lower.tracks, upper.tracks]
+    assert [r.tracks for r in dropped] == [stub.tracks] and "stubs" in dropped[0].reason   # said, in run.json
 
 
 def test_a_short_piece_is_fused_on_the_longer_runs_line():
@@ -763,3 +766,101 @@ def test_a_frames_points_near_a_pixel_are_those_a_scan_of_the_frame_finds(scene)
                                    rng.uniform(0, 80)) for _ in range(30)] + [(-500.0, 10.0, 5.0)]:
             want = np.sort(idx[(np.abs(col - col0) <= reach) & (np.abs(row - row0) <= reach)])
             assert np.array_equal(fp.near(frame, col0, row0, reach), want)
+
+
+def _strip_tank():
+    """The crop of ``tests/data/strip_tank_medium12.npz``: ``(xyz, mapping, offsets, indices, tracks)``."""
+    import json
+    from pathlib import Path
+
+    from slicetrack.slicing.mapping import SliceMapping
+
+    d = np.load(Path(__file__).parent / "data" / "strip_tank_medium12.npz")
+    xyz = (d["mm"] / 1000.0 + d["base"]).astype(np.float32)
+    mapping = SliceMapping.from_json(json.loads(str(d["slices"])))
+    frames = d["frames"].astype(np.int64)
+    indices = np.argsort(frames, kind="stable")
+    offsets = np.searchsorted(frames[indices], np.arange(mapping.frames + 1) + 0.5).astype(np.int64)
+    offsets[0] = 0
+    rows = d["tracks"].astype(np.float64)
+    tracks = []
+    for tid in np.unique(rows[:, 1]).astype(int):
+        r = rows[rows[:, 1] == tid]
+        r = r[np.argsort(r[:, 0])]
+        n = len(r)
+        tracks.append(Track(int(tid), True, r[:, 0].astype(np.int64), r[:, 2:6], np.full(n, 0.99),
+                            np.ones(n, bool), None))
+    return xyz, mapping, offsets, indices, tracks
+
+
+def test_variant_tracks_of_one_pipe_that_fail_alone_are_fitted_as_one():
+    """Medium plant 12 at 3 % noise: the tracker followed the horizontal tank 29 (r 0.697 m, along x)
+    as four variant tracks, over the same frames and one after another, each holding a band of its
+    surface; each failed alone (flat, or tapering), and the tank was missed. Joined, they give it."""
+    xyz, mapping, offsets, indices, tracks = _strip_tank()
+    args = (xyz, np.zeros(3), mapping, offsets, indices)
+    # (read_across off: the frames beside a track's would rescue a band alone, see the next test)
+    alone = recover_tracks(tracks, *args, params=RecoveryParams(join_strips=False, read_across=False))
+    assert alone.cylinders == [] and len(alone.failures) == len(tracks) == 4
+    truth_mid = np.array([(6.59 + 12.26) / 2, 2.38, 1.30]) - mapping.origin
+    for params in (RecoveryParams(read_across=False), RecoveryParams()):
+        rec = recover_tracks(tracks, *args, params=params)
+        assert len(rec.cylinders) == 1 and rec.failures == []
+        c = rec.cylinders[0]
+        assert abs(c.radius - 0.697) < 0.15 * 0.697 and angle_deg(c.p1 - c.p0, (1, 0, 0)) < 2.0, c
+        assert c.orientation == "variant" and set(rec.cylinder_of_track) == {t.id for t in tracks}
+        mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
+        assert np.linalg.norm((mid - truth_mid)[1:]) < 0.697 / 2
+
+
+def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeypatch):
+    import slicetrack.detection.recovery as recovery
+
+    groups = []
+    monkeypatch.setattr(recovery, "recover_track",
+                        lambda track, fp, *, params=None, sequence="", key=None, start=None: groups.append(key) or [])
+
+    def strip(tid, frames, top, *, variant=True):
+        n = len(frames)
+        boxes = np.tile([100.0, top, 800.0, 6.0], (n, 1))
+        return Track(tid, variant, np.asarray(frames), boxes, np.ones(n), np.ones(n, bool), None)
+
+    tracks = [strip(1, [5, 6, 7], 200), strip(2, [6, 7, 8], 204),    # side by side, 4 px apart: one pipe
+              strip(3, [10, 11], 203),                                 # 2 frames after 2 ends: joined too
+              strip(4, [5, 6, 7], 300),                                # another pipe, 100 px across
+              strip(5, [15, 16], 203),                                 # 6 frames after 3 ends: too far on
+              strip(6, [12, 13], 300, variant=False)]                  # invariant tracks are not joined
+    failed = [Recovered((("z", t.id),), None, np.zeros(0, np.int64), "flat") for t in tracks]
+    recovery.join_failed_strips(tracks, [], failed, None, sequence="z")
+    assert groups == [(("z", 1), ("z", 2), ("z", 3))]
+    # one failed member is enough; a group whose members all stood alone is left as it is
+    stood = [replace(f, reason="") for f in failed]
+    groups.clear()
+    recovery.join_failed_strips(tracks[:3], stood[1:3], failed[:1], None, sequence="z")
+    assert groups == [(("z", 1), ("z", 2), ("z", 3))]
+    groups.clear()
+    assert recovery.join_failed_strips(tracks[:3], stood[:3], [], None, sequence="z") == (stood[:3], [])
+    assert groups == []
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_variant_track_of_a_pipes_top_strips_reads_the_frames_below(seed):
+    """A pipe along x seen from above (3 % noise): the track holds the strips of its top two slices
+    only, a 140 degree arc a plane fits nearly as well. The slices below, which its fit reaches,
+    hold the rest of the arc."""
+    rng = np.random.default_rng(seed)
+    r = 0.3
+    p = cylinder_surface((0.3, 1.0, 1.0), (5.3, 1.0, 1.0), r, 2000.0, rng)
+    p = p[p[:, 2] > 1.0 - 0.1]
+    p += rng.normal(0, 0.03 * r, p.shape)
+    xyz = p.astype(np.float32)
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    full = gt_track(result, xyz, np.ones(len(xyz), int), 1, variant=True)
+    assert len(full.frames) == 4
+    top = Track(1, True, full.frames[2:], full.boxes[2:], full.scores[2:], full.online[2:], None)
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+    alone = recover_tracks([top], *args, params=RecoveryParams(read_across=False))
+    assert alone.cylinders == [] and "flat" in alone.failures[0].reason
+    (c,) = recover_tracks([top], *args).cylinders
+    assert abs(c.radius - r) < 0.05 * r and angle_deg(c.p1 - c.p0, (1, 0, 0)) < 1.0
+    assert abs(c.p0[1] - 1.0) < 0.02 and abs(c.p0[2] - 1.0) < 0.02

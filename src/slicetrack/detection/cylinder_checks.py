@@ -16,8 +16,14 @@ import numpy as np
 
 from slicetrack.geometry.cylinder_fit import CylinderFit
 
-__all__ = ["axial_radial", "across_axis", "across_frame", "flange_breaks", "radius_change", "arc_and_flatness",
-           "arc_clusters", "out_of_round"]
+__all__ = ["axial_radial", "sector_of", "across_axis", "across_frame", "flange_breaks", "radius_change",
+           "arc_and_flatness", "arc_clusters", "out_of_round"]
+
+
+def sector_of(angle: np.ndarray, sectors: int = 12) -> np.ndarray:
+    """The sector, ``0 .. sectors - 1``, of each angle around the axis (radians in ``[-pi, pi]``,
+    as :func:`axial_radial` gives them), as (n,) int64."""
+    return np.floor((np.asarray(angle) + np.pi) / (2 * np.pi) * sectors).astype(np.int64) % sectors
 
 
 def axial_radial(pts: np.ndarray, fit: CylinderFit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -77,13 +83,13 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     if ring.sum() < min_points:
         return np.zeros(0)
     b = np.floor(t[ring] / bin_size).astype(np.int64)
-    s = np.floor((ang[ring] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    s = sector_of(ang[ring])
     rr = rho[ring]
     t_wide = t[wide]
-    s_wide = np.floor((ang[wide] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    s_wide = sector_of(ang[wide])
     pipe = np.abs(rho - r) < 0.15 * r
     tp = t[pipe]
-    sp = np.floor((ang[pipe] + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    sp = sector_of(ang[pipe])
     # the scatter of the pipe's own surface (robust): at 10 % noise its tail reaches 1.25 radii
     dev = rho[np.abs(rho - r) < 0.5 * r] - r
     noise = 1.4826 * float(np.median(np.abs(dev - np.median(dev)))) if len(dev) >= 10 else 0.0
@@ -157,7 +163,7 @@ def arc_and_flatness(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:
         return 0.0, 0.0
     _, _, ang = axial_radial(pts, fit)
     hit = np.zeros(36, bool)
-    hit[np.floor((ang + np.pi) / (2 * np.pi) * 36).astype(np.int64) % 36] = True
+    hit[sector_of(ang, 36)] = True
     if hit.all():
         arc = 360.0
     else:
@@ -202,7 +208,7 @@ def out_of_round(fit: CylinderFit, pts: np.ndarray, *, sectors: int = 16, band: 
     r = fit.radius
     m = (np.abs(rho - r) < band * r) & (t >= 0) & (t <= fit.length)
     e = rho[m] - r
-    s = np.floor((ang[m] + np.pi) / (2 * np.pi) * sectors).astype(np.int64) % sectors
+    s = sector_of(ang[m], sectors)
     count = np.bincount(s, minlength=sectors)
     measured = count >= min_points
     if measured.sum() < 3:

@@ -175,7 +175,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
                         "fitted": len(good), "not_fitted": len(bad), **res.counts}
     t = time.perf_counter()
     if params.recovery.fuse:
-        recovered = fuse(recovered, params.recovery, xyz=cloud.xyz)
+        recovered = fuse(recovered, params.recovery, xyz=cloud.xyz, failures=failures)
     recovered, refused = refuse_misfits(recovered, cloud.xyz, params.recovery)
     failures += refused
     cylinders, labels, cyl_of = assemble(recovered, cloud.origin, len(cloud))

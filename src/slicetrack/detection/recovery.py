@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
-    axial_radial, flange_breaks, out_of_round, radius_change
+    axial_radial, flange_breaks, out_of_round, radius_change, sector_of
 from slicetrack.detection.mdp import Track
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
@@ -30,7 +30,7 @@ from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
-           "recover_boxes", "recovered_cylinders",
+           "read_across", "join_failed_strips", "recover_boxes", "recovered_cylinders",
            "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "reject_out_of_round", "refuse_misfits",
            "flange_breaks", "radius_change", "arc_and_flatness"]
 # flange_breaks, radius_change and arc_and_flatness live in cylinder_checks; re-exported here
@@ -118,6 +118,17 @@ class RecoveryParams:
         object's points at its ends (medium plant 12's pipe 56, r 0.2 m, was refused for the rms
         of five bridged frames below it). Invariant tracks only: a variant track's frames cross
         its pipe, its ends are not at its first and last slices.
+    read_across : bool
+        Fit a variant track's cylinder again with its surface's points in the frames beside the
+        track's (see :func:`read_across`).
+    join_strips : bool
+        Fit again, as one track, variant tracks of one pipe some of which failed alone (see
+        :func:`join_failed_strips`).
+    join_gap, join_cover, join_reach : int, float, float
+        Two variant tracks are of one pipe when their boxes, grown by ``join_reach`` pixels, overlap
+        by ``join_cover`` of the smaller in a frame both are in, or where one ends and the other
+        begins at most ``join_gap`` frames later (strips a few pixels thin, a few pixels apart:
+        3 % noise, medium plant 777, a 0.3 m pipe's tracks overlapped by 0.33 ungrown).
     extend_share, extend_gap : float, int
         A run along the slicing axis is followed past its track's first and last frames, a frame at
         a time, through frames holding on the fitted surface at least ``extend_share`` of the
@@ -153,11 +164,19 @@ class RecoveryParams:
     min_end_share: float = 0.3
     extend_share: float = 0.3
     extend_gap: int = 5
+    read_across: bool = True
+    join_strips: bool = True
+    join_gap: int = 2
+    join_cover: float = 0.5
+    join_reach: float = 3.0
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
         if self.margin < 0 or self.min_points < 3 or not self.max_radius > 0 or self.max_gap < 0:
             raise ParameterError("margin >= 0, min_points >= 3, max_radius > 0 and max_gap >= 0 are required")
+        if self.join_gap < 0 or not 0 < self.join_cover <= 1 or self.join_reach < 0:
+            raise ParameterError(f"join_gap >= 0, 0 < join_cover <= 1 and join_reach >= 0 are required (got "
+                                 f"{self.join_gap}, {self.join_cover}, {self.join_reach})")
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,6 +243,8 @@ class _FramePoints:
     """Per frame, the indices and pixel coordinates of its points (computed once per frame)."""
 
     CELL = 32           # pixels a side of the cells :meth:`near` indexes a frame's points by
+    KEEP_FRAMES = 8     # frames whose points (:meth:`get`) are kept
+    KEEP_CELLS = 24     # ... and whose cells (:meth:`near`): a few times a track's probes past its ends
 
     def __init__(self, xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray, indices: np.ndarray) -> None:
         self.xyz, self.mapping, self.offsets, self.indices = xyz, mapping, offsets, indices
@@ -246,6 +267,8 @@ class _FramePoints:
             order = np.argsort(key, kind="stable")
             hit = (idx[order].astype(np.int32 if len(self.xyz) < 2 ** 31 else np.int64),
                    np.searchsorted(key[order], np.arange(ncol * (m.height // c + 1) + 1)))
+            if len(self._cells) >= self.KEEP_CELLS:            # the oldest frame goes
+                self._cells.pop(next(iter(self._cells)))
             self._cells[frame] = hit
         pts, starts = hit
         if col + reach < 0 or row + reach < 0 or col - reach > m.width or row - reach > m.height:
@@ -270,7 +293,7 @@ class _FramePoints:
             col = np.floor((p @ m.u - m.a_min) / m.pixel).astype(np.int64)
             row = np.floor((m.b_max - p @ m.v) / m.pixel).astype(np.int64)
             hit = (idx, col, row)
-            if len(self._cache) > 8:
+            if len(self._cache) >= self.KEEP_FRAMES:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[frame] = hit
         return hit
@@ -374,8 +397,13 @@ def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping) -> tuple[np.n
 
 
 def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryParams | None = None,
-                  sequence: str = "") -> list[Recovered]:
+                  sequence: str = "", key: tuple[tuple[str, int], ...] | None = None,
+                  start: tuple[np.ndarray, np.ndarray, float] | None = None) -> list[Recovered]:
     """Gather a track's points and fit its cylinder; split it where a flange cuts the run.
+
+    ``key`` names the tracks behind the result (``((sequence, track.id),)`` when None; a track
+    joined from several gives theirs). ``start`` is ``(axis, point on it, radius)`` to start the fit
+    from instead of the boxes' guess.
 
     Returns
     -------
@@ -387,15 +415,17 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
     known = np.zeros((0, 3))                                    # flanges found before a trim
     frames = np.asarray(track.frames)                           # the track's own, before a trim
     idx, point_frames = track_points(track, frame_points, margin=rp.margin, frames=True)
-    key = ((sequence, int(track.id)),)
+    key = key or ((sequence, int(track.id)),)
     score = float(np.mean(track.scores))
     if len(idx) < rp.min_points:
         return [Recovered(key, None, idx, f"{len(idx)} points in its boxes (fewer than {rp.min_points})",
                           track.orientation, score)]
     xyz = frame_points.xyz
     pts = np.asarray(xyz[idx], dtype=np.float64)
-    axis, centre, radius = _initial(track, pts, frame_points.mapping)
+    axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping)
     rec = _fit(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
+    if track.variant and rp.read_across:
+        rec = read_across(rec, track, frame_points, rp)
     if rec.ok and rp.min_end_share > 0 and not track.variant:
         # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
         # sides, they do not reach past its ends)
@@ -477,7 +507,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     inl = np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64)
     inl_frames = m.frame_of_c(inl @ d)
     _, _, ang = axial_radial(inl, fit)
-    sec = np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+    sec = sector_of(ang)
     own = [f for f in np.unique(inl_frames) if f > 0]
     if not own:
         return rec, none
@@ -498,7 +528,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
             _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
             on = np.abs(rho - r) < band
             off = (rho >= r + band) & (rho <= 2.2 * r + 0.01)
-            sec_k = np.floor((ang_k + np.pi) / (2 * np.pi) * 12).astype(np.int64) % 12
+            sec_k = sector_of(ang_k)
             if off.sum() >= max(on.sum(), 5) and len(np.unique(sec_k[off])) >= 4:
                 break                             # a ring around it: a flange, or another object
             n_sec = len(np.unique(sec_k[on]))
@@ -516,6 +546,72 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     if longer.ok and longer.fit.length > fit.length and longer.fit.rms <= 1.5 * fit.rms + 0.002:
         return longer, np.unique(np.concatenate(near))
     return rec, none
+
+
+def read_across(rec: Recovered, track: Track, frame_points: _FramePoints,
+                params: RecoveryParams | None = None) -> Recovered:
+    """A variant track's cylinder fitted again with its surface's points in the frames beside the
+    track's.
+
+    The slices cross a pipe near parallel to them one chord at a time, and the tracker often holds
+    the strips of a few of them: the fit sees a band of the pipe's surface, too narrow an arc for
+    its radius (3 % noise, medium plant 777: four of a 0.3 m pipe's six frames gave r 0.27 m, and
+    the fit was refused as out of round) or flat enough to fail. The frames whose slab the fitted
+    cylinder reaches and the track does not are read within its boxes' extent, grown by a radius;
+    their points on the fitted surface (within ``max(2.5 rms, 0.1 r, a pixel)``, along the fit's
+    length) join the track's, and the cylinder is fitted again. The new fit is kept when it stands
+    (and, when the first one stood, its rms is under 1.5 times the first's plus 2 mm).
+
+    Parameters
+    ----------
+    rec : Recovered
+        The fit of ``track`` (a failure on its shape too: its fit is the start).
+    track : Track
+        A variant track.
+    frame_points : _FramePoints
+    params : RecoveryParams, optional
+
+    Returns
+    -------
+    Recovered
+        ``rec``, or the fit with the frames read across.
+    """
+    rp = params or RecoveryParams()
+    fit, m = rec.fit, frame_points.mapping
+    if fit is None or not fit.ok or not len(track.frames):
+        return rec
+    r, px = fit.radius, m.pixel
+    b = track.boxes
+    widest = float(np.minimum(b[:, 2], b[:, 3]).max()) * px
+    if r > rp.max_radius_over_box * widest / 2 + 2 * px:
+        return rec                          # not the cylinder of its boxes: nothing to read across for
+    d = np.asarray(m.axis, float)
+    c0, c1 = sorted((float(fit.p0 @ d), float(fit.p1 @ d)))
+    lo = int(np.ceil((c0 - r - m.half_width - m.c_min) / m.interval))
+    hi = int(np.floor((c1 + r + m.half_width - m.c_min) / m.interval))
+    own = set(track.frames.tolist())
+    todo = [f for f in range(max(lo, 1), min(hi, m.frames) + 1) if f not in own]
+    if not todo:
+        return rec
+    grow = r / px + 3
+    left, right = b[:, 0].min() - 1 - grow, (b[:, 0] + b[:, 2]).max() - 1 + grow
+    top, bottom = b[:, 1].min() - 1 - grow, (b[:, 1] + b[:, 3]).max() - 1 + grow
+    band = max(2.5 * fit.rms, 0.1 * r, px)
+    xyz = frame_points.xyz
+    added = []
+    for f in todo:
+        idx, col, row = frame_points.get(f)
+        cand = idx[(col >= left) & (col < right) & (row >= top) & (row < bottom)]
+        t, rho, _ = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
+        added.append(cand[(np.abs(rho - r) < band) & (t > -band) & (t < fit.length + band)])
+    new = np.concatenate(added)
+    if len(new) < 5:
+        return rec
+    wider = _fit(np.union1d(rec.points, new), xyz, rec.tracks, rec.orientation, rec.score, rp,
+                 axis=fit.axis, centre=fit.p0, radius=r)
+    if wider.ok and (not rec.ok or wider.fit.rms <= 1.5 * fit.rms + 0.002):
+        return wider
+    return rec
 
 
 def _trimmed(track: Track, head: int, tail: int) -> Track:
@@ -703,7 +799,8 @@ def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping
                      indices: np.ndarray, *, params: RecoveryParams | None = None, sequence: str = "",
                      progress: Callable[[str, int, int], None] | None = None
                      ) -> tuple[list[Recovered], list[Recovered]]:
-    """Fit every track of one sequence: ``(cylinders, failures)`` (not yet fused)."""
+    """Fit every track of one sequence: ``(cylinders, failures)`` (not yet fused). Variant tracks
+    of one pipe, some of which fail alone, are then fitted as one (:func:`join_failed_strips`)."""
     rp = params or RecoveryParams()
     fp = _FramePoints(xyz, mapping, offsets, indices)
     order = sorted(range(len(tracks)), key=lambda i: int(tracks[i].frames[0]))   # keeps the frame cache warm
@@ -713,7 +810,132 @@ def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping
             (good if r.ok else bad).append(r)
         if progress is not None:
             progress("recovery", k + 1, len(order))
+    if rp.join_strips:
+        good, bad = join_failed_strips(tracks, good, bad, fp, params=rp, sequence=sequence)
     return good, bad
+
+
+def _box_cover(a: np.ndarray, b: np.ndarray, reach: float = 0.0) -> float:
+    """Overlap of two ``left, top, w, h`` boxes, each grown by ``reach`` pixels on every side, over
+    the smaller one's (grown) area."""
+    w = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]) + 2 * reach
+    h = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]) + 2 * reach
+    if w <= 0 or h <= 0:
+        return 0.0
+    smaller = min((a[2] + 2 * reach) * (a[3] + 2 * reach), (b[2] + 2 * reach) * (b[3] + 2 * reach))
+    return float(w * h / max(smaller, 1e-9))
+
+
+def _holds(pieces: list[Recovered], others: list[Recovered], share: float = 0.5) -> bool:
+    """Whether the inliers of ``pieces`` hold at least ``share`` of each of ``others``' inliers."""
+    if not others:
+        return True
+    held = np.concatenate([r.points[r.fit.inliers] for r in pieces])
+    return all(np.isin(o.points[o.fit.inliers], held).mean() >= share for o in others)
+
+
+def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Recovered],
+                       frame_points: _FramePoints, *, params: RecoveryParams | None = None,
+                       sequence: str = "") -> tuple[list[Recovered], list[Recovered]]:
+    """Fit as one track the variant tracks of one pipe when some of them fail alone.
+
+    The slices cross a pipe near parallel to them one chord at a time: its strips widen to the
+    diameter at the axis' height and narrow again. Where the tracker loses such a pipe for a slice
+    or two, or follows bands of it side by side over the same frames, each track holds a band of
+    its surface, an arc that a plane fits nearly as well or whose width seems to change along the
+    axis, and the pieces fail (3 % noise, medium plant 12: the horizontal tank of r 0.7 m came as
+    four tracks, two of them "flat" and two "tapering"; a 17 m pipe of r 0.2 m as three).
+
+    Variant tracks of one sequence are joined when their boxes, grown by ``join_reach`` pixels,
+    overlap by ``join_cover`` of the smaller in a frame both are in, or when one begins at most
+    ``join_gap`` frames after the other ends with the boxes there overlapping as much. Each group
+    of two or more with a failed track among them is fitted as one track (:func:`recover_track`),
+    started from the boxes' guess, then from each member's own fit. When every piece of that fit
+    stands, and its inliers hold at least half the inliers of each member that stood alone (the
+    same surface, not a neighbour the group took in: on medium plant 777 a 0.3 m pipe's top band,
+    alone, was fitted as a 0.05 m cylinder), it replaces the members' results.
+
+    Parameters
+    ----------
+    tracks : list of Track
+        The sequence's tracks.
+    good, bad : list of Recovered
+        What :func:`recover_track` gave for them: fits and failures.
+    frame_points : _FramePoints
+    params : RecoveryParams, optional
+    sequence : str
+
+    Returns
+    -------
+    (good, bad) : list of Recovered, list of Recovered
+        With the groups' fits in place of their members' results.
+    """
+    rp = params or RecoveryParams()
+    results: dict[int, list[Recovered]] = {}
+    for r in good + bad:
+        if len(r.tracks) == 1 and r.tracks[0][0] == sequence:
+            results.setdefault(int(r.tracks[0][1]), []).append(r)
+    failed = {tid for tid, rs in results.items() if not any(r.ok for r in rs)}
+    cand = sorted((t for t in tracks if t.variant and int(t.id) in results),
+                  key=lambda t: (int(t.frames[0]), int(t.id)))
+    if len(cand) < 2 or not failed:
+        return good, bad
+    parent = list(range(len(cand)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    reach = rp.join_reach
+    for i, a in enumerate(cand):
+        last = int(a.frames[-1])
+        for j in range(i + 1, len(cand)):
+            b = cand[j]
+            first = int(b.frames[0])
+            if first > last + rp.join_gap + 1:
+                break
+            if first > last:            # one after the other: where the first ends
+                touch = _box_cover(a.boxes[-1], b.boxes[0], reach) >= rp.join_cover
+            else:                       # side by side: in some frame both are in
+                _, ia, ib = np.intersect1d(a.frames, b.frames, return_indices=True)
+                touch = any(_box_cover(a.boxes[p], b.boxes[q], reach) >= rp.join_cover for p, q in zip(ia, ib))
+            if touch:
+                parent[root(j)] = root(i)
+    groups: dict[int, list[Track]] = {}
+    for i, t in enumerate(cand):
+        groups.setdefault(root(i), []).append(t)
+    replaced: set[int] = set()
+    joined: list[Recovered] = []
+    for members in groups.values():
+        ids = [int(t.id) for t in members]
+        if len(members) < 2 or not failed.intersection(ids):
+            continue
+        frames = np.concatenate([t.frames for t in members])
+        order = np.argsort(frames, kind="stable")
+        one = Track(ids[0], True, frames[order], np.concatenate([t.boxes for t in members])[order],
+                    np.concatenate([t.scores for t in members])[order],
+                    np.concatenate([t.online for t in members])[order], members[-1].ended)
+        key = tuple((sequence, i) for i in ids)
+        fits = [r.fit for i in ids for r in results[i] if r.fit is not None and r.fit.ok]
+        stood = [r for i in ids for r in results[i] if r.ok]
+        # the boxes' guess, then each member's own fit, the one of most inliers first (the widest
+        # box of a group is the likelier to hold a neighbour's points)
+        starts = [None] + [(f.axis, f.p0, f.radius) for f in sorted(fits, key=lambda f: -f.n_inliers)]
+        for start in starts:
+            result = recover_track(one, frame_points, params=rp, sequence=sequence, key=key, start=start)
+            if result and all(r.ok for r in result) and _holds(result, stood):
+                joined.extend(result)
+                replaced.update(ids)
+                break
+    if not replaced:
+        return good, bad
+
+    def kept(rs: list[Recovered]) -> list[Recovered]:
+        return [r for r in rs if not (len(r.tracks) == 1 and r.tracks[0][0] == sequence
+                                      and int(r.tracks[0][1]) in replaced)]
+    return kept(good) + joined, kept(bad)
 
 
 def recover_boxes(frames: np.ndarray, boxes: np.ndarray, xyz: np.ndarray, mapping: SliceMapping,
@@ -891,14 +1113,14 @@ def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, map
     rp = params or RecoveryParams()
     good, bad = recover_sequence(tracks, xyz, mapping, offsets, indices, params=rp, progress=progress)
     if rp.fuse:
-        good = fuse(good, rp, xyz=xyz)
+        good = fuse(good, rp, xyz=xyz, failures=bad)
     good, refused = refuse_misfits(good, xyz, rp)
     cylinders, labels, cyl_of = assemble(good, origin, len(xyz))
     bad = bad + refused
     return RecoveryResult(cylinders, {t: c for (_, t), c in cyl_of.items()}, labels, bad)
 
 
-def _fusable(a: Recovered, b: Recovered, max_gap: float, min_piece: float = 0.1) -> bool:
+def _fusable(a: Recovered, b: Recovered, max_gap: float, min_piece: float) -> bool:
     """Whether two fits are pieces of one cylinder: parallel, of one radius, on one line, at most
     ``max_gap`` apart, and with no flange either found between them or inside what their union
     would be (more than ``min_piece`` from its ends: the pieces were cut there, and a fit that
@@ -956,8 +1178,8 @@ def _merge(a: Recovered, b: Recovered, idx: np.ndarray, xyz: np.ndarray, rp: Rec
     return merged if ok else None
 
 
-def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
-                          ) -> list[Recovered]:
+def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None,
+                          *, failures: list[Recovered] | None = None) -> list[Recovered]:
     """Cut each fit at the flanges that the fits on its line found and it did not.
 
     Two tracks often follow one pipe over a flange, and only one of them finds it (the other's
@@ -975,6 +1197,8 @@ def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: R
     xyz : (N, 3)
         The cloud the fits' ``points`` index.
     params : RecoveryParams, optional
+    failures : list of Recovered, optional
+        The fits dropped are appended to it, with their reasons.
     """
     rp = params or RecoveryParams()
     items = [r for r in recovered if r.ok]
@@ -1003,20 +1227,27 @@ def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: R
         brk = np.unique(np.r_[own, t[new]])
         # pieces too short to stand are the stubs of the pipes on either side, which the fits that
         # found the flange hold: the run across it goes
-        out.extend(p for p in _cut_at(r, brk, xyz, rp, keep_whole=False) if p.ok)
+        pieces = _cut_at(r, brk, xyz, rp, keep_whole=False)
+        kept = [p for p in pieces if p.ok]
+        if not kept and failures is not None:
+            where = ", ".join(f"{v:.2f}" for v in t[new])
+            failures.append(next((p for p in pieces if not p.ok), None) or replace(
+                r, reason=f"cut at the flanges parallel fits found ({where} m along it) and no piece stands"))
+        out.extend(kept)
     return out
 
 
-def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xyz: np.ndarray | None = None
-         ) -> list[Recovered]:
+def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xyz: np.ndarray | None = None,
+         failures: list[Recovered] | None = None) -> list[Recovered]:
     """Merge fragments of one cylinder (and the same cylinder seen along several axes) until no
     pair is fusable; each merge is fitted again on the union of their points. Fits are first cut at
-    the flanges the fits on their line found (:func:`cut_at_shared_flanges`)."""
+    the flanges the fits on their line found (:func:`cut_at_shared_flanges`; those it drops are
+    appended to ``failures`` when it is given)."""
     rp = params or RecoveryParams()
     items = [r for r in recovered if r.ok]
     if xyz is None or len(items) < 2:
         return items
-    items = cut_at_shared_flanges(items, xyz, rp)
+    items = cut_at_shared_flanges(items, xyz, rp, failures=failures)
     changed = True
     while changed:
         changed = False
