@@ -799,18 +799,16 @@ def test_variant_tracks_of_one_pipe_that_fail_alone_are_fitted_as_one():
     surface; each failed alone (flat, or tapering), and the tank was missed. Joined, they give it."""
     xyz, mapping, offsets, indices, tracks = _strip_tank()
     args = (xyz, np.zeros(3), mapping, offsets, indices)
-    # (read_across off: the frames beside a track's would rescue a band alone, see the next test)
-    alone = recover_tracks(tracks, *args, params=RecoveryParams(join_strips=False, read_across=False))
+    alone = recover_tracks(tracks, *args, params=RecoveryParams(join_strips=False))
     assert alone.cylinders == [] and len(alone.failures) == len(tracks) == 4
     truth_mid = np.array([(6.59 + 12.26) / 2, 2.38, 1.30]) - mapping.origin
-    for params in (RecoveryParams(read_across=False), RecoveryParams()):
-        rec = recover_tracks(tracks, *args, params=params)
-        assert len(rec.cylinders) == 1 and rec.failures == []
-        c = rec.cylinders[0]
-        assert abs(c.radius - 0.697) < 0.15 * 0.697 and angle_deg(c.p1 - c.p0, (1, 0, 0)) < 2.0, c
-        assert c.orientation == "variant" and set(rec.cylinder_of_track) == {t.id for t in tracks}
-        mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
-        assert np.linalg.norm((mid - truth_mid)[1:]) < 0.697 / 2
+    rec = recover_tracks(tracks, *args)
+    assert len(rec.cylinders) == 1 and rec.failures == []
+    c = rec.cylinders[0]
+    assert abs(c.radius - 0.697) < 0.15 * 0.697 and angle_deg(c.p1 - c.p0, (1, 0, 0)) < 2.0, c
+    assert c.orientation == "variant" and set(rec.cylinder_of_track) == {t.id for t in tracks}
+    mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
+    assert np.linalg.norm((mid - truth_mid)[1:]) < 0.697 / 2
 
 
 def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeypatch):
@@ -841,26 +839,3 @@ def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeyp
     groups.clear()
     assert recovery.join_failed_strips(tracks[:3], stood[:3], [], None, sequence="z") == (stood[:3], [])
     assert groups == []
-
-
-@pytest.mark.parametrize("seed", [0, 1])
-def test_a_variant_track_of_a_pipes_top_strips_reads_the_frames_below(seed):
-    """A pipe along x seen from above (3 % noise): the track holds the strips of its top two slices
-    only, a 140 degree arc a plane fits nearly as well. The slices below, which its fit reaches,
-    hold the rest of the arc."""
-    rng = np.random.default_rng(seed)
-    r = 0.3
-    p = cylinder_surface((0.3, 1.0, 1.0), (5.3, 1.0, 1.0), r, 2000.0, rng)
-    p = p[p[:, 2] > 1.0 - 0.1]
-    p += rng.normal(0, 0.03 * r, p.shape)
-    xyz = p.astype(np.float32)
-    result = slice_cloud(PointCloud(xyz), params=SliceParams())
-    full = gt_track(result, xyz, np.ones(len(xyz), int), 1, variant=True)
-    assert len(full.frames) == 4
-    top = Track(1, True, full.frames[2:], full.boxes[2:], full.scores[2:], full.online[2:], None)
-    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
-    alone = recover_tracks([top], *args, params=RecoveryParams(read_across=False))
-    assert alone.cylinders == [] and "flat" in alone.failures[0].reason
-    (c,) = recover_tracks([top], *args).cylinders
-    assert abs(c.radius - r) < 0.05 * r and angle_deg(c.p1 - c.p0, (1, 0, 0)) < 1.0
-    assert abs(c.p0[1] - 1.0) < 0.02 and abs(c.p0[2] - 1.0) < 0.02

@@ -30,7 +30,7 @@ from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
-           "read_across", "join_failed_strips", "recover_boxes", "recovered_cylinders",
+           "join_failed_strips", "recover_boxes", "recovered_cylinders",
            "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "reject_out_of_round", "refuse_misfits",
            "flange_breaks", "radius_change", "arc_and_flatness"]
 # flange_breaks, radius_change and arc_and_flatness live in cylinder_checks; re-exported here
@@ -118,9 +118,9 @@ class RecoveryParams:
         object's points at its ends (medium plant 12's pipe 56, r 0.2 m, was refused for the rms
         of five bridged frames below it). Invariant tracks only: a variant track's frames cross
         its pipe, its ends are not at its first and last slices.
-    read_across : bool
-        Fit a variant track's cylinder again with its surface's points in the frames beside the
-        track's (see :func:`read_across`).
+    other_side_points : int
+        Points the fit started on the other side of an arc is tried on first (see
+        :func:`_other_side`).
     join_strips : bool
         Fit again, as one track, variant tracks of one pipe some of which failed alone (see
         :func:`join_failed_strips`).
@@ -164,7 +164,7 @@ class RecoveryParams:
     min_end_share: float = 0.3
     extend_share: float = 0.3
     extend_gap: int = 5
-    read_across: bool = True
+    other_side_points: int = 2000
     join_strips: bool = True
     join_gap: int = 2
     join_cover: float = 0.5
@@ -174,6 +174,8 @@ class RecoveryParams:
     def __post_init__(self) -> None:
         if self.margin < 0 or self.min_points < 3 or not self.max_radius > 0 or self.max_gap < 0:
             raise ParameterError("margin >= 0, min_points >= 3, max_radius > 0 and max_gap >= 0 are required")
+        if self.other_side_points < 50:
+            raise ParameterError(f"other_side_points >= 50 is required (got {self.other_side_points})")
         if self.join_gap < 0 or not 0 < self.join_cover <= 1 or self.join_reach < 0:
             raise ParameterError(f"join_gap >= 0, 0 < join_cover <= 1 and join_reach >= 0 are required (got "
                                  f"{self.join_gap}, {self.join_cover}, {self.join_reach})")
@@ -424,8 +426,6 @@ def recover_track(track: Track, frame_points: _FramePoints, *, params: RecoveryP
     pts = np.asarray(xyz[idx], dtype=np.float64)
     axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping)
     rec = _fit(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
-    if track.variant and rp.read_across:
-        rec = read_across(rec, track, frame_points, rp)
     if rec.ok and rp.min_end_share > 0 and not track.variant:
         # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
         # sides, they do not reach past its ends)
@@ -548,72 +548,6 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: _FramePoints,
     return rec, none
 
 
-def read_across(rec: Recovered, track: Track, frame_points: _FramePoints,
-                params: RecoveryParams | None = None) -> Recovered:
-    """A variant track's cylinder fitted again with its surface's points in the frames beside the
-    track's.
-
-    The slices cross a pipe near parallel to them one chord at a time, and the tracker often holds
-    the strips of a few of them: the fit sees a band of the pipe's surface, too narrow an arc for
-    its radius (3 % noise, medium plant 777: four of a 0.3 m pipe's six frames gave r 0.27 m, and
-    the fit was refused as out of round) or flat enough to fail. The frames whose slab the fitted
-    cylinder reaches and the track does not are read within its boxes' extent, grown by a radius;
-    their points on the fitted surface (within ``max(2.5 rms, 0.1 r, a pixel)``, along the fit's
-    length) join the track's, and the cylinder is fitted again. The new fit is kept when it stands
-    (and, when the first one stood, its rms is under 1.5 times the first's plus 2 mm).
-
-    Parameters
-    ----------
-    rec : Recovered
-        The fit of ``track`` (a failure on its shape too: its fit is the start).
-    track : Track
-        A variant track.
-    frame_points : _FramePoints
-    params : RecoveryParams, optional
-
-    Returns
-    -------
-    Recovered
-        ``rec``, or the fit with the frames read across.
-    """
-    rp = params or RecoveryParams()
-    fit, m = rec.fit, frame_points.mapping
-    if fit is None or not fit.ok or not len(track.frames):
-        return rec
-    r, px = fit.radius, m.pixel
-    b = track.boxes
-    widest = float(np.minimum(b[:, 2], b[:, 3]).max()) * px
-    if r > rp.max_radius_over_box * widest / 2 + 2 * px:
-        return rec                          # not the cylinder of its boxes: nothing to read across for
-    d = np.asarray(m.axis, float)
-    c0, c1 = sorted((float(fit.p0 @ d), float(fit.p1 @ d)))
-    lo = int(np.ceil((c0 - r - m.half_width - m.c_min) / m.interval))
-    hi = int(np.floor((c1 + r + m.half_width - m.c_min) / m.interval))
-    own = set(track.frames.tolist())
-    todo = [f for f in range(max(lo, 1), min(hi, m.frames) + 1) if f not in own]
-    if not todo:
-        return rec
-    grow = r / px + 3
-    left, right = b[:, 0].min() - 1 - grow, (b[:, 0] + b[:, 2]).max() - 1 + grow
-    top, bottom = b[:, 1].min() - 1 - grow, (b[:, 1] + b[:, 3]).max() - 1 + grow
-    band = max(2.5 * fit.rms, 0.1 * r, px)
-    xyz = frame_points.xyz
-    added = []
-    for f in todo:
-        idx, col, row = frame_points.get(f)
-        cand = idx[(col >= left) & (col < right) & (row >= top) & (row < bottom)]
-        t, rho, _ = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
-        added.append(cand[(np.abs(rho - r) < band) & (t > -band) & (t < fit.length + band)])
-    new = np.concatenate(added)
-    if len(new) < 5:
-        return rec
-    wider = _fit(np.union1d(rec.points, new), xyz, rec.tracks, rec.orientation, rec.score, rp,
-                 axis=fit.axis, centre=fit.p0, radius=r)
-    if wider.ok and (not rec.ok or wider.fit.rms <= 1.5 * fit.rms + 0.002):
-        return wider
-    return rec
-
-
 def _trimmed(track: Track, head: int, tail: int) -> Track:
     """``track`` without its first ``head`` and last ``tail`` frames."""
     sl = slice(head, len(track.frames) - tail)
@@ -678,6 +612,12 @@ def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> Cylind
     pipe) or, touching its crest, by one on its convex side. The second start mirrors the axis
     through the crest (the circle's point towards the inliers' centroid); the fit with more
     inliers, then the smaller rms, is kept.
+
+    The second start is tried on ``other_side_points`` of the points, evenly spread, and fitted on
+    all of them only when it holds more of them as inliers than ``fit`` does: the fit from the
+    mirrored start is the slow one (many steps from a poor start, on up to 20 000 points), and
+    most of the time it loses (medium plant 777, 3 % noise: 123 of the recovery's 147 s, under a
+    profiler, were spent there).
     """
     inl = pts[fit.inliers]
     if len(inl) < 3:
@@ -689,10 +629,24 @@ def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> Cylind
     if n < 0.05 * fit.radius:          # a full ring: its centroid sits on the axis, there is no other side
         return fit
     centre = fit.p0 + 2 * fit.radius * u / n
+    if len(pts) > rp.other_side_points:
+        probe = fit_cylinder(pts[np.linspace(0, len(pts) - 1, rp.other_side_points).astype(np.int64)],
+                             axis=a, centre=centre, radius=fit.radius, params=rp.fit)
+        if not probe.ok or _inliers_of(probe, pts, rp.fit) <= fit.n_inliers:
+            return fit
+        a, centre = probe.axis, probe.p0
     other = fit_cylinder(pts, axis=a, centre=centre, radius=fit.radius, params=rp.fit)
     if other.ok and (other.n_inliers, -other.rms) > (fit.n_inliers, -fit.rms):
         return other
     return fit
+
+
+def _inliers_of(fit: CylinderFit, pts: np.ndarray, params: CylinderFitParams) -> int:
+    """How many of ``pts`` ((n, 3)) are inliers of ``fit`` by the fit's own rule."""
+    q = pts - fit.p0
+    t = q @ fit.axis
+    d = np.sqrt(np.clip(np.einsum("ij,ij->i", q, q) - t * t, 0.0, None))
+    return int((np.abs(d - fit.radius) <= max(params.inlier_fraction * fit.radius, params.inlier_floor)).sum())
 
 
 def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[CylinderFit, np.ndarray] | None:
