@@ -832,10 +832,40 @@ def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeyp
     recovery.join_failed_strips(tracks, [], failed, None, sequence="z")
     assert groups == [(("z", 1), ("z", 2), ("z", 3))]
     # one failed member is enough; a group whose members all stood alone is left as it is
-    stood = [replace(f, reason="") for f in failed]
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    fit = CylinderFit(True, "", np.zeros(3), np.ones(3), 0.1, np.ones(1, bool), 0.001, 1)
+    stood = [replace(f, fit=fit, reason="") for f in failed]
     groups.clear()
     recovery.join_failed_strips(tracks[:3], stood[1:3], failed[:1], None, sequence="z")
-    assert groups == [(("z", 1), ("z", 2), ("z", 3))]
+    assert set(groups) == {(("z", 1), ("z", 2), ("z", 3))}      # (tried from each start)
     groups.clear()
     assert recovery.join_failed_strips(tracks[:3], stood[:3], [], None, sequence="z") == (stood[:3], [])
     assert groups == []
+
+
+@pytest.mark.parametrize("n", [1500, 6000])
+def test_a_fit_on_the_convex_side_of_an_arc_is_replaced_by_the_pipe(n):
+    """An arc seen from one side, fitted by a circle touching its crest from outside: the start
+    mirrored through the crest gives the pipe. Above ``other_side_points`` points the mirrored
+    start is tried on a subsample first; the pipe's fit is kept as it is."""
+    from slicetrack.detection.recovery import _other_side
+
+    rng = np.random.default_rng(n)
+    phi = rng.uniform(np.radians(30), np.radians(150), n)          # the upper third of the ring
+    x = rng.uniform(0, 2.0, n)
+    pts = np.c_[x, 0.3 * np.cos(phi), 0.3 * np.sin(phi)] + rng.normal(0, 0.002, (n, 3))
+    rp = RecoveryParams()
+    pipe = fit_cylinder(pts, axis=(1, 0, 0), centre=(0, 0, 0), radius=0.3)
+    assert pipe.ok and abs(pipe.radius - 0.3) < 0.01
+    assert _other_side(pipe, pts, rp) is pipe
+    # a wrong fit: a circle of the same radius touching the crest from above
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    d = np.hypot(pts[:, 1], pts[:, 2] - 0.6) - 0.3
+    inl = np.abs(d) <= 0.03
+    outside = CylinderFit(True, "", np.array([0.0, 0.0, 0.6]), np.array([2.0, 0.0, 0.6]), 0.3, inl,
+                          float(np.sqrt(np.mean(d[inl] ** 2))), int(inl.sum()))
+    assert outside.n_inliers < 0.5 * pipe.n_inliers
+    better = _other_side(outside, pts, rp)
+    assert abs(better.radius - 0.3) < 0.01 and abs(better.p0[2] - 0.0) < 0.01 and abs(better.p0[1]) < 0.01

@@ -805,9 +805,13 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
     ``join_gap`` frames after the other ends with the boxes there overlapping as much. Each group
     of two or more with a failed track among them is fitted as one track (:func:`recover_track`),
     started from the boxes' guess, then from each member's own fit. When every piece of that fit
-    stands, and its inliers hold at least half the inliers of each member that stood alone (the
-    same surface, not a neighbour the group took in: on medium plant 777 a 0.3 m pipe's top band,
-    alone, was fitted as a 0.05 m cylinder), it replaces the members' results.
+    stands, and when some members stood alone its inliers hold at least half the inliers of each
+    of them (the same surface, not a neighbour the group took in: on medium plant 777 a 0.3 m
+    pipe's top band, alone, was fitted as a 0.05 m cylinder) and its rms, in radii, is under 1.5
+    times the cleanest one's plus 0.005 (at 1 % noise, medium plant 12, a 0.125 m pipe's clean fit
+    of 0.01 radii, joined with a failed track and a noisy 0.048 radii fit beside it, became a fit of
+    0.041 radii that the scene's rms bar refused; at 5 % the horizontal tank's bands fitted alone as
+    pipes of 0.13 and 0.19 m at 0.06 radii, the tank at 0.043), it replaces the members' results.
 
     Parameters
     ----------
@@ -874,12 +878,14 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
         key = tuple((sequence, i) for i in ids)
         fits = [r.fit for i in ids for r in results[i] if r.fit is not None and r.fit.ok]
         stood = [r for i in ids for r in results[i] if r.ok]
+        bar = 1.5 * min(r.fit.rms / r.fit.radius for r in stood) + 0.005 if stood else np.inf
         # the boxes' guess, then each member's own fit, the one of most inliers first (the widest
         # box of a group is the likelier to hold a neighbour's points)
         starts = [None] + [(f.axis, f.p0, f.radius) for f in sorted(fits, key=lambda f: -f.n_inliers)]
         for start in starts:
             result = recover_track(one, frame_points, params=rp, sequence=sequence, key=key, start=start)
-            if result and all(r.ok for r in result) and _holds(result, stood):
+            if (result and all(r.ok for r in result) and _holds(result, stood)
+                    and all(r.fit.rms / r.fit.radius <= bar for r in result)):
                 joined.extend(result)
                 replaced.update(ids)
                 break
