@@ -811,7 +811,10 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
     times the cleanest one's plus 0.005 (at 1 % noise, medium plant 12, a 0.125 m pipe's clean fit
     of 0.01 radii, joined with a failed track and a noisy 0.048 radii fit beside it, became a fit of
     0.041 radii that the scene's rms bar refused; at 5 % the horizontal tank's bands fitted alone as
-    pipes of 0.13 and 0.19 m at 0.06 radii, the tank at 0.043), it replaces the members' results.
+    pipes of 0.13 and 0.19 m at 0.06 radii, the tank at 0.043) and it is round
+    (:func:`reject_out_of_round`: at 3 % two 0.08 m pipes on one line, each fitted alone, were
+    joined with a failed track beside them into fits the roundness check refused), it replaces the
+    members' results.
 
     Parameters
     ----------
@@ -885,7 +888,8 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
         for start in starts:
             result = recover_track(one, frame_points, params=rp, sequence=sequence, key=key, start=start)
             if (result and all(r.ok for r in result) and _holds(result, stood)
-                    and all(r.fit.rms / r.fit.radius <= bar for r in result)):
+                    and all(r.fit.rms / r.fit.radius <= bar for r in result)
+                    and not (stood and reject_out_of_round(result, frame_points.xyz, rp)[1])):
                 joined.extend(result)
                 replaced.update(ids)
                 break
