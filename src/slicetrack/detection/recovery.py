@@ -643,10 +643,8 @@ def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> Cylind
 
 def _inliers_of(fit: CylinderFit, pts: np.ndarray, params: CylinderFitParams) -> int:
     """How many of ``pts`` ((n, 3)) are inliers of ``fit`` by the fit's own rule."""
-    q = pts - fit.p0
-    t = q @ fit.axis
-    d = np.sqrt(np.clip(np.einsum("ij,ij->i", q, q) - t * t, 0.0, None))
-    return int((np.abs(d - fit.radius) <= max(params.inlier_fraction * fit.radius, params.inlier_floor)).sum())
+    _, rho, _ = axial_radial(pts, fit)
+    return int((np.abs(rho - fit.radius) <= params.inlier_threshold(fit.radius)).sum())
 
 
 def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[CylinderFit, np.ndarray] | None:

@@ -104,6 +104,10 @@ class CylinderFitParams:
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 <= f <= 1.0:
             raise ParameterError(f"cylinder fit min-inlier-fraction {f!r}: must be a number in [0, 1]")
 
+    def inlier_threshold(self, radius: float) -> float:
+        """Largest ``|distance to axis - radius|`` of an inlier of a cylinder of ``radius``, m."""
+        return max(self.inlier_fraction * abs(radius), self.inlier_floor)
+
 
 def _nan3() -> np.ndarray:
     return np.full(3, np.nan)
@@ -492,8 +496,7 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
     # ------------------------------------------------------------ robust least squares
     from scipy.optimize import least_squares
 
-    def threshold(r: float) -> float:
-        return max(params.inlier_fraction * abs(r), params.inlier_floor)
+    threshold = params.inlier_threshold
 
     f_scale = min(params.f_scale, params.f_scale_fraction * r0)
     model = _Model(a0, c0)
