@@ -261,6 +261,29 @@ def test_a_flange_a_slab_caught_a_dozen_points_of_still_cuts_the_run(seed):
     assert (fit.p0 + brk * fit.axis)[2] == pytest.approx(1.025, abs=0.03)
 
 
+@pytest.mark.parametrize("r, rb", [(0.02, 0.02), (0.03, 0.02), (0.05, 0.025)])
+def test_a_tees_collar_is_no_flange_and_a_flange_still_is(r, rb):
+    """Medium plant 777 at 3 % noise: three pipes of 2-5 cm radius were cut at their tees (the
+    collar, 0.1 r + 5 mm proud of the pipe, is a concentric ring at 1.25-1.35 radii), and each run
+    was found as two cylinders, the shorter a false detection. Built as the synthesiser builds them:
+    the collar over the branch's width plus 2 cm each side, and the branch's stub, at 3 % noise."""
+    rng = np.random.default_rng(5)
+    pipe = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), r, 8000.0, rng)
+    collar_r = 1.1 * r + 0.005
+    collar = cylinder_surface((0, 0, 1 - rb - 0.02), (0, 0, 1 + rb + 0.02), collar_r, 40000.0, rng)
+    stub = cylinder_surface((0, 0, 1.0), (collar_r + 0.03, 0, 1.0), 1.1 * rb + 0.004, 40000.0, rng)
+    tee = np.concatenate([pipe, collar, stub]) + rng.normal(0, 0.03 * r, (len(pipe) + len(collar) + len(stub), 3))
+    fit = fit_cylinder(pipe)
+    assert len(flange_breaks(fit, tee)) == 0
+    # a flange of this pipe (the synthesiser's: r + max(2.5 cm, 0.6 r) across, max(4 cm, r / 2) long)
+    r_f, half = r + max(0.025, 0.6 * r), max(0.04, 0.5 * r) / 2
+    rim = cylinder_surface((0, 0, 1 - half), (0, 0, 1 + half), r_f, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(r ** 2, r_f ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[rho * np.cos(phi), rho * np.sin(phi), np.where(np.arange(600) % 2, 1 - half, 1 + half)]
+    brk = flange_breaks(fit, np.concatenate([pipe, rim, faces]))
+    assert len(brk) >= 1 and np.all(np.abs(fit.p0[2] + brk * fit.axis[2] - 1.0) < 0.08), brk
+
+
 def test_the_noise_of_a_dense_pipe_is_no_flange():
     """At 10 % noise the pipe's own surface reaches 1.25 radii, where flanges are looked for."""
     rng = np.random.default_rng(100)

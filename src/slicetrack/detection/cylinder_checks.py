@@ -53,7 +53,7 @@ def across_axis(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
 
 
 def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, min_points: int = 8,
-                  min_sectors: int = 4) -> np.ndarray:
+                  min_sectors: int = 4, min_stand: float = 0.017) -> np.ndarray:
     """Axial positions (from ``fit.p0``) where a ring wider than the pipe surrounds it: a flange.
 
     A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
@@ -65,10 +65,21 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     they are tightly concentric in four sectors or more (95 % of them at one distance, every
     sector agreeing: a slice across a tilted pipe holds one side of its flange's disc).
 
+    The ring's median must also stand ``min_stand`` clear of the pipe's surface. A tee's collar is
+    a concentric ring as well, a few millimetres proud of its pipe (the synthesiser's 0.1 r + 5 mm;
+    a butt-welded tee's body is the pipe's own diameter), and on pipes of 2-5 cm radius it lies at
+    the 1.25 radii rings are looked from; a flange stands out at least 2.5 cm (ANSI class 150: 3.4
+    cm on a half-inch pipe). On medium plants 12 (0, 3, 10 % noise) and 777 (3 %) the rings found at
+    tees stood 8-13 mm out, those at flanges 21 mm or more; the run cut at a tee was never fused
+    across it again (777 at 3 %: three pipes of 2-5 cm radius, each in two pieces, the shorter a
+    false detection).
+
     Parameters
     ----------
     fit : CylinderFit
     pts : (n, 3)
+    min_stand : float
+        Least distance of a ring's median from the pipe's surface, m.
 
     Returns
     -------
@@ -104,7 +115,7 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         # a flange is concentric: most of its points at one distance from the axis, and so in
         # every sector (a flat face at distance d is d / cos(angle) away: its sectors disagree)
         med = float(np.median(rr[m]))
-        if med < r + 4 * noise:                   # the tail of the pipe's own noisy surface
+        if med < r + max(4 * noise, min_stand):   # the tail of the pipe's own noisy surface; a tee's collar
             continue
         tol = 0.12 * r + 0.003
         concentric = float(np.mean(np.abs(rr[m] - med) < tol))
