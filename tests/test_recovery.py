@@ -892,3 +892,36 @@ def test_a_fit_on_the_convex_side_of_an_arc_is_replaced_by_the_pipe(n):
     assert outside.n_inliers < 0.5 * pipe.n_inliers
     better = _other_side(outside, pts, rp)
     assert abs(better.radius - 0.3) < 0.01 and abs(better.p0[2] - 0.0) < 0.01 and abs(better.p0[1]) < 0.01
+
+
+def test_a_circle_that_holds_points_deep_inside_is_refused():
+    """At 10 % noise circles fitted through two rack pipes, or to the thick band of an I-beam's
+    flange plate, passed every other check; a pipe's inside holds nothing but its noise."""
+    from slicetrack.detection.recovery import reject_filled
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    rng = np.random.default_rng(7)
+    r = 0.05
+    pipe = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), r, 20000.0, rng)
+    pipe += rng.normal(0, 0.1 * r, pipe.shape)                        # 10 % noise
+    # the run ends at an elbow: the bend's points enter the cylinder's continuation at its end
+    bend = cylinder_surface((0, 0, 2.0), (0.5, 0, 2.0), r, 20000.0, rng)
+    fit = fit_cylinder(pipe)
+    assert fit.ok
+    pts = np.concatenate([pipe, bend])
+    one = Recovered((("z", 1),), fit, np.arange(len(pts)), orientation="invariant")
+    kept, refused = reject_filled([one], pts)
+    assert len(kept) == 1 and refused == []
+    # a circle through the outer arcs of two pipes side by side, 8 cm either side of its axis
+    a = cylinder_surface((-0.08, 0, 0.0), (-0.08, 0, 2.0), r, 20000.0, rng)
+    b = cylinder_surface((0.08, 0, 0.0), (0.08, 0, 2.0), r, 20000.0, rng)
+    two = np.concatenate([a, b])
+    rho = np.hypot(two[:, 0], two[:, 1])
+    band = np.abs(rho - 0.13) <= 0.013
+    wide = CylinderFit(True, "", np.zeros(3), np.array([0, 0, 2.0]), 0.13, band, 0.004, int(band.sum()))
+    kept, refused = reject_filled([replace(one, fit=wide, points=np.arange(len(two)))], two)
+    assert kept == [] and refused[0].reason.startswith("filled")
+    # and off, it stands
+    kept, _ = reject_filled([replace(one, fit=wide, points=np.arange(len(two)))], two,
+                            RecoveryParams(max_interior_share=0.0))
+    assert len(kept) == 1

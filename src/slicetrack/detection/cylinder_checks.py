@@ -16,7 +16,7 @@ import numpy as np
 
 from slicetrack.geometry.cylinder_fit import CylinderFit
 
-__all__ = ["axial_radial", "sector_of", "across_axis", "across_frame", "flange_breaks", "radius_change",
+__all__ = ["axial_radial", "sector_of", "across_axis", "across_frame", "flange_breaks", "interior_share", "radius_change",
            "arc_and_flatness", "arc_clusters", "out_of_round"]
 
 
@@ -235,6 +235,36 @@ def out_of_round(fit: CylinderFit, pts: np.ndarray, *, sectors: int = 16, band: 
     kept = kept[measured[kept]]
     departure = float(np.sqrt(np.average(med[kept] ** 2, weights=count[kept])))
     return departure, noise
+
+
+def interior_share(fit: CylinderFit, pts: np.ndarray, *, depth: float = 0.4, end_margin: float = 2.0) -> float:
+    """Points deep inside the fitted circle, per inlier of the fit.
+
+    A scanner sees a pipe's outer surface only: nothing lies inside it but noise and the odd mixed
+    pixel. A circle fitted across the noisy band of a plate (an I-beam's flange at 10 % noise), or
+    through the arcs of two pipes of a rack, holds points deep inside. Counted are the points more
+    than ``depth`` radii inside the surface (nearer the axis than ``(1 - depth) r``) and more than
+    ``end_margin`` radii (at most a quarter of the length) inside the fit's ends, where an elbow's
+    bend enters the cylinder's continuation.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+        The points the fit was made on (its tracks' boxes).
+    depth, end_margin : float
+        In radii.
+
+    Returns
+    -------
+    float
+        Their count over ``fit.n_inliers`` (0 when it has none).
+    """
+    t, rho, _ = axial_radial(np.asarray(pts, dtype=np.float64), fit)
+    r = fit.radius
+    margin = min(end_margin * r, 0.25 * fit.length)
+    deep = (rho < (1.0 - depth) * r) & (t >= margin) & (t <= fit.length - margin)
+    return float(deep.sum()) / fit.n_inliers if fit.n_inliers else 0.0
 
 
 def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:

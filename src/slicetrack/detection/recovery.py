@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
-    axial_radial, flange_breaks, out_of_round, radius_change, sector_of
+    axial_radial, flange_breaks, interior_share, out_of_round, radius_change, sector_of
 from slicetrack.detection.mdp import Track
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
@@ -31,7 +31,8 @@ from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
            "join_failed_strips", "recover_boxes", "recovered_cylinders",
-           "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "reject_out_of_round", "refuse_misfits",
+           "recover_tracks", "fuse", "assemble", "reject_rms_outliers", "reject_out_of_round", "reject_filled",
+           "refuse_misfits",
            "flange_breaks", "radius_change", "arc_and_flatness"]
 # flange_breaks, radius_change and arc_and_flatness live in cylinder_checks; re-exported here
 
@@ -92,6 +93,9 @@ class RecoveryParams:
         ``max_out_of_round`` radii plus ``out_of_round_noise`` times the noise is refused: a box, an
         I-beam, two objects. The noise term keeps noisy scans' true pipes (whose fits bend towards the
         scatter: 0.3 of the noise at 10 %) from the bar; see :func:`reject_out_of_round`.
+    max_interior_share : float
+        A fit with more points deep inside its circle than this share of its inliers is refused
+        (:func:`reject_filled`; 0: off).
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -153,6 +157,7 @@ class RecoveryParams:
     rms_outlier_floor: float = 0.03
     max_out_of_round: float = 0.025
     out_of_round_noise: float = 0.15
+    max_interior_share: float = 0.08
     fuse: bool = True
     max_gap: float = 8.0
     split_at_flanges: bool = True
@@ -1027,13 +1032,47 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
     return _refuse_where(good, reason)
 
 
+def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                  ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose circle holds points deep inside (:func:`interior_share` of
+    their points over ``max_interior_share``).
+
+    At 10 % noise, circles fitted to the thick band of an I-beam's flange plate (2-7 cm radii,
+    metres long), to a short stub beside a pipe, and through the arcs of two rack pipes (a 0.12 m
+    circle between pipes of 5-6.5 cm, 16.6 m long) passed every other check. On medium plants 12
+    (0, 3, 10 %) and 777 (3, 10 %) they held 0.13-0.60 points deep inside per inlier, the fits of
+    true cylinders at most 0.037 (a 5 cm pipe at 10 %).
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+    xyz : (N, 3)
+        The cloud the fits' ``points`` index.
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if rp.max_interior_share <= 0:
+        return good, []
+
+    def reason(r: Recovered) -> str:
+        share = interior_share(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
+        if share <= rp.max_interior_share:
+            return ""
+        return (f"filled: {share:.2f} points per inlier lie 0.4 radii or more inside the circle "
+                f"(above {rp.max_interior_share:.2f})")
+
+    return _refuse_where(good, reason)
+
+
 def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
                    ) -> tuple[list[Recovered], list[Recovered]]:
-    """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`
-    then :func:`reject_out_of_round`."""
+    """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`,
+    :func:`reject_out_of_round` and :func:`reject_filled`."""
     kept, refused = reject_rms_outliers(recovered, params)
     kept, round_refused = reject_out_of_round(kept, xyz, params)
-    return kept, refused + round_refused
+    kept, filled = reject_filled(kept, xyz, params)
+    return kept, refused + round_refused + filled
 
 
 def assemble(recovered: list[Recovered], origin: np.ndarray, n_points: int
