@@ -232,7 +232,7 @@ def test_a_circle_through_two_pipes_side_by_side_is_fitted_again_on_one():
 
 def test_one_vessel_seen_from_two_sides_is_not_split():
     """Two arcs of one circle (two scanners on opposite sides) are one object: their own circles overlap."""
-    from slicetrack.detection.recovery import _one_object
+    from slicetrack.detection.track_fit import _one_object
 
     rng = np.random.default_rng(8)
     r = 0.7
@@ -495,7 +495,7 @@ def test_a_flange_just_short_of_a_runs_end_cuts_off_the_next_pipes_stub():
 
 
 def test_end_frames_whose_points_miss_the_fit_are_left_out():
-    from slicetrack.detection.recovery import end_frames_off
+    from slicetrack.detection.track_fit import end_frames_off
 
     frames = np.arange(10, 20)
     pf = np.repeat(frames, 10)
@@ -550,7 +550,7 @@ def test_a_flange_in_the_frames_a_trim_leaves_out_still_ends_the_cylinder(monkey
     """The track of the pipe above a dense flange begins in the flange's slice, where few of its
     points are the pipe's: that frame is left out of the fit, but the flange found on the whole run
     stays with it, so the pipe below is not fused across it."""
-    import slicetrack.detection.recovery as recovery
+    import slicetrack.detection.track_fit as track_fit
 
     xyz, cloud, result, full, z = _pipe_with_flange(400000.0)
     at = int(np.argmin(np.abs(z - 2.0)))                   # the slice holding the flange
@@ -558,15 +558,15 @@ def test_a_flange_in_the_frames_a_trim_leaves_out_still_ends_the_cylinder(monkey
     b = Track(2, False, full.frames[at:], full.boxes[at:], full.scores[at:], full.online[at:], None)
     args = (xyz, cloud.origin, result.mapping, result.offsets, result.indices)
     trims = []
-    original = recovery.end_frames_off
-    monkeypatch.setattr(recovery, "end_frames_off", lambda *p, **k: trims.append(original(*p, **k)) or trims[-1])
+    original = track_fit.end_frames_off
+    monkeypatch.setattr(track_fit, "end_frames_off", lambda *p, **k: trims.append(original(*p, **k)) or trims[-1])
     rec = recover_tracks([a, b], *args)
     assert (1, 0) in trims                                  # b's flange slice was left out
     ends = sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
     assert len(ends) == 2 and ends[0][1] < 2.0 and ends[1][0] > 2.0, ends
     # without the flanges found before the trim, nothing stops the fusion
-    split = recovery._split
-    monkeypatch.setattr(recovery, "_split", lambda *p, known=None, **k: split(*p, **k))
+    split = track_fit._split
+    monkeypatch.setattr(track_fit, "_split", lambda *p, known=None, **k: split(*p, **k))
     assert len(recover_tracks([a, b], *args).cylinders) == 1
 
 
@@ -778,10 +778,10 @@ def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_fla
 
 
 def test_a_frames_points_near_a_pixel_are_those_a_scan_of_the_frame_finds(scene):
-    from slicetrack.detection.recovery import _FramePoints
+    from slicetrack.detection.track_fit import FramePoints
 
     cloud, result, _, _ = scene
-    fp = _FramePoints(cloud.xyz, result.mapping, result.offsets, result.indices)
+    fp = FramePoints(cloud.xyz, result.mapping, result.offsets, result.indices)
     rng = np.random.default_rng(13)
     for frame in (1, result.mapping.frames // 2, result.mapping.frames):
         idx, col, row = fp.get(frame)
@@ -835,10 +835,10 @@ def test_variant_tracks_of_one_pipe_that_fail_alone_are_fitted_as_one():
 
 
 def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeypatch):
-    import slicetrack.detection.recovery as recovery
+    import slicetrack.detection.strip_join as strip_join
 
     groups = []
-    monkeypatch.setattr(recovery, "recover_track",
+    monkeypatch.setattr(strip_join, "recover_track",
                         lambda track, fp, *, params=None, sequence="", key=None, start=None: groups.append(key) or [])
 
     def strip(tid, frames, top, *, variant=True):
@@ -852,7 +852,7 @@ def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeyp
               strip(5, [15, 16], 203),                                 # 6 frames after 3 ends: too far on
               strip(6, [12, 13], 300, variant=False)]                  # invariant tracks are not joined
     failed = [Recovered((("z", t.id),), None, np.zeros(0, np.int64), "flat") for t in tracks]
-    recovery.join_failed_strips(tracks, [], failed, None, sequence="z")
+    strip_join.join_failed_strips(tracks, [], failed, None, sequence="z")
     assert groups == [(("z", 1), ("z", 2), ("z", 3))]
     # one failed member is enough; a group whose members all stood alone is left as it is
     from slicetrack.geometry.cylinder_fit import CylinderFit
@@ -860,10 +860,10 @@ def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeyp
     fit = CylinderFit(True, "", np.zeros(3), np.ones(3), 0.1, np.ones(1, bool), 0.001, 1)
     stood = [replace(f, fit=fit, reason="") for f in failed]
     groups.clear()
-    recovery.join_failed_strips(tracks[:3], stood[1:3], failed[:1], None, sequence="z")
+    strip_join.join_failed_strips(tracks[:3], stood[1:3], failed[:1], None, sequence="z")
     assert set(groups) == {(("z", 1), ("z", 2), ("z", 3))}      # (tried from each start)
     groups.clear()
-    assert recovery.join_failed_strips(tracks[:3], stood[:3], [], None, sequence="z") == (stood[:3], [])
+    assert strip_join.join_failed_strips(tracks[:3], stood[:3], [], None, sequence="z") == (stood[:3], [])
     assert groups == []
 
 
@@ -872,7 +872,7 @@ def test_a_fit_on_the_convex_side_of_an_arc_is_replaced_by_the_pipe(n):
     """An arc seen from one side, fitted by a circle touching its crest from outside: the start
     mirrored through the crest gives the pipe. Above ``other_side_points`` points the mirrored
     start is tried on a subsample first; the pipe's fit is kept as it is."""
-    from slicetrack.detection.recovery import _other_side
+    from slicetrack.detection.track_fit import _other_side
 
     rng = np.random.default_rng(n)
     phi = rng.uniform(np.radians(30), np.radians(150), n)          # the upper third of the ring

@@ -1,0 +1,128 @@
+"""The scene-wide checks of the fused fits (:func:`refuse_misfits`): an rms far above the scene's,
+a surface that is not round, a circle that holds points deep inside."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from slicetrack.detection.cylinder_checks import interior_share, out_of_round
+from slicetrack.detection.recovered import Recovered, RecoveryParams
+
+__all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "refuse_misfits"]
+
+
+def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None
+                        ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose rms is far above the scene's own (a box edge or a rail fitted
+    as a thin cylinder, a cylinder through several objects).
+
+    Noise differs from scan to scan, so the bar is the median of rms / radius over the fitted
+    cylinders (most of them pipes), times ``rms_outlier_factor`` but at least ``rms_outlier_floor``,
+    plus 0.5 mm; with fewer than 5 fits nothing is refused.
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if rp.rms_outlier_factor <= 0 or len(good) < 5:
+        return good, []
+    median = float(np.median([r.fit.rms / max(r.fit.radius, 1e-9) for r in good]))
+    bar = max(rp.rms_outlier_factor * median, rp.rms_outlier_floor)
+    why = (f"{rp.rms_outlier_factor:g} x the scene's median {median:.3f}" if bar > rp.rms_outlier_floor
+           else f"the floor of {rp.rms_outlier_floor:g} (the scene's median {median:.3f})")
+
+    def reason(r: Recovered) -> str:
+        if r.fit.rms <= bar * r.fit.radius + 0.0005:
+            return ""
+        return f"rms {r.fit.rms * 1000:.1f} mm = {r.fit.rms / max(r.fit.radius, 1e-9):.3f} radii, above {why}"
+
+    return _refuse_where(good, reason)
+
+
+def _refuse_where(recovered: list[Recovered], reason: Callable[[Recovered], str]
+                  ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: the fits ``reason`` gives no reason against, and the others with it."""
+    kept, refused = [], []
+    for r in recovered:
+        why = reason(r)
+        if why:
+            refused.append(replace(r, reason=why))
+        else:
+            kept.append(r)
+    return kept, refused
+
+
+def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                        ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose surface is not round (:func:`~slicetrack.detection.cylinder_checks.out_of_round` of their points).
+
+    A pump's box fitted as a 0.4 m cylinder, an I-beam column as an 8 cm pipe, a circle through a
+    pipe and the beam it rests on: at 5 % noise their points sit 0.05-0.13 radii off the circle in
+    the core of the arc, a pipe's under 0.011. The rms cannot tell them apart in noisy scans (the
+    inliers' band caps it); the sectors' medians can (noise averages out of them, a shape does not).
+    ``max_out_of_round`` <= 0 turns it off.
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+    xyz : (N, 3)
+        The cloud the fits' ``points`` index.
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if rp.max_out_of_round <= 0:
+        return good, []
+
+    def reason(r: Recovered) -> str:
+        departure, noise = out_of_round(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
+        bar = rp.max_out_of_round * r.fit.radius + rp.out_of_round_noise * noise
+        if departure <= bar:
+            return ""
+        return f"out of round: the surface departs {departure * 1000:.1f} mm from the circle, above {bar * 1000:.1f} mm"
+
+    return _refuse_where(good, reason)
+
+
+def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                  ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose circle holds points deep inside (:func:`~slicetrack.detection.cylinder_checks.interior_share` of
+    their points over ``max_interior_share``).
+
+    At 10 % noise, circles fitted to the thick band of an I-beam's flange plate (2-7 cm radii,
+    metres long), to a short stub beside a pipe, and through the arcs of two rack pipes (a 0.12 m
+    circle between pipes of 5-6.5 cm, 16.6 m long) passed every other check. On medium plants 12
+    (0, 3, 10 %) and 777 (3, 10 %) they held 0.13-0.60 points deep inside per inlier, the fits of
+    true cylinders at most 0.037 (a 5 cm pipe at 10 %).
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+    xyz : (N, 3)
+        The cloud the fits' ``points`` index.
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if rp.max_interior_share <= 0:
+        return good, []
+
+    def reason(r: Recovered) -> str:
+        share = interior_share(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
+        if share <= rp.max_interior_share:
+            return ""
+        return (f"filled: {share:.2f} points per inlier lie 0.4 radii or more inside the circle "
+                f"(above {rp.max_interior_share:.2f})")
+
+    return _refuse_where(good, reason)
+
+
+def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                   ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`,
+    :func:`reject_out_of_round` and :func:`reject_filled`."""
+    kept, refused = reject_rms_outliers(recovered, params)
+    kept, round_refused = reject_out_of_round(kept, xyz, params)
+    kept, filled = reject_filled(kept, xyz, params)
+    return kept, refused + round_refused + filled

@@ -1,0 +1,224 @@
+"""What 3D recovery returns, and its options: :class:`RecoveryParams`, :class:`Recovered` (one fit
+or failure, with the tracks behind it) and :class:`RecoveryResult` (a sequence's cylinders, labels and
+failures). The recovery itself is :mod:`slicetrack.detection.recovery`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slicetrack.errors import ParameterError
+from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams
+from slicetrack.geometry.cylinders import Cylinder
+
+__all__ = ["RecoveryParams", "Recovered", "RecoveryResult"]
+
+
+@dataclass(frozen=True)
+class RecoveryParams:
+    """Options of the 3D recovery.
+
+    Parameters
+    ----------
+    margin : int
+        Pixels added around each box when gathering its points.
+    min_points : int
+        Tracks with fewer points are not fitted, and a fit (or a piece cut at a flange) with fewer
+        inliers is a failure (at 5 % noise a 0.4 m piece of clutter was kept on 13 inliers of its
+        39 points; the fewest a true cylinder of medium plant 12 had was 181).
+    max_radius : float
+        Fits with a larger radius are failures, m.
+    min_length_over_radius : float
+        A fitted cylinder shorter than this many radii is a failure (a sphere's cap, a blob).
+    min_length : float
+        A fitted cylinder shorter than this is a failure, m (3 slices of the default interval:
+        shorter runs are mostly caps, fittings, pieces of equipment and the stubs of pipes beside a
+        flange or a tee; at 5 % noise, 0.3 rather than 0.25 took the false detections of medium
+        seeds 12 and 777 from 3 to 0 and from 7 to 6 without losing a cylinder).
+    max_rms_fraction : float
+        A fit whose inlier RMS exceeds this fraction of its radius (plus 5 mm) is a failure.
+    max_radius_change : float
+        A fit whose distance from the axis changes along it by more than this fraction of its radius
+        (plus 2 mm) between its middle and end thirds is a failure (spheres, cones, reducers).
+    min_arc_deg, min_flatness : float
+        A fit whose inliers cover less than this arc around the axis and that a plane fits nearly
+        as well (plane rms under ``min_flatness`` times the cylinder's) is a flat patch (a platform
+        or a beam in a strip), not a cylinder.
+    max_flat_any_arc : float
+        Whatever the arc, a fit that a plane fits about as well (plane rms under this times the
+        cylinder's) is not a cylinder: the curvature is not in its points (at 5 % noise a 1.07 m
+        circle through the arcs of two rack pipes 0.41 m apart covered 220 degrees at a ratio of
+        1.0; the true cylinders of medium plant 12 are at 4.5 or more at 5 %, 2.9 at 10 %).
+    max_radius_over_box : float
+        A track's cylinder may not be wider than its boxes: its radius is at most this times half
+        the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
+    rms_outlier_factor : float
+        Fits whose rms / radius exceeds this times the median over the scene's fits (plus 0.5 mm) are
+        refused (0: off); see :func:`~slicetrack.detection.misfits.reject_rms_outliers`. 2 again since the floor below: 2 had
+        refused clean fits of 0.25 m rack pipes at 0 % noise, whose bands held 5 mm of clutter (0.02
+        radii, the scene's median 0.007), which the floor now keeps, and 3 let through thin box
+        edges at 10 % noise (0.15-0.17 radii, the scene's median 0.054). On medium plant 12 at 0-10 %
+        noise no true cylinder's fit came above 0.86 of the bar at 2.
+    rms_outlier_floor : float
+        The bar of :func:`~slicetrack.detection.misfits.reject_rms_outliers` is never under this many radii. In a noise-free
+        scan the median is a millimetre or two, and 3 times it refused pipes whose inlier bands hold
+        a few millimetres of a tee's, a flange's or a support's points: at 0 % noise medium plant 12
+        lost four true cylinders at 0.016-0.029 radii, while the misfits the rule is for (a circle
+        through three rack pipes, a pipe's cap) were at 0.036 and 0.040.
+    max_out_of_round, out_of_round_noise : float
+        A fit whose surface departs from its circle (:func:`~slicetrack.detection.cylinder_checks.out_of_round`) by more than
+        ``max_out_of_round`` radii plus ``out_of_round_noise`` times the noise is refused: a box, an
+        I-beam, two objects. The noise term keeps noisy scans' true pipes (whose fits bend towards the
+        scatter: 0.3 of the noise at 10 %) from the bar; see :func:`~slicetrack.detection.misfits.reject_out_of_round`.
+    max_interior_share : float
+        A fit with more points deep inside its circle than this share of its inliers is refused
+        (:func:`~slicetrack.detection.misfits.reject_filled`; 0: off).
+    fuse : bool
+        Fuse fragments of one cylinder.
+    max_gap : float
+        Largest gap along the axis between two fragments that are fused, m (a rack pipe hides behind
+        others for metres: on medium plants, pieces of one 17 m pipe were found 6.2 m apart, their
+        axes within a millimetre of each other's).
+    split_at_flanges : bool
+        Cut a run where a wider ring surrounds it (a flange: the truth's cylinders end there).
+    min_piece : float
+        Shortest piece a cut leaves, m.
+    max_flange_pipe_radius : float
+        Only runs of a smaller radius are cut at flanges (pipes; a vessel's nozzles are not flanges).
+    one_object : bool
+        Fit again on one pipe a circle that passes through the arcs of two pipes side by side (see
+        :func:`slicetrack.detection.track_fit._one_object`).
+    min_cluster_share : float
+        The second arc holds at least this share of the fit's inliers.
+    max_part_radius : float
+        The larger arc's own circle is at most this times the fit's radius.
+    min_end_share : float
+        A track's first and last frames are left out, and the run fitted again, while under this
+        share of their points are the fit's inliers (0: off): a track born on a tee or a flange
+        and bridged to the pipe by association, or one that ran past the pipe's end, brings another
+        object's points at its ends (medium plant 12's pipe 56, r 0.2 m, was refused for the rms
+        of five bridged frames below it). Invariant tracks only: a variant track's frames cross
+        its pipe, its ends are not at its first and last slices.
+    other_side_points : int
+        Points the fit started on the other side of an arc is tried on first (see
+        :func:`slicetrack.detection.track_fit._other_side`).
+    join_strips : bool
+        Fit again, as one track, variant tracks of one pipe some of which failed alone (see
+        :func:`~slicetrack.detection.strip_join.join_failed_strips`).
+    join_gap, join_cover, join_reach : int, float, float
+        Two variant tracks are of one pipe when their boxes, grown by ``join_reach`` pixels, overlap
+        by ``join_cover`` of the smaller in a frame both are in, or where one ends and the other
+        begins at most ``join_gap`` frames later (strips a few pixels thin, a few pixels apart:
+        3 % noise, medium plant 777, a 0.3 m pipe's tracks overlapped by 0.33 ungrown).
+    extend_share, extend_gap : float, int
+        A run along the slicing axis is followed past its track's first and last frames, a frame at
+        a time, through frames holding on the fitted surface at least ``extend_share`` of the
+        inliers a track frame holds (median) around half as many sectors, over at most
+        ``extend_gap`` frames without, and up to a frame with as many points off the surface as on
+        it within a flange's reach, around it (``extend_share`` 0: off); see :func:`~slicetrack.detection.track_fit.extend_run`.
+    fit : CylinderFitParams
+    """
+
+    margin: int = 1
+    min_points: int = 30
+    max_radius: float = 3.0
+    min_length_over_radius: float = 1.0
+    min_length: float = 0.3
+    max_rms_fraction: float = 0.25
+    max_radius_change: float = 0.04
+    min_arc_deg: float = 150.0
+    min_flatness: float = 6.0
+    max_flat_any_arc: float = 2.0
+    max_radius_over_box: float = 1.5
+    rms_outlier_factor: float = 2.0
+    rms_outlier_floor: float = 0.03
+    max_out_of_round: float = 0.025
+    out_of_round_noise: float = 0.15
+    max_interior_share: float = 0.08
+    fuse: bool = True
+    max_gap: float = 8.0
+    split_at_flanges: bool = True
+    min_piece: float = 0.1
+    max_flange_pipe_radius: float = 0.3
+    one_object: bool = True
+    min_cluster_share: float = 0.1
+    max_part_radius: float = 0.85
+    min_end_share: float = 0.3
+    extend_share: float = 0.3
+    extend_gap: int = 5
+    other_side_points: int = 2000
+    join_strips: bool = True
+    join_gap: int = 2
+    join_cover: float = 0.5
+    join_reach: float = 3.0
+    fit: CylinderFitParams = field(default_factory=CylinderFitParams)
+
+    def __post_init__(self) -> None:
+        if self.margin < 0 or self.min_points < 3 or not self.max_radius > 0 or self.max_gap < 0:
+            raise ParameterError("margin >= 0, min_points >= 3, max_radius > 0 and max_gap >= 0 are required")
+        if self.other_side_points < 50:
+            raise ParameterError(f"other_side_points >= 50 is required (got {self.other_side_points})")
+        if self.join_gap < 0 or not 0 < self.join_cover <= 1 or self.join_reach < 0:
+            raise ParameterError(f"join_gap >= 0, 0 < join_cover <= 1 and join_reach >= 0 are required (got "
+                                 f"{self.join_gap}, {self.join_cover}, {self.join_reach})")
+
+
+@dataclass(frozen=True, eq=False)
+class Recovered:
+    """The outcome for one track (or a fused group of tracks).
+
+    Attributes
+    ----------
+    tracks : tuple of (str, int)
+        ``(sequence, track id)`` of the tracks behind it.
+    fit : CylinderFit or None
+    points : (n,) int64
+        Indices into the cloud of the points the fit saw (its inliers are ``points[fit.inliers]``).
+    reason : str
+        Why there is no cylinder ("" when there is one).
+    orientation : str
+    score : float
+        Mean proposal score of its boxes.
+    breaks : (k, 3) float64
+        Positions on the axis where a wider ring (a flange) surrounds the run, inside it (where it
+        was cut) or at an end: fragments are not fused across them.
+    """
+
+    tracks: tuple[tuple[str, int], ...]
+    fit: CylinderFit | None
+    points: np.ndarray
+    reason: str = ""
+    orientation: str = ""
+    score: float = 0.0
+    breaks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def ok(self) -> bool:
+        return not self.reason
+
+    @property
+    def sequence(self) -> str:
+        return self.tracks[0][0] if self.tracks else ""
+
+
+@dataclass(frozen=True, eq=False)
+class RecoveryResult:
+    """Cylinders of a sequence and the cloud's per-point labels.
+
+    Attributes
+    ----------
+    cylinders : list of Cylinder
+        In the cloud's own (input) coordinates; ids 1..n.
+    cylinder_of_track : dict of int to int
+        Track id -> cylinder id.
+    labels : (N,) int32
+        Per cloud point: the id of the cylinder whose inlier it is, 0 for none.
+    failures : list of Recovered
+        Tracks without a cylinder, with their reasons.
+    """
+
+    cylinders: list[Cylinder]
+    cylinder_of_track: dict[int, int]
+    labels: np.ndarray
+    failures: list[Recovered]

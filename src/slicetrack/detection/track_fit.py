@@ -1,0 +1,537 @@
+"""One track's cylinder: its boxes back to the cloud's points, the fit and its checks, the cuts at
+flanges.
+
+Each box of a track selects, through ``points.npz``, the points of its frame whose pixel lies in
+the box (the mapping of ``slices.json``; :class:`FramePoints`, :func:`track_points`). The fit
+(:func:`slicetrack.geometry.cylinder_fit.fit_cylinder`, soft-L1 least squares) starts, for an
+invariant track, from the line through the box centres in 3D and half the boxes' smaller side as
+the radius; for a variant track (a strip in the slice plane), from the strip's long direction in
+the slice plane and the largest width the strip reaches over its frames (the chord of a pipe cut
+near its axis is its diameter). The ends are the inliers' extent along the axis. A degenerate fit
+is a returned failure with its reason (:func:`shape_failure` adds the shape checks), never an
+exception. :func:`recover_track` also trims frames that hold another object at a track's ends,
+follows a run past its track (:func:`extend_run`) and cuts it at its flanges
+(:func:`cut_at_flanges`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
+    axial_radial, flange_breaks, radius_change, sector_of
+from slicetrack.detection.mdp import Track
+from slicetrack.detection.recovered import Recovered, RecoveryParams
+from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
+from slicetrack.slicing.mapping import SliceMapping
+
+__all__ = ["FramePoints", "track_points", "end_frames_off", "recover_track", "extend_run", "fit_points",
+           "shape_failure", "cut_at_flanges"]
+
+
+class FramePoints:
+    """Per frame, the indices and pixel coordinates of its points (computed once per frame)."""
+
+    CELL = 32           # pixels a side of the cells :meth:`near` indexes a frame's points by
+    KEEP_FRAMES = 8     # frames whose points (:meth:`get`) are kept
+    KEEP_CELLS = 24     # ... and whose cells (:meth:`near`): a few times a track's probes past its ends
+
+    def __init__(self, xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray, indices: np.ndarray) -> None:
+        self.xyz, self.mapping, self.offsets, self.indices = xyz, mapping, offsets, indices
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cells: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def near(self, frame: int, col: float, row: float, reach: float) -> np.ndarray:
+        """Indices of frame ``frame``'s points within ``reach`` pixels of (``col``, ``row``) in both
+        directions, increasing.
+
+        The frame's points are sorted into cells of :attr:`CELL` pixels once (4 bytes a point), so
+        a probe reads only the cells it overlaps: the floor's frame holds millions of points.
+        """
+        m, c = self.mapping, self.CELL
+        ncol = m.width // c + 1
+        hit = self._cells.get(frame)
+        if hit is None:
+            idx, cc, rr = self.get(frame)
+            key = np.clip(rr, 0, m.height - 1) // c * ncol + np.clip(cc, 0, m.width - 1) // c
+            order = np.argsort(key, kind="stable")
+            hit = (idx[order].astype(np.int32 if len(self.xyz) < 2 ** 31 else np.int64),
+                   np.searchsorted(key[order], np.arange(ncol * (m.height // c + 1) + 1)))
+            if len(self._cells) >= self.KEEP_CELLS:            # the oldest frame goes
+                self._cells.pop(next(iter(self._cells)))
+            self._cells[frame] = hit
+        pts, starts = hit
+        if col + reach < 0 or row + reach < 0 or col - reach > m.width or row - reach > m.height:
+            return np.zeros(0, np.int64)
+        c0, c1 = (int(np.clip(np.floor(v / c), 0, (m.width - 1) // c)) for v in (col - reach, col + reach))
+        r0, r1 = (int(np.clip(np.floor(v / c), 0, (m.height - 1) // c)) for v in (row - reach, row + reach))
+        parts = [pts[starts[rc * ncol + c0]:starts[rc * ncol + c1 + 1]] for rc in range(r0, r1 + 1)]
+        cand = np.sort(np.concatenate(parts).astype(np.int64)) if parts else np.zeros(0, np.int64)
+        if not len(cand):
+            return cand
+        p = np.asarray(self.xyz[cand], dtype=np.float64)
+        cc = np.floor((p @ m.u - m.a_min) / m.pixel)
+        rr = np.floor((m.b_max - p @ m.v) / m.pixel)
+        return cand[(np.abs(cc - col) <= reach) & (np.abs(rr - row) <= reach)]
+
+    def get(self, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hit = self._cache.get(frame)
+        if hit is None:
+            idx = np.asarray(self.indices[self.offsets[frame - 1]:self.offsets[frame]], dtype=np.int64)
+            m = self.mapping
+            p = np.asarray(self.xyz[idx], dtype=np.float64)    # relative to the cloud's origin, as slicing saw them
+            col = np.floor((p @ m.u - m.a_min) / m.pixel).astype(np.int64)
+            row = np.floor((m.b_max - p @ m.v) / m.pixel).astype(np.int64)
+            hit = (idx, col, row)
+            if len(self._cache) >= self.KEEP_FRAMES:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[frame] = hit
+        return hit
+
+
+def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, grow: float = 0.0,
+                 frames: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Indices of the cloud's points inside a track's boxes (each in its own frame), increasing.
+
+    Parameters
+    ----------
+    margin : int
+        Pixels added on every side.
+    grow : float
+        Each side grown by this fraction of the box's size too (the ring of a flange is wider than
+        its pipe's box).
+    frames : bool
+        Also return the frame of each point ((n,) int64; a slab holds each point once).
+    """
+    out, fr = [], []
+    for f, (left, top, w, h) in zip(track.frames.tolist(), track.boxes):
+        idx, col, row = frame_points.get(int(f))
+        mx, my = margin + grow * w, margin + grow * h
+        c0, r0 = left - 1 - mx, top - 1 - my
+        inside = (col >= c0) & (col < left - 1 + w + mx) & (row >= r0) & (row < top - 1 + h + my)
+        out.append(idx[inside])
+        fr.append(np.full(int(inside.sum()), int(f), np.int64))
+    if not out:
+        return (np.zeros(0, np.int64), np.zeros(0, np.int64)) if frames else np.zeros(0, np.int64)
+    idx, first = np.unique(np.concatenate(out), return_index=True)
+    return (idx, np.concatenate(fr)[first]) if frames else idx
+
+
+def end_frames_off(frames: np.ndarray, point_frames: np.ndarray, inlier: np.ndarray, min_share: float,
+                   *, min_points: int = 5, keep: int = 3) -> tuple[int, int]:
+    """How many of a track's first and last frames to leave out: those whose points are under
+    ``min_share`` inliers of the fit, from each end inwards (frames with fewer than ``min_points``
+    points are passed over, at least ``keep`` frames with points stay, and nothing is left out when
+    no frame agrees with the fit).
+
+    Parameters
+    ----------
+    frames : (m,) int
+        The track's frames, in order.
+    point_frames, inlier : (n,) int, (n,) bool
+        Each fitted point's frame and whether it is an inlier.
+    """
+    order = np.asarray(frames, np.int64)
+    pos = np.searchsorted(order, point_frames)
+    n = np.bincount(pos, minlength=len(order))
+    good = np.bincount(pos, weights=inlier.astype(float), minlength=len(order))
+    counted = n >= min_points
+    bad = counted & (good < min_share * np.maximum(n, 1))
+    seen = np.flatnonzero(counted)
+    if len(seen) <= keep or bad[seen].all():           # a fit no frame agrees with is no better cut
+        return 0, 0
+    lo = 0
+    while lo < len(seen) - keep and bad[seen[lo]]:
+        lo += 1
+    hi = len(seen)
+    while hi - lo > keep and bad[seen[hi - 1]]:
+        hi -= 1
+    if lo == 0 and hi == len(seen):
+        return 0, 0
+    first = seen[lo - 1] + 1 if lo else 0                  # frames up to the last bad one at each end
+    last = seen[hi] if hi < len(seen) else len(order)
+    return int(first), int(len(order) - last)
+
+
+def _box_centres_3d(track: Track, mapping: SliceMapping) -> np.ndarray:
+    """(n, 3) centres of the boxes on their slice planes, relative to the origin."""
+    b = track.boxes
+    col = b[:, 0] - 1 + b[:, 2] / 2
+    row = b[:, 1] - 1 + b[:, 3] / 2
+    return mapping.pixel_to_world(col, row, track.frames.astype(float)) - mapping.origin
+
+
+def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping) -> tuple[np.ndarray | None, np.ndarray, float]:
+    """(axis, centre, radius) to start the fit from."""
+    px = mapping.pixel
+    if not track.variant:
+        centres = _box_centres_3d(track, mapping)
+        radius = float(np.median(np.minimum(track.boxes[:, 2], track.boxes[:, 3]))) * px / 2
+        if len(centres) >= 2:
+            c = centres.mean(axis=0)
+            _, _, vt = np.linalg.svd(centres - c, full_matrices=False)
+            axis = vt[0]
+            if abs(axis @ mapping.axis) < 0.2:     # centres too close for a direction: take the slicing axis
+                axis = mapping.axis
+            return axis, c, radius
+        return mapping.axis.copy(), centres[0], radius
+    # a strip: the axis lies along the strip, in the slice plane: the points' principal direction there
+    b = track.boxes
+    q = pts - pts.mean(axis=0)
+    cov = np.cov(np.stack([q @ mapping.u, q @ mapping.v])) if len(q) > 2 else np.eye(2)
+    _, v = np.linalg.eigh(cov)
+    d2 = v[:, -1]
+    axis = d2[0] * mapping.u + d2[1] * mapping.v
+    radius = float((np.minimum(b[:, 2], b[:, 3]) * px).max()) / 2
+    return axis, pts.mean(axis=0), max(radius, px)
+
+
+def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryParams | None = None,
+                  sequence: str = "", key: tuple[tuple[str, int], ...] | None = None,
+                  start: tuple[np.ndarray, np.ndarray, float] | None = None) -> list[Recovered]:
+    """Gather a track's points and fit its cylinder; split it where a flange cuts the run.
+
+    ``key`` names the tracks behind the result (``((sequence, track.id),)`` when None; a track
+    joined from several gives theirs). ``start`` is ``(axis, point on it, radius)`` to start the fit
+    from instead of the boxes' guess.
+
+    Returns
+    -------
+    list of Recovered
+        One item, or several when the run is cut (each piece fitted on its own); an item with a
+        ``reason`` is a failure.
+    """
+    rp = params or RecoveryParams()
+    known = np.zeros((0, 3))                                    # flanges found before a trim
+    frames = np.asarray(track.frames)                           # the track's own, before a trim
+    idx, point_frames = track_points(track, frame_points, margin=rp.margin, frames=True)
+    key = key or ((sequence, int(track.id)),)
+    score = float(np.mean(track.scores))
+    if len(idx) < rp.min_points:
+        return [Recovered(key, None, idx, f"{len(idx)} points in its boxes (fewer than {rp.min_points})",
+                          track.orientation, score)]
+    xyz = frame_points.xyz
+    pts = np.asarray(xyz[idx], dtype=np.float64)
+    axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping)
+    rec = fit_points(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
+    if rec.ok and rp.min_end_share > 0 and not track.variant:
+        # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
+        # sides, they do not reach past its ends)
+        # the fit's points and inliers are those it kept (one object of several): their frames
+        pf = point_frames[np.searchsorted(idx, rec.points)]
+        head, tail = end_frames_off(track.frames, pf, rec.fit.inliers, rp.min_end_share)
+        if (head or tail) and rp.split_at_flanges and rec.fit.radius <= rp.max_flange_pipe_radius:
+            # a flange's slice holds few of the pipe's inliers too, and may be among the frames
+            # left out: the flanges are looked for on the whole run, and kept with what is left
+            wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
+            brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64))
+            known = rec.fit.p0 + brk[:, None] * rec.fit.axis
+        if head or tail:
+            trimmed = _trimmed(track, head, tail)
+            again = fit_points(track_points(trimmed, frame_points, margin=rp.margin), xyz, key, track.orientation,
+                         score, rp, axis=rec.fit.axis, centre=rec.fit.p0, radius=rec.fit.radius)
+            if again.ok:                   # the checks below and the flange cuts read the trimmed track
+                rec, track = again, trimmed
+    if rec.ok:
+        px = frame_points.mapping.pixel
+        widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
+        if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:
+            return [replace(rec, reason=f"radius {rec.fit.radius:.3f} m wider than its boxes "
+                                        f"({widest:.3f} m across): several objects")]
+    around = np.zeros(0, np.int64)
+    if rec.ok and rp.extend_share > 0:
+        rec, around = extend_run(rec, frames, frame_points, rp)
+    if not rec.ok or not rp.split_at_flanges:
+        return [rec]
+    # the flanges are looked for around the frames the run was followed into too
+    wide = np.union1d(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
+    return _split(rec, wide, xyz, rp, known=known)
+
+
+def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
+               params: RecoveryParams | None = None) -> tuple[Recovered, np.ndarray]:
+    """Follow a fitted run along the slicing axis past the frames its track covered.
+
+    A track is lost where the proposals miss a few slices of its pipe (occlusion, a thin or tilted
+    pipe), and its cylinder covers part of the pipe: at 3 % noise on medium plant 777 four of six
+    false detections were such runs, a third or less of their pipe. Beyond the track's first and last
+    frames (``frames``: the track's own, before any trim), each next frame is read where the axis
+    crosses it: it continues the run when its points on the fitted surface (within
+    ``max(2.5 rms, 0.1 r, a pixel)``) number ``extend_share`` of the median inliers of a track frame
+    and cover half as many of 12 sectors around the axis; up to ``extend_gap`` frames in a row may
+    hold fewer (a pipe hidden for 0.4 m behind another, then seen at half its density: medium plant
+    777's pipe 74), and a frame with as many points off the surface as on it within 2.2 radii, in
+    four of 12 sectors or more (a flange's ring, another object around it), ends it; a tee's branch
+    on one side does not (the truth's pipe goes on through a tee), and an elbow's turn leaves the
+    surface empty. The run is fitted again on its points and the new ones, and kept when that fit
+    is as good (rms under 1.5 times the old plus 2 mm). Runs more than 60 degrees from the slicing
+    axis are left as they are: their frames do not step along them.
+
+    Parameters
+    ----------
+    rec : Recovered
+        A successful fit of a track.
+    frames : (k,) int
+        The track's frames.
+    frame_points : FramePoints
+    params : RecoveryParams, optional
+
+    Returns
+    -------
+    rec : Recovered
+        ``rec`` or its longer fit.
+    around : (m,) int64
+        The points within 2.2 radii of the axis in the frames it was followed into (where the
+        flanges of the longer run are looked for), increasing; empty when it was not extended.
+    """
+    rp = params or RecoveryParams()
+    fit, m = rec.fit, frame_points.mapping
+    a, d = fit.axis, np.asarray(m.axis, float)
+    cos = abs(float(a @ d))
+    none = np.zeros(0, np.int64)
+    if cos < 0.5 or not len(frames):
+        return rec, none
+    xyz = frame_points.xyz
+    inl = np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64)
+    inl_frames = m.frame_of_c(inl @ d)
+    _, _, ang = axial_radial(inl, fit)
+    sec = sector_of(ang)
+    own = [f for f in np.unique(inl_frames) if f > 0]
+    if not own:
+        return rec, none
+    per_frame = np.array([int((inl_frames == f).sum()) for f in own])
+    sectors = np.array([len(np.unique(sec[inl_frames == f])) for f in own])
+    need_n, need_s = max(rp.extend_share * float(np.median(per_frame)), 5.0), 0.5 * float(np.median(sectors))
+    r = fit.radius
+    band = max(2.5 * fit.rms, 0.1 * r, m.pixel)
+    reach_px = (2.2 * r + 0.01) / cos / m.pixel + 2
+    added, near = [], []
+    for step, start in ((-1, int(np.min(frames)) - 1), (1, int(np.max(frames)) + 1)):
+        k, gap = start, 0
+        while 1 <= k <= m.frames and gap <= rp.extend_gap:
+            # where the axis crosses frame k's plane, in its pixels
+            centre = fit.p0 + a * ((float(m.frame_c(k)) - float(fit.p0 @ d)) / float(a @ d))
+            col0, row0 = (centre @ m.u - m.a_min) / m.pixel, (m.b_max - centre @ m.v) / m.pixel
+            cand = frame_points.near(k, col0, row0, reach_px)
+            _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
+            on = np.abs(rho - r) < band
+            off = (rho >= r + band) & (rho <= 2.2 * r + 0.01)
+            sec_k = sector_of(ang_k)
+            if off.sum() >= max(on.sum(), 5) and len(np.unique(sec_k[off])) >= 4:
+                break                             # a ring around it: a flange, or another object
+            n_sec = len(np.unique(sec_k[on]))
+            if on.sum() < need_n or n_sec < need_s:
+                gap += 1                          # hidden behind something, or the pipe's end
+            else:
+                added.append(cand[on])
+                near.append(cand[rho <= 2.2 * r + 0.01])
+                gap = 0
+            k += step
+    if not added:
+        return rec, none
+    idx = np.union1d(rec.points, np.concatenate(added))
+    longer = fit_points(idx, xyz, rec.tracks, rec.orientation, rec.score, rp, axis=a, centre=fit.p0, radius=r)
+    if longer.ok and longer.fit.length > fit.length and longer.fit.rms <= 1.5 * fit.rms + 0.002:
+        return longer, np.unique(np.concatenate(near))
+    return rec, none
+
+
+def _trimmed(track: Track, head: int, tail: int) -> Track:
+    """``track`` without its first ``head`` and last ``tail`` frames."""
+    sl = slice(head, len(track.frames) - tail)
+    return replace(track, frames=track.frames[sl], boxes=track.boxes[sl], scores=track.scores[sl],
+                   online=track.online[sl])
+
+
+def fit_points(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, rp: RecoveryParams, *,
+         axis=None, centre=None, radius=None) -> Recovered:
+    if len(idx) < rp.min_points:
+        return Recovered(key, None, idx, f"{len(idx)} points (fewer than {rp.min_points})", orientation, score)
+    pts = np.asarray(xyz[idx], dtype=np.float64)
+    fit = fit_cylinder(pts, axis=axis, centre=centre, radius=radius, params=rp.fit)
+    if not fit.ok and axis is not None:        # a bad start: the fit's own initial guess
+        fit = fit_cylinder(pts, params=rp.fit)
+    if not fit.ok:
+        return Recovered(key, fit, idx, f"fit failed: {fit.reason}", orientation, score)
+    fit = _other_side(fit, pts, rp)
+    if rp.one_object:
+        single = _one_object(fit, pts, rp)
+        if single is not None:
+            fit, sel = single
+            idx, pts = idx[sel], pts[sel]
+    return Recovered(key, fit, idx, shape_failure(fit, pts, rp), orientation, score)
+
+
+def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None) -> str:
+    """Why a fit is not a cylinder ("" when nothing speaks against it): too few inliers, too wide,
+    too short, too noisy, flat (a plane fits its inliers nearly as well) or tapering.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+        A successful fit of ``pts``.
+    pts : (n, 3) float64
+        The points it was fitted on (``fit.inliers`` indexes them).
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    if fit.n_inliers < rp.min_points:
+        return f"{fit.n_inliers} inliers (fewer than {rp.min_points})"
+    if fit.radius > rp.max_radius:
+        return f"radius {fit.radius:.3f} m above {rp.max_radius} m"
+    if fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
+        return f"length {fit.length:.3f} m under {rp.min_length} m or {rp.min_length_over_radius} radii"
+    if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
+        return f"rms {fit.rms:.4f} m: not a cylinder"
+    arc, flat = arc_and_flatness(fit, pts[fit.inliers])
+    if (arc < rp.min_arc_deg and flat < rp.min_flatness) or flat < rp.max_flat_any_arc:
+        return (f"a {arc:.0f} degree arc that a plane fits nearly as well (plane / cylinder rms "
+                f"{flat:.1f}): flat, not a cylinder")
+    change = radius_change(fit, pts)
+    if change > rp.max_radius_change * fit.radius + 0.002:
+        return f"radius changes by {change:.3f} m along the axis: not a cylinder (a sphere, a cone)"
+    return ""
+
+
+def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> CylinderFit:
+    """The better of ``fit`` and a fit started on the other side of its points.
+
+    A scanner sees one side of a pipe; an arc can be fitted by a circle on its concave side (the
+    pipe) or, touching its crest, by one on its convex side. The second start mirrors the axis
+    through the crest (the circle's point towards the inliers' centroid); the fit with more
+    inliers, then the smaller rms, is kept.
+
+    The second start is tried on ``other_side_points`` of the points, evenly spread, and fitted on
+    all of them only when it holds more of them as inliers than ``fit`` does: the fit from the
+    mirrored start is the slow one (many steps from a poor start, on up to 20 000 points), and
+    most of the time it loses (medium plant 777, 3 % noise: 123 of the recovery's 147 s, under a
+    profiler, were spent there).
+    """
+    inl = pts[fit.inliers]
+    if len(inl) < 3:
+        return fit
+    a = fit.axis
+    c = inl.mean(axis=0) - fit.p0
+    u = c - (c @ a) * a
+    n = float(np.linalg.norm(u))
+    if n < 0.05 * fit.radius:          # a full ring: its centroid sits on the axis, there is no other side
+        return fit
+    centre = fit.p0 + 2 * fit.radius * u / n
+    if len(pts) > rp.other_side_points:
+        probe = fit_cylinder(pts[np.linspace(0, len(pts) - 1, rp.other_side_points).astype(np.int64)],
+                             axis=a, centre=centre, radius=fit.radius, params=rp.fit)
+        if not probe.ok or _inliers_of(probe, pts, rp.fit) <= fit.n_inliers:
+            return fit
+        a, centre = probe.axis, probe.p0
+    other = fit_cylinder(pts, axis=a, centre=centre, radius=fit.radius, params=rp.fit)
+    if other.ok and (other.n_inliers, -other.rms) > (fit.n_inliers, -fit.rms):
+        return other
+    return fit
+
+
+def _inliers_of(fit: CylinderFit, pts: np.ndarray, params: CylinderFitParams) -> int:
+    """How many of ``pts`` ((n, 3)) are inliers of ``fit`` by the fit's own rule."""
+    _, rho, _ = axial_radial(pts, fit)
+    return int((np.abs(rho - fit.radius) <= params.inlier_threshold(fit.radius)).sum())
+
+
+def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[CylinderFit, np.ndarray] | None:
+    """A fit again on one pipe when its inliers lie on the arcs of two pipes side by side.
+
+    In a pipe rack a circle can pass through the arcs of two neighbouring pipes with as many
+    inliers as either pipe's own circle. The inliers are clustered across the axis
+    (:func:`~slicetrack.detection.cylinder_checks.arc_clusters`). When the two largest clusters
+    each hold at least ``min_cluster_share`` of them and each is fitted by a circle of its own
+    (rms under 15 % of its radius), the larger cluster's smaller than the fit's (under
+    ``max_part_radius`` of it), and those two circles are disjoint (two pipes cannot overlap; the
+    arcs of one vessel seen from two sides give overlapping circles, however badly a short arc fixes
+    its radius), the points nearer the larger cluster's circle than the other's are fitted again
+    (then the other's, when that fit fails).
+
+    Returns
+    -------
+    (fit, keep) or None
+        The new fit and the (n,) bool of ``pts`` it was fitted on; None when the fit stands.
+    """
+    inl = pts[fit.inliers]
+    if len(inl) < 2 * rp.min_points:
+        return None
+    lab, xy = arc_clusters(fit, inl)
+    counts = np.bincount(lab)
+    if len(counts) < 2 or counts[1] < max(rp.min_cluster_share * len(lab), rp.min_points):
+        return None
+    circles = []
+    for k in (0, 1):
+        cx, cy, rk, rms = circle_fit_2d(xy[lab == k])
+        if not (np.isfinite(rk) and rms <= 0.15 * rk) or (k == 0 and rk > rp.max_part_radius * fit.radius):
+            return None
+        circles.append((cx, cy, rk))
+    (x0, y0, r0), (x1, y1, r1) = circles
+    if np.hypot(x1 - x0, y1 - y0) < 0.9 * (r0 + r1):
+        return None
+    a = fit.axis
+    e1, e2 = across_frame(fit)
+    across = across_axis(fit, pts)                     # the frame arc_clusters projected on
+    off = np.stack([np.abs(np.hypot(across[:, 0] - cx, across[:, 1] - cy) - rk) for cx, cy, rk in circles])
+    for k, (cx, cy, rk) in enumerate(circles):
+        keep = (off[k] < 0.3 * rk) & (off[k] <= off[1 - k])      # each point to the nearer pipe
+        if keep.sum() < rp.min_points:
+            continue
+        other = fit_cylinder(pts[keep], axis=a, centre=fit.p0 + cx * e1 + cy * e2, radius=rk, params=rp.fit)
+        if other.ok:
+            return other, keep
+    return None
+
+
+def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams, *,
+           known: np.ndarray | None = None) -> list[Recovered]:
+    """Cut a fitted run at its flanges (those found among ``wide`` points and the ``known`` ones,
+    (k, 3) points found before the run's ends were trimmed) and fit each piece again."""
+    fit = rec.fit
+    if fit.radius > rp.max_flange_pipe_radius:
+        return [rec]
+    brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64))
+    if known is not None and len(known):
+        t = (np.asarray(known, float) - fit.p0) @ fit.axis
+        new = np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)      # all True when brk is empty
+        brk = np.unique(np.r_[brk, t[new]])
+    return cut_at_flanges(rec, brk, xyz, rp)
+
+
+def cut_at_flanges(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams, *,
+            keep_whole: bool = True) -> list[Recovered]:
+    """Cut a fitted run at the flanges at axial positions ``brk`` (from ``rec.fit.p0``, increasing)
+    and fit each piece again; every piece keeps all the flanges as its ``breaks``. When every piece
+    is too short to stand, the run is the stubs of two pipes on either side of a flange and is
+    returned as a failure (1 % noise, medium plant 12: a 0.67 m fit across the flange between
+    pipes 61 and 62 was a false detection); when the pieces fail otherwise, the whole run
+    (``keep_whole``) or nothing."""
+    fit = rec.fit
+    if not len(brk):
+        return [rec]
+    # every flange found is kept with the pieces, those at an end too: the run a track began at a
+    # flange must not be fused across it with the track that ended there
+    break_points = fit.p0 + brk[:, None] * fit.axis
+    # a flange short of an end cuts the run too: what lies beyond it is the next pipe's (a track
+    # that reached one slice past the flange), and a stub shorter than a piece is dropped
+    inner = brk[(brk > rp.min_piece) & (brk < fit.length - rp.min_piece)]
+    if not len(inner):
+        return [replace(rec, breaks=break_points)]
+    spans = np.diff(np.concatenate([[0.0], inner, [fit.length]])) - 0.06       # less the cut margins
+    if np.all(spans < max(rp.min_length, rp.min_length_over_radius * fit.radius)):
+        where = ", ".join(f"{v:.2f}" for v in inner)
+        return [replace(rec, breaks=break_points, reason=f"a flange {where} m inside a {fit.length:.2f} m run "
+                        "and no piece long enough: the stubs of two pipes")]
+    pts = np.asarray(xyz[rec.points], dtype=np.float64)
+    t, _, _ = axial_radial(pts, fit)
+    edges = np.concatenate([[-np.inf], inner, [np.inf]])
+    pieces = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (t >= lo + 0.03) & (t < hi - 0.03)
+        part = fit_points(rec.points[sel], xyz, rec.tracks, rec.orientation, rec.score, rp, axis=fit.axis,
+                    centre=fit.p0, radius=fit.radius)
+        if part.ok and part.fit.length >= rp.min_piece:
+            pieces.append(replace(part, breaks=break_points))
+    return pieces or ([replace(rec, breaks=break_points)] if keep_whole else [])
