@@ -925,3 +925,26 @@ def test_a_circle_that_holds_points_deep_inside_is_refused():
     kept, _ = reject_filled([replace(one, fit=wide, points=np.arange(len(two)))], two,
                             RecoveryParams(max_interior_share=0.0))
     assert len(kept) == 1
+
+
+def test_a_second_fit_of_one_pipe_at_another_radius_is_refused():
+    """Medium plant 12 at 10 % noise: two tracks each held the top and one side of the 0.1 m rack
+    pipe 5, fitted at 0.096 and 0.078 m; fusion joins fits of one radius only, so both stood, and
+    the weaker was a false detection. A reducer (two radii end to end) is no duplicate."""
+    from slicetrack.detection.misfits import reject_coaxial_duplicates
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    def rec(tid, p0, p1, r, n):
+        fit = CylinderFit(True, "", np.array(p0, float), np.array(p1, float), r, np.ones(n, bool), 0.004, n)
+        return Recovered((("z", tid),), fit, np.arange(n), orientation="variant")
+
+    pipe = rec(1, (2.44, 5.57, 3.27), (15.55, 5.57, 3.27), 0.096, 17736)          # the pair as found
+    twice = rec(2, (0.28, 5.55, 3.25), (17.67, 5.54, 3.26), 0.078, 10206)
+    beside = rec(3, (0.3, 5.92, 3.28), (17.7, 5.92, 3.28), 0.125, 9000)            # the next pipe of the rack
+    kept, refused = reject_coaxial_duplicates([twice, beside, pipe])
+    assert kept == [beside, pipe] and [r.tracks for r in refused] == [twice.tracks]
+    assert "found twice" in refused[0].reason
+    wide = rec(4, (0.0, 0, 0), (5.0, 0, 0), 0.1, 5000)
+    narrow = rec(5, (5.1, 0, 0), (9.0, 0, 0), 0.06, 3000)                          # a reducer between them
+    assert reject_coaxial_duplicates([wide, narrow]) == ([wide, narrow], [])
+    assert reject_coaxial_duplicates([twice, pipe], RecoveryParams(coaxial_duplicates=False)) == ([twice, pipe], [])

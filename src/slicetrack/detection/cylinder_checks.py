@@ -16,8 +16,8 @@ import numpy as np
 
 from slicetrack.geometry.cylinder_fit import CylinderFit
 
-__all__ = ["axial_radial", "sector_of", "across_axis", "across_frame", "flange_breaks", "interior_share", "radius_change",
-           "arc_and_flatness", "arc_clusters", "out_of_round"]
+__all__ = ["axial_radial", "sector_of", "across_axis", "across_frame", "flange_breaks", "interior_share",
+           "radius_change", "arc_and_flatness", "arc_clusters", "out_of_round"]
 
 
 def sector_of(angle: np.ndarray, sectors: int = 12) -> np.ndarray:

@@ -81,7 +81,7 @@ def cut_at_shared_flanges(recovered: list[Recovered], xyz: np.ndarray, params: R
     boxes miss its ring, or its slabs do): the one that spans the flange would join the pipes on
     either side. A flange counts for a fit when a parallel fit (within 5 degrees) found it within
     ``max(r / 2, 0.03)`` of its axis and more than ``min_piece`` inside its ends; the pieces are
-    fitted again as :func:`slicetrack.detection.track_fit._split` does, and keep every flange they were cut at. A fit none of
+    fitted again as :func:`._split` does, and keep every flange they were cut at. A fit none of
     whose pieces stands is dropped (1 % noise, medium plant 12: a 0.67 m fit across the flange
     between pipes 61 and 62, both found by other fits, was a false detection).
 

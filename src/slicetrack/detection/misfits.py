@@ -1,5 +1,5 @@
 """The scene-wide checks of the fused fits (:func:`refuse_misfits`): an rms far above the scene's,
-a surface that is not round, a circle that holds points deep inside."""
+a surface that is not round, a circle that holds points deep inside, a second fit of one object."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import numpy as np
 
 from slicetrack.detection.cylinder_checks import interior_share, out_of_round
 from slicetrack.detection.recovered import Recovered, RecoveryParams
+from slicetrack.geometry.cylinder_fit import CylinderFit
 
-__all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "refuse_misfits"]
+__all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "reject_coaxial_duplicates", "refuse_misfits"]
 
 
 def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None
@@ -55,7 +56,7 @@ def _refuse_where(recovered: list[Recovered], reason: Callable[[Recovered], str]
 
 def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
                         ) -> tuple[list[Recovered], list[Recovered]]:
-    """``(kept, refused)``: fits whose surface is not round (:func:`~slicetrack.detection.cylinder_checks.out_of_round` of their points).
+    """``(kept, refused)``: fits whose surface is not round (:func:`.out_of_round` of their points).
 
     A pump's box fitted as a 0.4 m cylinder, an I-beam column as an 8 cm pipe, a circle through a
     pipe and the beam it rests on: at 5 % noise their points sit 0.05-0.13 radii off the circle in
@@ -87,7 +88,7 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
 
 def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
                   ) -> tuple[list[Recovered], list[Recovered]]:
-    """``(kept, refused)``: fits whose circle holds points deep inside (:func:`~slicetrack.detection.cylinder_checks.interior_share` of
+    """``(kept, refused)``: fits whose circle holds points deep inside (:func:`.interior_share` of
     their points over ``max_interior_share``).
 
     At 10 % noise, circles fitted to the thick band of an I-beam's flange plate (2-7 cm radii,
@@ -118,11 +119,65 @@ def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryP
     return _refuse_where(good, reason)
 
 
+def reject_coaxial_duplicates(recovered: list[Recovered], params: RecoveryParams | None = None
+                              ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: of fits on one axis that overlap along it, all but the one with the most
+    inliers.
+
+    Two fits are on one axis when their axes are within 5 degrees and the shorter's ends lie within
+    ``max(r / 2, 0.03)`` (``r`` the larger radius) of the longer's axis; they overlap when they share
+    half the shorter's length. A scanner cannot see two such surfaces (one would be inside the
+    other), so one of them is a second fit of one object, at the wrong radius: fusion joins only
+    fits of one radius. At 10 % noise on medium plant 12, two tracks each held the top and one side
+    of a rack pipe of 0.1 m (fitted at 0.096 and 0.078 m, 13 and 17 m long) and two tracks a 6.5 cm
+    pipe (0.066 m on 1643 inliers, 0.051 m on 126); no such pair of medium plants 12 (0-10 %) and 777
+    (3, 10 %) was two true cylinders.
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if not rp.coaxial_duplicates:
+        return good, []
+    order = sorted(range(len(good)), key=lambda i: -good[i].fit.n_inliers)
+    winner: dict[int, int] = {}
+    for k, i in enumerate(order):
+        if i in winner:
+            continue
+        for j in order[k + 1:]:
+            if j not in winner and _coaxial_overlap(good[i].fit, good[j].fit):
+                winner[j] = i
+    kept = [r for i, r in enumerate(good) if i not in winner]
+    refused = [replace(good[j], reason=f"coaxial with a fit of {good[i].fit.n_inliers} inliers (r "
+                                       f"{good[i].fit.radius:.3f} m) over half its length or more: one "
+                                       f"object found twice") for j, i in sorted(winner.items())]
+    return kept, refused
+
+
+def _coaxial_overlap(a: CylinderFit, b: CylinderFit) -> bool:
+    """Whether two fits lie on one axis and share half the shorter's length (see
+    :func:`reject_coaxial_duplicates`)."""
+    if abs(float(a.axis @ b.axis)) < np.cos(np.radians(5.0)):
+        return False
+    long_, short_ = (a, b) if a.length >= b.length else (b, a)
+    reach = max(max(a.radius, b.radius) / 2, 0.03)
+    for p in (short_.p0, short_.p1):
+        v = p - long_.p0
+        if float(np.linalg.norm(v - (v @ long_.axis) * long_.axis)) > reach:
+            return False
+    t = sorted([float((short_.p0 - long_.p0) @ long_.axis), float((short_.p1 - long_.p0) @ long_.axis)])
+    return min(long_.length, t[1]) - max(0.0, t[0]) >= 0.5 * short_.length
+
+
 def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
                    ) -> tuple[list[Recovered], list[Recovered]]:
     """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`,
-    :func:`reject_out_of_round` and :func:`reject_filled`."""
+    :func:`reject_out_of_round`, :func:`reject_filled` and :func:`reject_coaxial_duplicates`."""
     kept, refused = reject_rms_outliers(recovered, params)
     kept, round_refused = reject_out_of_round(kept, xyz, params)
     kept, filled = reject_filled(kept, xyz, params)
-    return kept, refused + round_refused + filled
+    kept, twice = reject_coaxial_duplicates(kept, params)
+    return kept, refused + round_refused + filled + twice

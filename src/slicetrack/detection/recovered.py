@@ -55,25 +55,28 @@ class RecoveryParams:
         the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
     rms_outlier_factor : float
         Fits whose rms / radius exceeds this times the median over the scene's fits (plus 0.5 mm) are
-        refused (0: off); see :func:`~slicetrack.detection.misfits.reject_rms_outliers`. 2 again since the floor below: 2 had
+        refused (0: off); see :func:`.reject_rms_outliers`. 2 again since the floor below: 2 had
         refused clean fits of 0.25 m rack pipes at 0 % noise, whose bands held 5 mm of clutter (0.02
         radii, the scene's median 0.007), which the floor now keeps, and 3 let through thin box
         edges at 10 % noise (0.15-0.17 radii, the scene's median 0.054). On medium plant 12 at 0-10 %
         noise no true cylinder's fit came above 0.86 of the bar at 2.
     rms_outlier_floor : float
-        The bar of :func:`~slicetrack.detection.misfits.reject_rms_outliers` is never under this many radii. In a noise-free
+        The bar of :func:`.reject_rms_outliers` is never under this many radii. In a noise-free
         scan the median is a millimetre or two, and 3 times it refused pipes whose inlier bands hold
         a few millimetres of a tee's, a flange's or a support's points: at 0 % noise medium plant 12
         lost four true cylinders at 0.016-0.029 radii, while the misfits the rule is for (a circle
         through three rack pipes, a pipe's cap) were at 0.036 and 0.040.
     max_out_of_round, out_of_round_noise : float
-        A fit whose surface departs from its circle (:func:`~slicetrack.detection.cylinder_checks.out_of_round`) by more than
+        A fit whose surface departs from its circle (:func:`.out_of_round`) by more than
         ``max_out_of_round`` radii plus ``out_of_round_noise`` times the noise is refused: a box, an
         I-beam, two objects. The noise term keeps noisy scans' true pipes (whose fits bend towards the
-        scatter: 0.3 of the noise at 10 %) from the bar; see :func:`~slicetrack.detection.misfits.reject_out_of_round`.
+        scatter: 0.3 of the noise at 10 %) from the bar; see :func:`.reject_out_of_round`.
     max_interior_share : float
         A fit with more points deep inside its circle than this share of its inliers is refused
-        (:func:`~slicetrack.detection.misfits.reject_filled`; 0: off).
+        (:func:`.reject_filled`; 0: off).
+    coaxial_duplicates : bool
+        Of two fits on one axis that overlap along it, the one with fewer inliers is refused
+        (:func:`.reject_coaxial_duplicates`).
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -88,7 +91,7 @@ class RecoveryParams:
         Only runs of a smaller radius are cut at flanges (pipes; a vessel's nozzles are not flanges).
     one_object : bool
         Fit again on one pipe a circle that passes through the arcs of two pipes side by side (see
-        :func:`slicetrack.detection.track_fit._one_object`).
+        :func:`._one_object`).
     min_cluster_share : float
         The second arc holds at least this share of the fit's inliers.
     max_part_radius : float
@@ -102,10 +105,10 @@ class RecoveryParams:
         its pipe, its ends are not at its first and last slices.
     other_side_points : int
         Points the fit started on the other side of an arc is tried on first (see
-        :func:`slicetrack.detection.track_fit._other_side`).
+        :func:`._other_side`).
     join_strips : bool
         Fit again, as one track, variant tracks of one pipe some of which failed alone (see
-        :func:`~slicetrack.detection.strip_join.join_failed_strips`).
+        :func:`.join_failed_strips`).
     join_gap, join_cover, join_reach : int, float, float
         Two variant tracks are of one pipe when their boxes, grown by ``join_reach`` pixels, overlap
         by ``join_cover`` of the smaller in a frame both are in, or where one ends and the other
@@ -116,7 +119,7 @@ class RecoveryParams:
         a time, through frames holding on the fitted surface at least ``extend_share`` of the
         inliers a track frame holds (median) around half as many sectors, over at most
         ``extend_gap`` frames without, and up to a frame with as many points off the surface as on
-        it within a flange's reach, around it (``extend_share`` 0: off); see :func:`~slicetrack.detection.track_fit.extend_run`.
+        it within a flange's reach, around it (``extend_share`` 0: off); see :func:`.extend_run`.
     fit : CylinderFitParams
     """
 
@@ -136,6 +139,7 @@ class RecoveryParams:
     max_out_of_round: float = 0.025
     out_of_round_noise: float = 0.15
     max_interior_share: float = 0.08
+    coaxial_duplicates: bool = True
     fuse: bool = True
     max_gap: float = 8.0
     split_at_flanges: bool = True

@@ -24,7 +24,8 @@ import numpy as np
 from slicetrack.detection.cylinder_checks import arc_and_flatness, flange_breaks, radius_change
 from slicetrack.detection.fusion import cut_at_shared_flanges, fuse
 from slicetrack.detection.mdp import Track
-from slicetrack.detection.misfits import refuse_misfits, reject_filled, reject_out_of_round, reject_rms_outliers
+from slicetrack.detection.misfits import (refuse_misfits, reject_coaxial_duplicates, reject_filled,
+                                         reject_out_of_round, reject_rms_outliers)
 from slicetrack.detection.recovered import Recovered, RecoveryParams, RecoveryResult
 from slicetrack.detection.strip_join import join_failed_strips
 from slicetrack.detection.track_fit import FramePoints, recover_track, shape_failure, track_points
@@ -35,7 +36,8 @@ from slicetrack.slicing.mapping import SliceMapping
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
            "join_failed_strips", "recover_boxes", "recovered_cylinders", "recover_tracks", "fuse",
            "cut_at_shared_flanges", "assemble", "reject_rms_outliers", "reject_out_of_round", "reject_filled",
-           "refuse_misfits", "shape_failure", "flange_breaks", "radius_change", "arc_and_flatness"]
+           "reject_coaxial_duplicates", "refuse_misfits", "shape_failure", "flange_breaks", "radius_change",
+           "arc_and_flatness"]
 
 
 def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray,

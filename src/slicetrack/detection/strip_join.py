@@ -47,7 +47,7 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
     Variant tracks of one sequence are joined when their boxes, grown by ``join_reach`` pixels,
     overlap by ``join_cover`` of the smaller in a frame both are in, or when one begins at most
     ``join_gap`` frames after the other ends with the boxes there overlapping as much. Each group
-    of two or more with a failed track among them is fitted as one track (:func:`~slicetrack.detection.track_fit.recover_track`),
+    of two or more with a failed track among them is fitted as one track (:func:`.recover_track`),
     started from the boxes' guess, then from each member's own fit. When every piece of that fit
     stands, and when some members stood alone its inliers hold at least half the inliers of each
     of them (the same surface, not a neighbour the group took in: on medium plant 777 a 0.3 m
@@ -56,7 +56,7 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
     of 0.01 radii, joined with a failed track and a noisy 0.048 radii fit beside it, became a fit of
     0.041 radii that the scene's rms bar refused; at 5 % the horizontal tank's bands fitted alone as
     pipes of 0.13 and 0.19 m at 0.06 radii, the tank at 0.043) and it is round
-    (:func:`~slicetrack.detection.misfits.reject_out_of_round`: at 3 % two 0.08 m pipes on one line, each fitted alone, were
+    (:func:`.reject_out_of_round`: at 3 % two 0.08 m pipes on one line, each fitted alone, were
     joined with a failed track beside them into fits the roundness check refused), it replaces the
     members' results.
 
@@ -65,7 +65,7 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
     tracks : list of Track
         The sequence's tracks.
     good, bad : list of Recovered
-        What :func:`~slicetrack.detection.track_fit.recover_track` gave for them: fits and failures.
+        What :func:`.recover_track` gave for them: fits and failures.
     frame_points : FramePoints
     params : RecoveryParams, optional
     sequence : str

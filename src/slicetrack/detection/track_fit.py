@@ -442,7 +442,7 @@ def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[
 
     In a pipe rack a circle can pass through the arcs of two neighbouring pipes with as many
     inliers as either pipe's own circle. The inliers are clustered across the axis
-    (:func:`~slicetrack.detection.cylinder_checks.arc_clusters`). When the two largest clusters
+    (:func:`.arc_clusters`). When the two largest clusters
     each hold at least ``min_cluster_share`` of them and each is fitted by a circle of its own
     (rms under 15 % of its radius), the larger cluster's smaller than the fit's (under
     ``max_part_radius`` of it), and those two circles are disjoint (two pipes cannot overlap; the
