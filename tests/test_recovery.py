@@ -948,3 +948,18 @@ def test_a_second_fit_of_one_pipe_at_another_radius_is_refused():
     narrow = rec(5, (5.1, 0, 0), (9.0, 0, 0), 0.06, 3000)                          # a reducer between them
     assert reject_coaxial_duplicates([wide, narrow]) == ([wide, narrow], [])
     assert reject_coaxial_duplicates([twice, pipe], RecoveryParams(coaxial_duplicates=False)) == ([twice, pipe], [])
+
+
+def test_index_sets_are_numpys_unique_and_union():
+    """The recovery's sets of point indices, by a sort instead of numpy's hashing (slow on millions)."""
+    from slicetrack.detection.track_fit import union_indices, unique_indices
+
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 5, 1000, 100000):
+        a = rng.integers(0, max(n // 3, 1), n)
+        u, first = np.unique(a, return_index=True)
+        u2, first2 = unique_indices(a, return_index=True)
+        assert np.array_equal(u, u2) and np.array_equal(first, first2) and u2.dtype == u.dtype
+        assert np.array_equal(np.unique(a), unique_indices(a))
+        b = rng.integers(0, 50, 7)
+        assert np.array_equal(np.union1d(a, b), union_indices(a, b))

@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 
 from slicetrack.detection.recovered import Recovered, RecoveryParams
-from slicetrack.detection.track_fit import cut_at_flanges, fit_points
+from slicetrack.detection.track_fit import cut_at_flanges, fit_points, union_indices
 
 __all__ = ["cut_at_shared_flanges", "fuse"]
 
@@ -153,8 +153,8 @@ def fuse(recovered: list[Recovered], params: RecoveryParams | None = None, *, xy
                     continue
                 # all their points; when the clutter in both tracks' boxes pulls that fit off the
                 # pipe (fragments metres apart on a rack), their inliers alone
-                merged = (_merge(a, b, np.union1d(a.points, b.points), xyz, rp)
-                          or _merge(a, b, np.union1d(a.points[a.fit.inliers], b.points[b.fit.inliers]), xyz, rp))
+                merged = (_merge(a, b, union_indices(a.points, b.points), xyz, rp)
+                          or _merge(a, b, union_indices(a.points[a.fit.inliers], b.points[b.fit.inliers]), xyz, rp))
                 if merged is not None:
                     items[i] = replace(merged, breaks=np.concatenate([a.breaks, b.breaks]))
                     del items[j]

@@ -28,14 +28,34 @@ from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, cir
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["FramePoints", "track_points", "end_frames_off", "recover_track", "extend_run", "fit_points",
-           "shape_failure", "cut_at_flanges"]
+           "shape_failure", "cut_at_flanges", "unique_indices", "union_indices"]
+
+
+def unique_indices(a: np.ndarray, *, return_index: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The distinct values of ``a``, increasing (and with ``return_index``, where each first occurs),
+    as :func:`numpy.unique` gives them, by a sort and a comparison of neighbours: numpy's own hashes
+    integers, which took 38 of the large plant's 384 s of recovery on millions of point indices."""
+    a = np.asarray(a).ravel()
+    if return_index:
+        order = np.argsort(a, kind="stable")
+        s = a[order]
+    else:
+        s = np.sort(a)
+    keep = np.ones(len(s), bool)
+    keep[1:] = s[1:] != s[:-1]
+    return (s[keep], order[keep]) if return_index else s[keep]
+
+
+def union_indices(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The sorted union of two index arrays (:func:`numpy.union1d`, by :func:`unique_indices`)."""
+    return unique_indices(np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]))
 
 
 class FramePoints:
     """Per frame, the indices and pixel coordinates of its points (computed once per frame)."""
 
     CELL = 32           # pixels a side of the cells :meth:`near` indexes a frame's points by
-    KEEP_FRAMES = 8     # frames whose points (:meth:`get`) are kept
+    KEEP_FRAMES = 12    # frames whose points (:meth:`get`) are kept, the least recently read going first
     KEEP_CELLS = 24     # ... and whose cells (:meth:`near`): a few times a track's probes past its ends
 
     def __init__(self, xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray, indices: np.ndarray) -> None:
@@ -52,16 +72,16 @@ class FramePoints:
         """
         m, c = self.mapping, self.CELL
         ncol = m.width // c + 1
-        hit = self._cells.get(frame)
+        hit = self._cells.pop(frame, None)
         if hit is None:
             idx, cc, rr = self.get(frame)
             key = np.clip(rr, 0, m.height - 1) // c * ncol + np.clip(cc, 0, m.width - 1) // c
             order = np.argsort(key, kind="stable")
             hit = (idx[order].astype(np.int32 if len(self.xyz) < 2 ** 31 else np.int64),
                    np.searchsorted(key[order], np.arange(ncol * (m.height // c + 1) + 1)))
-            if len(self._cells) >= self.KEEP_CELLS:            # the oldest frame goes
+            if len(self._cells) >= self.KEEP_CELLS:            # the least recently read frame goes
                 self._cells.pop(next(iter(self._cells)))
-            self._cells[frame] = hit
+        self._cells[frame] = hit
         pts, starts = hit
         if col + reach < 0 or row + reach < 0 or col - reach > m.width or row - reach > m.height:
             return np.zeros(0, np.int64)
@@ -77,17 +97,24 @@ class FramePoints:
         return cand[(np.abs(cc - col) <= reach) & (np.abs(rr - row) <= reach)]
 
     def get(self, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        hit = self._cache.get(frame)
+        """``(indices, col, row)`` of frame ``frame``'s points: (n,) int64 and two (n,) int32.
+
+        Kept for the :attr:`KEEP_FRAMES` frames read last (16 bytes a point). A track, its trims,
+        the runs followed past it and the strips joined read the same frames again and again: with
+        the oldest frame going first instead of the least recently read one, the large plant's
+        frames were computed 58 times each, 83 of its 384 s of recovery.
+        """
+        hit = self._cache.pop(frame, None)
         if hit is None:
             idx = np.asarray(self.indices[self.offsets[frame - 1]:self.offsets[frame]], dtype=np.int64)
             m = self.mapping
             p = np.asarray(self.xyz[idx], dtype=np.float64)    # relative to the cloud's origin, as slicing saw them
-            col = np.floor((p @ m.u - m.a_min) / m.pixel).astype(np.int64)
-            row = np.floor((m.b_max - p @ m.v) / m.pixel).astype(np.int64)
+            col = np.floor((p @ m.u - m.a_min) / m.pixel).astype(np.int32)
+            row = np.floor((m.b_max - p @ m.v) / m.pixel).astype(np.int32)
             hit = (idx, col, row)
             if len(self._cache) >= self.KEEP_FRAMES:
                 self._cache.pop(next(iter(self._cache)))
-            self._cache[frame] = hit
+        self._cache[frame] = hit                                # the most recently read, last
         return hit
 
 
@@ -115,7 +142,7 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
         fr.append(np.full(int(inside.sum()), int(f), np.int64))
     if not out:
         return (np.zeros(0, np.int64), np.zeros(0, np.int64)) if frames else np.zeros(0, np.int64)
-    idx, first = np.unique(np.concatenate(out), return_index=True)
+    idx, first = unique_indices(np.concatenate(out), return_index=True)
     return (idx, np.concatenate(fr)[first]) if frames else idx
 
 
@@ -246,7 +273,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     if not rec.ok or not rp.split_at_flanges:
         return [rec]
     # the flanges are looked for around the frames the run was followed into too
-    wide = np.union1d(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
+    wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
     return _split(rec, wide, xyz, rp, known=known)
 
 
@@ -331,10 +358,10 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
             k += step
     if not added:
         return rec, none
-    idx = np.union1d(rec.points, np.concatenate(added))
+    idx = union_indices(rec.points, np.concatenate(added))
     longer = fit_points(idx, xyz, rec.tracks, rec.orientation, rec.score, rp, axis=a, centre=fit.p0, radius=r)
     if longer.ok and longer.fit.length > fit.length and longer.fit.rms <= 1.5 * fit.rms + 0.002:
-        return longer, np.unique(np.concatenate(near))
+        return longer, unique_indices(np.concatenate(near))
     return rec, none
 
 
