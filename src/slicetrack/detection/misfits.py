@@ -41,11 +41,15 @@ def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | Non
     return _refuse_where(good, reason)
 
 
-def _refuse_where(recovered: list[Recovered], reason: Callable[[Recovered], str]
+def _refuse_where(recovered: list[Recovered], reason: Callable[[Recovered], str], *, on: bool = True
                   ) -> tuple[list[Recovered], list[Recovered]]:
-    """``(kept, refused)``: the fits ``reason`` gives no reason against, and the others with it."""
+    """``(kept, refused)``: of the successful fits, those ``reason`` gives no reason against, and the
+    others with it; all of them kept when the check is not ``on``."""
+    good = [r for r in recovered if r.ok]
+    if not on:
+        return good, []
     kept, refused = [], []
-    for r in recovered:
+    for r in good:
         why = reason(r)
         if why:
             refused.append(replace(r, reason=why))
@@ -72,9 +76,6 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
     params : RecoveryParams, optional
     """
     rp = params or RecoveryParams()
-    good = [r for r in recovered if r.ok]
-    if rp.max_out_of_round <= 0:
-        return good, []
 
     def reason(r: Recovered) -> str:
         departure, noise = out_of_round(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
@@ -83,7 +84,7 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
             return ""
         return f"out of round: the surface departs {departure * 1000:.1f} mm from the circle, above {bar * 1000:.1f} mm"
 
-    return _refuse_where(good, reason)
+    return _refuse_where(recovered, reason, on=rp.max_out_of_round > 0)
 
 
 def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
@@ -105,9 +106,6 @@ def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryP
     params : RecoveryParams, optional
     """
     rp = params or RecoveryParams()
-    good = [r for r in recovered if r.ok]
-    if rp.max_interior_share <= 0:
-        return good, []
 
     def reason(r: Recovered) -> str:
         share = interior_share(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
@@ -116,7 +114,7 @@ def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryP
         return (f"filled: {share:.2f} points per inlier lie 0.4 radii or more inside the circle "
                 f"(above {rp.max_interior_share:.2f})")
 
-    return _refuse_where(good, reason)
+    return _refuse_where(recovered, reason, on=rp.max_interior_share > 0)
 
 
 def reject_coaxial_duplicates(recovered: list[Recovered], params: RecoveryParams | None = None
