@@ -13,7 +13,7 @@ from slicetrack.detection.recovery import Recovered, RecoveryParams, flange_brea
 from slicetrack.geometry.cylinder_fit import fit_cylinder
 from slicetrack.geometry.sampling import cylinder_surface
 from slicetrack.slicing.params import SliceParams
-from slicetrack.slicing.slicer import slice_cloud
+from slicetrack.slicing.slicer import between_slices, slice_cloud
 
 
 def gt_track(result, xyz, owner, tid, *, variant=False):
@@ -963,3 +963,55 @@ def test_index_sets_are_numpys_unique_and_union():
         assert np.array_equal(np.unique(a), unique_indices(a))
         b = rng.integers(0, 50, 7)
         assert np.array_equal(np.union1d(a, b), union_indices(a, b))
+
+
+def test_the_points_between_the_slabs_are_every_point_no_slab_holds(scene):
+    cloud, result, _, _ = scene
+    m = result.mapping
+    offsets, indices = between_slices(cloud.xyz, m)
+    assert len(offsets) == m.frames + 1 and np.all(np.diff(offsets) >= 0)
+    c = cloud.xyz.astype(np.float64) @ m.axis
+    in_slab = np.zeros(len(c), bool)
+    in_slab[result.indices] = True
+    in_gap = np.zeros(len(c), bool)
+    in_gap[indices] = True
+    assert not np.any(in_slab & in_gap) and len(np.unique(indices)) == len(indices)
+    # from frame 1's lower edge every point is in a slab or a gap, up to where a frame L + 1 would
+    # begin (gap L lies past the last frame)
+    covered = (c > m.frame_c(1) - m.half_width) & (c < m.frame_c(m.frames + 1) - m.half_width)
+    assert np.all((in_slab | in_gap)[covered])
+    for g in (1, m.frames // 2, m.frames - 1):
+        cg = c[indices[offsets[g - 1]:offsets[g]]]
+        assert np.all(cg > m.frame_c(g) + m.half_width) and np.all(cg < m.frame_c(g + 1) - m.half_width)
+    # slabs that touch leave no gap
+    touching = replace(m, half_width=m.interval / 2)
+    assert len(between_slices(cloud.xyz, touching)[1]) == 0
+
+
+def test_a_flange_that_lies_wholly_between_two_slabs_still_cuts_the_run():
+    """A flange 2.4 cm long in the 3 cm between two slabs: the slabs see none of it, the points
+    between them do (medium plant 12 at 3 % noise: a slab caught 6 points of a flange's ring, its
+    gap 29 more, and two pipes on one line were one detection)."""
+    rng = np.random.default_rng(8)
+    pipe = cylinder_surface((1, 1, 0.1), (1, 1, 3.0), 0.05, 8000.0, rng)
+    lo, hi = 2.038, 2.062                                     # frames at 2.0 and 2.1 end at 2.035 and 2.065
+    rim = cylinder_surface((1, 1, lo), (1, 1, hi), 0.08, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(0.05 ** 2, 0.08 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, lo, hi)]
+    xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
+    owner = np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)]
+    cloud = PointCloud(xyz)
+    result = slice_cloud(cloud, params=SliceParams())
+    m = result.mapping
+    assert abs(m.frame_c(19) + m.half_width - 2.035) < 0.002          # the flange is in the gap
+    assert not np.any(owner[result.indices] == 2)
+    full = gt_track(result, xyz, owner, 1)
+
+    def ends(params):
+        rec = recover_tracks([full], xyz, cloud.origin, m, result.offsets, result.indices, params=params)
+        return sorted((min(c.p0[2], c.p1[2]), max(c.p0[2], c.p1[2])) for c in rec.cylinders)
+
+    cut = ends(RecoveryParams())
+    assert len(cut) == 2 and cut[0][1] < 2.04 and cut[1][0] > 2.06, cut
+    whole = ends(RecoveryParams(flanges_between_slabs=False))
+    assert len(whole) == 1 and whole[0][1] - whole[0][0] > 2.5, whole

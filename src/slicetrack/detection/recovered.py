@@ -85,6 +85,10 @@ class RecoveryParams:
         axes within a millimetre of each other's).
     split_at_flanges : bool
         Cut a run where a wider ring surrounds it (a flange: the truth's cylinders end there).
+    flanges_between_slabs : bool
+        Look for flanges among the points between the slabs too (those of the recovery's
+        ``FramePoints.between``), for runs within 30 degrees of the slicing axis: a flange 4 cm long
+        can lie almost wholly in a 3 cm gap.
     min_piece : float
         Shortest piece a cut leaves, m.
     max_flange_pipe_radius : float
@@ -143,6 +147,7 @@ class RecoveryParams:
     fuse: bool = True
     max_gap: float = 8.0
     split_at_flanges: bool = True
+    flanges_between_slabs: bool = True
     min_piece: float = 0.1
     max_flange_pipe_radius: float = 0.3
     one_object: bool = True

@@ -32,6 +32,7 @@ from slicetrack.detection.track_fit import FramePoints, recover_track, shape_fai
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.mapping import SliceMapping
+from slicetrack.slicing.slicer import between_slices
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
            "join_failed_strips", "recover_boxes", "recovered_cylinders", "recover_tracks", "fuse",
@@ -42,12 +43,19 @@ __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "rec
 
 def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray,
                      indices: np.ndarray, *, params: RecoveryParams | None = None, sequence: str = "",
-                     progress: Callable[[str, int, int], None] | None = None
+                     progress: Callable[[str, int, int], None] | None = None,
+                     between: tuple[np.ndarray, np.ndarray] | None = None
                      ) -> tuple[list[Recovered], list[Recovered]]:
     """Fit every track of one sequence: ``(cylinders, failures)`` (not yet fused). Variant tracks
-    of one pipe, some of which fail alone, are then fitted as one (:func:`join_failed_strips`)."""
+    of one pipe, some of which fail alone, are then fitted as one (:func:`join_failed_strips`).
+
+    ``between`` is the points between the slabs (``offsets, indices`` of
+    :func:`~slicetrack.slicing.slicer.between_slices`), where flanges are looked for too; computed
+    here from ``xyz`` when None and ``params.flanges_between_slabs`` asks for them."""
     rp = params or RecoveryParams()
-    fp = FramePoints(xyz, mapping, offsets, indices)
+    if between is None and rp.flanges_between_slabs and rp.split_at_flanges:
+        between = between_slices(xyz, mapping)
+    fp = FramePoints(xyz, mapping, offsets, indices, between=between)
     order = sorted(range(len(tracks)), key=lambda i: int(tracks[i].frames[0]))   # keeps the frame cache warm
     good, bad = [], []
     for k, i in enumerate(order):

@@ -58,10 +58,52 @@ class FramePoints:
     KEEP_FRAMES = 12    # frames whose points (:meth:`get`) are kept, the least recently read going first
     KEEP_CELLS = 24     # ... and whose cells (:meth:`near`): a few times a track's probes past its ends
 
-    def __init__(self, xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray, indices: np.ndarray) -> None:
+    def __init__(self, xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray, indices: np.ndarray, *,
+                 between: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.xyz, self.mapping, self.offsets, self.indices = xyz, mapping, offsets, indices
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._cells: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        #: the points between the slabs (``offsets, indices`` of
+        #: :func:`~slicetrack.slicing.slicer.between_slices`) as frames of their own: gap ``g`` lies
+        #: between frames ``g`` and ``g + 1``
+        self.between = None if between is None else FramePoints(xyz, mapping, *between)
+
+    def along(self, fit: CylinderFit, *, reach: float, beyond: float = 0.05, max_tilt: float = 30.0) -> np.ndarray:
+        """Indices of the points between the slabs within ``reach`` metres of a fit's axis (measured
+        across the slicing axis), over its length and ``beyond`` past each end; increasing.
+
+        Empty without the gaps' points, or for a fit tilted more than ``max_tilt`` degrees from the
+        slicing axis: the slabs cut such a pipe along its length, and see its rings themselves.
+        """
+        if self.between is None:
+            return np.zeros(0, np.int64)
+        m = self.mapping
+        cos = abs(float(fit.axis @ m.axis))
+        if cos < np.cos(np.radians(max_tilt)):
+            return np.zeros(0, np.int64)
+        p0 = fit.p0 - beyond * fit.axis
+        p1 = fit.p1 + beyond * fit.axis
+        c0, c1 = sorted((float(p0 @ m.axis), float(p1 @ m.axis)))
+        # gap g spans c_min + (g + 0.5) * interval -+ (interval / 2 - half_width)
+        g0 = max(1, int(np.floor((c0 - m.c_min) / m.interval - 0.5)))
+        g1 = min(m.frames, int(np.ceil((c1 - m.c_min) / m.interval - 0.5)))
+        # the axis drifts across a gap's thickness when tilted
+        drift = np.sqrt(max(0.0, 1 - cos * cos)) / max(cos, 1e-9) * (m.interval / 2 - m.half_width)
+        out = []
+        for g in range(g0, g1 + 1):
+            c = m.c_min + (g + 0.5) * m.interval
+            q = p0 + (c - float(p0 @ m.axis)) / float(fit.axis @ m.axis) * fit.axis
+            col, row = (q @ m.u - m.a_min) / m.pixel, (m.b_max - q @ m.v) / m.pixel
+            out.append(self.between.near(g, col, row, (reach + drift) / m.pixel + 1))
+        if not out:
+            return np.zeros(0, np.int64)
+        idx = np.concatenate(out)
+        if not len(idx):
+            return idx
+        p = np.asarray(self.xyz[idx], dtype=np.float64) - fit.p0
+        t = p @ fit.axis
+        off = np.linalg.norm(p - t[:, None] * fit.axis, axis=1)
+        return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
 
     def near(self, frame: int, col: float, row: float, reach: float) -> np.ndarray:
         """Indices of frame ``frame``'s points within ``reach`` pixels of (``col``, ``row``) in both
@@ -252,7 +294,8 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         if (head or tail) and rp.split_at_flanges and rec.fit.radius <= rp.max_flange_pipe_radius:
             # a flange's slice holds few of the pipe's inliers too, and may be among the frames
             # left out: the flanges are looked for on the whole run, and kept with what is left
-            wide = track_points(track, frame_points, margin=rp.margin, grow=1.0)
+            wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
+                                 _between(rec.fit, frame_points, rp))
             brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64))
             known = rec.fit.p0 + brk[:, None] * rec.fit.axis
         if head or tail:
@@ -274,7 +317,15 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         return [rec]
     # the flanges are looked for around the frames the run was followed into too
     wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
-    return _split(rec, wide, xyz, rp, known=known)
+    return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp)), xyz, rp, known=known)
+
+
+def _between(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams) -> np.ndarray:
+    """The points between the slabs where a flange of ``fit``'s pipe would be (:meth:`FramePoints.along`)."""
+    if not rp.flanges_between_slabs or fit.radius > rp.max_flange_pipe_radius:
+        return np.zeros(0, np.int64)
+    # flange_breaks reads rings out to 2.2 radii + 1 cm
+    return frame_points.along(fit, reach=2.2 * fit.radius + 0.02)
 
 
 def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,

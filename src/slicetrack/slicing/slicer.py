@@ -20,7 +20,7 @@ from slicetrack.slicing import kernels
 from slicetrack.slicing.mapping import SliceMapping
 from slicetrack.slicing.params import SliceParams
 
-__all__ = ["SliceResult", "slice_cloud", "slice_chunks", "Progress"]
+__all__ = ["SliceResult", "slice_cloud", "slice_chunks", "between_slices", "Progress"]
 
 #: ``progress(stage, done, total)``: stage is "bounds", "count" or "fill"; done/total in points.
 Progress = Callable[[str, int, int], None]
@@ -213,3 +213,49 @@ def slice_cloud(
     if not isinstance(cloud, PointCloud):
         cloud = PointCloud.from_absolute(np.asarray(cloud, dtype=np.float64))
     return slice_chunks(lambda: (cloud,), params=params, progress=progress, total=len(cloud), source=source)
+
+
+def between_slices(xyz: np.ndarray, mapping: SliceMapping) -> tuple[np.ndarray, np.ndarray]:
+    """The points no slice holds, gap by gap: a CSR like the slices' own.
+
+    With the defaults of 7.1 (0.1 m apart, 0.035 m each side) 30 % of the cloud lies between the
+    slabs. A pipe's flange 4 cm long can sit almost wholly in a gap: on medium plant 12 at 3 % noise a
+    slab caught 6 points of one flange's ring and its gap 29 more. 3D recovery looks there for the
+    rings that end a run (:meth:`~slicetrack.detection.track_fit.FramePoints.along`).
+
+    Parameters
+    ----------
+    xyz : (N, 3) float32 or float64
+        The cloud as sliced (relative to ``mapping.origin``).
+    mapping : SliceMapping
+
+    Returns
+    -------
+    offsets : (L + 1,) int64
+        Gap ``g`` (1-based, between frames ``g`` and ``g + 1``; gap ``L`` lies past the last frame,
+        up to where a frame ``L + 1`` would begin) owns entries ``offsets[g - 1]:offsets[g]``. The
+        points below frame 1 and past gap ``L`` are in none. All empty when the slabs touch.
+    indices : (M,) int32 or int64
+        Point indices into ``xyz``, ascending within a gap.
+    """
+    L = mapping.frames
+    gap = mapping.interval / 2 - mapping.half_width
+    n = len(xyz)
+    if gap <= 0 or n == 0:
+        return np.zeros(L + 1, np.int64), np.zeros(0, _index_dtype(n))
+    xyz = np.ascontiguousarray(xyz)
+    basis = np.stack([mapping.u, mapping.v, mapping.axis]).astype(np.float64)
+    d = basis[2].copy()
+    c0 = mapping.c_min + mapping.interval / 2          # gap g is centred half an interval past frame g
+    # a point on a slab's edge is that slab's (|c - c_i| <= half_width there): the gaps keep it out
+    half = np.nextafter(gap, 0.0)
+    blocks = kernels.n_blocks(n)
+    bc = kernels.frame_counts(xyz, d, c0, mapping.interval, half, L, blocks)
+    offsets = np.zeros(L + 1, dtype=np.int64)
+    np.cumsum(bc.sum(axis=0), out=offsets[1:])
+    indices = np.empty(int(offsets[-1]), dtype=_index_dtype(n))
+    pixels = np.empty(len(indices), dtype=_index_dtype(mapping.width * mapping.height))
+    starts = offsets[:-1][None, :] + np.cumsum(bc, axis=0) - bc
+    kernels.fill_frames(xyz, basis, c0, mapping.interval, half, L, mapping.a_min, mapping.b_max, mapping.pixel,
+                        mapping.width, mapping.height, starts, 0, indices, pixels)
+    return offsets, indices
