@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -1015,3 +1016,42 @@ def test_a_flange_that_lies_wholly_between_two_slabs_still_cuts_the_run():
     assert len(cut) == 2 and cut[0][1] < 2.04 and cut[1][0] > 2.06, cut
     whole = ends(RecoveryParams(flanges_between_slabs=False))
     assert len(whole) == 1 and whole[0][1] - whole[0][0] > 2.5, whole
+
+
+def test_a_run_that_went_on_into_an_elbow_stands_on_its_straight_part():
+    """Medium plant 12 at 3 % noise: the run of a 0.56 m pipe of r 0.2 m above a flange went on into
+    the first slices of the elbow at its top, and its fit tilted 7 degrees to hold them and was
+    refused as out of round. Without its last 0.1 m it stands upright and round, ending where the
+    pipe does (z 11.33)."""
+    from slicetrack.detection.misfits import reject_out_of_round
+    from slicetrack.detection.track_fit import fit_points
+
+    d = np.load(Path(__file__).parent / "data" / "elbow_run_medium12.npz")
+    xyz = d["xyz"]
+    rp = RecoveryParams()
+    rec = fit_points(np.arange(len(xyz)), xyz, (("z", 136),), "invariant", 0.9, rp,
+                     axis=d["axis"], centre=d["p0"], radius=float(d["radius"]))
+    assert rec.ok and angle_deg(rec.fit.axis, (0, 0, 1)) > 5
+    kept, refused = reject_out_of_round([rec], xyz, replace(rp, end_trims=()))
+    assert not kept and refused[0].reason.startswith("out of round")
+    kept, refused = reject_out_of_round([rec], xyz, rp)
+    assert len(kept) == 1 and not refused and kept[0].ok
+    fit = kept[0].fit
+    assert angle_deg(fit.axis, (0, 0, 1)) < 1 and abs(fit.radius - 0.2) < 0.01
+    assert 11.30 < max(fit.p0[2], fit.p1[2]) < 11.40
+
+
+def test_trimming_an_end_does_not_make_a_box_round():
+    """A box's fit stays refused: trimming its ends leaves its axis where it was."""
+    from slicetrack.detection.misfits import reject_out_of_round
+    from slicetrack.detection.track_fit import fit_points
+    from slicetrack.geometry.sampling import box_surface
+
+    rng = np.random.default_rng(12)
+    xyz = box_surface((0.8, 0.8, 0.0), (1.2, 1.2, 1.0), 4000.0, rng)
+    xyz = xyz[(np.abs(xyz[:, 2] - 0.5) < 0.499)]             # the side faces
+    rp = RecoveryParams()
+    rec = fit_points(np.arange(len(xyz)), xyz, (("z", 1),), "invariant", 0.9, rp)
+    assert rec.ok                                           # a circle through its four faces
+    kept, refused = reject_out_of_round([rec], xyz, rp)
+    assert not kept and len(refused) == 1

@@ -1,5 +1,6 @@
 """The scene-wide checks of the fused fits (:func:`refuse_misfits`): an rms far above the scene's,
-a surface that is not round, a circle that holds points deep inside, a second fit of one object."""
+a surface that is not round (unless the run's straight part is: it went on into a bend), a circle
+that holds points deep inside, a second fit of one object."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 
 from slicetrack.detection.cylinder_checks import interior_share, out_of_round
 from slicetrack.detection.recovered import Recovered, RecoveryParams
+from slicetrack.detection.track_fit import fit_points
 from slicetrack.geometry.cylinder_fit import CylinderFit
 
 __all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "reject_coaxial_duplicates", "refuse_misfits"]
@@ -77,14 +79,53 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
     """
     rp = params or RecoveryParams()
 
-    def reason(r: Recovered) -> str:
+    def departs(r: Recovered) -> tuple[float, float]:
         departure, noise = out_of_round(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
-        bar = rp.max_out_of_round * r.fit.radius + rp.out_of_round_noise * noise
+        return departure, rp.max_out_of_round * r.fit.radius + rp.out_of_round_noise * noise
+
+    def reason(r: Recovered) -> str:
+        departure, bar = departs(r)
         if departure <= bar:
             return ""
         return f"out of round: the surface departs {departure * 1000:.1f} mm from the circle, above {bar * 1000:.1f} mm"
 
-    return _refuse_where(recovered, reason, on=rp.max_out_of_round > 0)
+    kept, refused = _refuse_where(recovered, reason, on=rp.max_out_of_round > 0)
+    still = []
+    for r in refused:
+        shorter = _straight_part(r, xyz, rp, lambda q: departs(q)[0] <= 0.5 * departs(q)[1])
+        (kept if shorter is not None else still).append(shorter if shorter is not None else r)
+    return kept, still
+
+
+def _straight_part(r: Recovered, xyz: np.ndarray, rp: RecoveryParams, round_: Callable[[Recovered], bool]
+                   ) -> Recovered | None:
+    """The straight part of a run whose end went on into a bend: ``r`` fitted again without
+    ``rp.end_trims`` metres of one end (the shortest trim first), when that fit stands, is
+    ``round_``, has the radius within 10 % and an axis that turned back 2-15 degrees; None when no
+    trim gives one.
+
+    A run that goes on into an elbow takes the first slices of the bend with it, and its fit tilts to
+    hold them (medium plant 12 at 3 % noise: a 0.56 m pipe of r 0.2 m fitted 7 degrees off over 0.59
+    m and refused as out of round; without its last 0.1 m it stood upright and round, at 0.29 of
+    the bar). Trimming does not make a box or a beam round; where it did at 10 % noise, the fit
+    kept its axis (a pipe's circle pulled by clutter: the same 0.2 degrees), changed its radius by
+    half (another object) or turned 23-31 degrees.
+    """
+    fit = r.fit
+    pts = np.asarray(xyz[r.points], dtype=np.float64)
+    t = (pts - fit.p0) @ fit.axis
+    for cut in rp.end_trims:
+        if fit.length - cut < max(rp.min_length, rp.min_length_over_radius * fit.radius):
+            break
+        for keep in (t <= fit.length - cut, t >= cut):
+            again = fit_points(r.points[keep], xyz, r.tracks, r.orientation, r.score, rp,
+                               axis=fit.axis, centre=fit.p0, radius=fit.radius)
+            if not again.ok or abs(again.fit.radius - fit.radius) > 0.1 * fit.radius:
+                continue
+            turned = np.degrees(np.arccos(min(1.0, abs(float(again.fit.axis @ fit.axis)))))
+            if 2.0 <= turned <= 15.0 and round_(again):
+                return replace(r, fit=again.fit, points=again.points, reason="")
+    return None
 
 
 def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None

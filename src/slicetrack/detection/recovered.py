@@ -71,6 +71,10 @@ class RecoveryParams:
         ``max_out_of_round`` radii plus ``out_of_round_noise`` times the noise is refused: a box, an
         I-beam, two objects. The noise term keeps noisy scans' true pipes (whose fits bend towards the
         scatter: 0.3 of the noise at 10 %) from the bar; see :func:`.reject_out_of_round`.
+    end_trims : tuple of float
+        A fit out of round is fitted again without this much of one end (m, the shortest first:
+        a run that went on into an elbow's first slices) and kept when that fit is round; empty:
+        never.
     max_interior_share : float
         A fit with more points deep inside its circle than this share of its inliers is refused
         (:func:`.reject_filled`; 0: off).
@@ -142,6 +146,7 @@ class RecoveryParams:
     rms_outlier_floor: float = 0.03
     max_out_of_round: float = 0.025
     out_of_round_noise: float = 0.15
+    end_trims: tuple[float, ...] = (0.1, 0.2)
     max_interior_share: float = 0.08
     coaxial_duplicates: bool = True
     fuse: bool = True
