@@ -8,9 +8,12 @@ patches of seed 5, for every stage; every third slice of the medium plants of se
 verifier too (``--verifier-sequences``), and every slice of all of them but the held-back ones for
 the strip stage; the trainer's own seed is 0. (Adding every third x slice of the same plants, with
 the verifier's profiles, lowered the unseen plants' variant recall from 0.23-0.32 to 0.03-0.06: see
-the README.) Data goes to ``datasets/generated/`` (kept between runs:
-every step is skipped when its output exists, and each is byte-identical for its seed). Seed 12
-and 777 are never used here: the benchmark (``benchmarks/bench_proposals.py``) tests on them.
+the README. Scanning the verifier's plants at 1, 3, 5 and 10 % noise in turn instead of 1 % found
+more pipes at 10 % noise, strict recall on plant 12 0.820 to 0.885, but gave more false detections
+at 3 %: precision 0.973 to 0.929 on plant 12 and 0.985 to 0.872 on unseen plant 777.) Data goes to
+``datasets/generated/`` (kept between runs: every step is skipped when its output exists, and each
+is byte-identical for its seed). Seed 12 and 777 are never used here: the benchmark
+(``benchmarks/bench_proposals.py``) tests on them.
 
     python scripts/train_default_model.py [--data DIR] [--out MODEL] [--tracker-only | --strips-only]
 
