@@ -68,7 +68,8 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
     pipe and the beam it rests on: at 5 % noise their points sit 0.05-0.13 radii off the circle in
     the core of the arc, a pipe's under 0.011. The rms cannot tell them apart in noisy scans (the
     inliers' band caps it); the sectors' medians can (noise averages out of them, a shape does not).
-    ``max_out_of_round`` <= 0 turns it off.
+    ``max_out_of_round`` <= 0 turns it off. A refused fit stands on its straight part when one
+    is round with a margin (:func:`_straight_part`: a run that went on into an elbow).
 
     Parameters
     ----------
@@ -89,10 +90,14 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
             return ""
         return f"out of round: the surface departs {departure * 1000:.1f} mm from the circle, above {bar * 1000:.1f} mm"
 
+    def round_with_margin(r: Recovered) -> bool:
+        departure, bar = departs(r)
+        return departure <= 0.5 * bar
+
     kept, refused = _refuse_where(recovered, reason, on=rp.max_out_of_round > 0)
     still = []
     for r in refused:
-        shorter = _straight_part(r, xyz, rp, lambda q: departs(q)[0] <= 0.5 * departs(q)[1])
+        shorter = _straight_part(r, xyz, rp, round_with_margin)
         (kept if shorter is not None else still).append(shorter if shorter is not None else r)
     return kept, still
 

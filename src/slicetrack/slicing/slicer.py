@@ -218,10 +218,11 @@ def slice_cloud(
 def between_slices(xyz: np.ndarray, mapping: SliceMapping) -> tuple[np.ndarray, np.ndarray]:
     """The points no slice holds, gap by gap: a CSR like the slices' own.
 
-    With the defaults of 7.1 (0.1 m apart, 0.035 m each side) 30 % of the cloud lies between the
-    slabs. A pipe's flange 4 cm long can sit almost wholly in a gap: on medium plant 12 at 3 % noise a
-    slab caught 6 points of one flange's ring and its gap 29 more. 3D recovery looks there for the
-    rings that end a run (:meth:`~slicetrack.detection.track_fit.FramePoints.along`).
+    With the defaults of 7.1 (0.1 m apart, 0.035 m each side) 3 cm of every 10 cm along the axis
+    lie between the slabs (20 % of medium plant 12's points; its floor is in a slab). A pipe's
+    flange 4 cm long can sit almost wholly in a gap: on medium plant 12 at 3 % noise a slab caught
+    6 points of one flange's ring and its gap 29 more. 3D recovery looks there for the rings that
+    end a run (:meth:`~slicetrack.detection.track_fit.FramePoints.along`).
 
     Parameters
     ----------
