@@ -51,6 +51,14 @@ def union_indices(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return unique_indices(np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]))
 
 
+def axis_pixel(fit: CylinderFit, mapping: SliceMapping, c: float) -> tuple[float, float]:
+    """``(col, row)`` (continuous pixels) where a fit's axis crosses the plane at ``c`` along the
+    slicing axis (the axis must not lie in that plane)."""
+    d = mapping.axis
+    q = fit.p0 + fit.axis * ((c - float(fit.p0 @ d)) / float(fit.axis @ d))
+    return (q @ mapping.u - mapping.a_min) / mapping.pixel, (mapping.b_max - q @ mapping.v) / mapping.pixel
+
+
 class FramePoints:
     """Per frame, the indices and pixel coordinates of its points (computed once per frame)."""
 
@@ -91,18 +99,14 @@ class FramePoints:
         drift = np.sqrt(max(0.0, 1 - cos * cos)) / max(cos, 1e-9) * (m.interval / 2 - m.half_width)
         out = []
         for g in range(g0, g1 + 1):
-            c = m.c_min + (g + 0.5) * m.interval
-            q = p0 + (c - float(p0 @ m.axis)) / float(fit.axis @ m.axis) * fit.axis
-            col, row = (q @ m.u - m.a_min) / m.pixel, (m.b_max - q @ m.v) / m.pixel
+            col, row = axis_pixel(fit, m, m.c_min + (g + 0.5) * m.interval)
             out.append(self.between.near(g, col, row, (reach + drift) / m.pixel + 1))
         if not out:
             return np.zeros(0, np.int64)
         idx = np.concatenate(out)
         if not len(idx):
             return idx
-        p = np.asarray(self.xyz[idx], dtype=np.float64) - fit.p0
-        t = p @ fit.axis
-        off = np.linalg.norm(p - t[:, None] * fit.axis, axis=1)
+        t, off, _ = axial_radial(np.asarray(self.xyz[idx], dtype=np.float64), fit)
         return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
 
     def near(self, frame: int, col: float, row: float, reach: float) -> np.ndarray:
@@ -390,8 +394,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
         k, gap = start, 0
         while 1 <= k <= m.frames and gap <= rp.extend_gap:
             # where the axis crosses frame k's plane, in its pixels
-            centre = fit.p0 + a * ((float(m.frame_c(k)) - float(fit.p0 @ d)) / float(a @ d))
-            col0, row0 = (centre @ m.u - m.a_min) / m.pixel, (m.b_max - centre @ m.v) / m.pixel
+            col0, row0 = axis_pixel(fit, m, float(m.frame_c(k)))
             cand = frame_points.near(k, col0, row0, reach_px)
             _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
             on = np.abs(rho - r) < band
