@@ -13,6 +13,7 @@ from slicetrack.detection.cylinder_checks import interior_share, out_of_round
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.detection.track_fit import fit_points
 from slicetrack.geometry.cylinder_fit import CylinderFit
+from slicetrack.geometry.orientation import axis_angle_deg
 
 __all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "reject_coaxial_duplicates", "refuse_misfits"]
 
@@ -127,7 +128,7 @@ def _straight_part(r: Recovered, xyz: np.ndarray, rp: RecoveryParams, round_: Ca
                                axis=fit.axis, centre=fit.p0, radius=fit.radius)
             if not again.ok or abs(again.fit.radius - fit.radius) > 0.1 * fit.radius:
                 continue
-            turned = np.degrees(np.arccos(min(1.0, abs(float(again.fit.axis @ fit.axis)))))
+            turned = float(axis_angle_deg(again.fit.axis, fit.axis))
             if 2.0 <= turned <= 15.0 and round_(again):
                 return replace(r, fit=again.fit, points=again.points, reason="")
     return None
