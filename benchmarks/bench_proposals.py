@@ -136,7 +136,7 @@ def main() -> int:
     if args.faithful:
         report["faithful"] = measure("faithful", Path(args.faithful), seqs, args.every, OUT)
     names = ("placed", "windows", "occupancy", "root", "parts", "ferns", "verifier", "nms", "strips", "strips kept",
-             "proposals")
+             "rings", "proposals")
     covered = ("edges", "root", "parts", "ferns", "verifier", "nms", "proposals")
     for label, rows in report.items():
         print(f"\n== {label}")

@@ -91,7 +91,7 @@ def test_proposals_write_det_files_that_find_the_cylinders(data, tmp_path):
     p = run("proposals", str(seq), "--model", str(data / "model"), "-q")
     assert p.returncode == 0, p.stderr
     assert "fern ensemble" in p.stdout and "verifier" in p.stdout and "after NMS" in p.stdout
-    assert "strip candidates" in p.stdout and "with the strips" in p.stdout
+    assert "strip candidates" in p.stdout and "rings found" in p.stdout and "proposals" in p.stdout
     folder = SequenceFolder(seq)
     det, props = folder.read_det(), folder.read_proposals()
     assert len(det) == len(props) > 0
@@ -213,7 +213,7 @@ def test_the_strip_stage_adds_variant_ingredients_and_fits_afterwards_the_same(d
                 continue
             m = match_frame(t, d.boxes, d.scores)
             hits += int(((m.hit_score > -np.inf) & t.variant & (t.flags == 1)).sum())
-            strips += int((np.isnan(d.part_scores) & (m.kind == 1)).sum())
+            strips += int(((d.bands == -1) & (m.kind == 1)).sum())
         return hits, strips
 
     with_strips, strip_hits = variant_hits(detector)

@@ -345,8 +345,10 @@ def _stage_table(stages: dict, frames: int) -> str:
     names = {"placed": "windows placed", "windows": "after snapping", "occupancy": "occupancy share",
              "edges": "edge support", "root": "root filter", "parts": "part-based score",
              "ferns": "fern ensemble", "verifier": "verifier", "nms": "after NMS",
-             "strips": "strip candidates", "strips kept": "strips kept", "proposals": "with the strips"}
-    fresh = {"strips", "proposals"}      # the strips are found apart from the windows: no share rejected
+             "strips": "strip candidates", "strips kept": "strips kept", "rings": "rings found",
+             "proposals": "proposals"}
+    # the strips and rings are found apart from the windows: no share rejected
+    fresh = {"strips", "rings", "proposals"}
     gt = stages.get("gt")
     lines = [f"{'stage':<18}{'windows':>14}{'per frame':>12}{'rejected':>10}"
              + (f"{'gt still covered':>18}" if gt else "")]

@@ -23,6 +23,7 @@ from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.hog import CHANNELS, channels
 from slicetrack.detection.parts import PartModel
+from slicetrack.detection.rings import RingStage
 from slicetrack.detection.score_maps import band_edges, onto_threshold, size_bands
 from slicetrack.detection.shape import extend_arcs
 from slicetrack.detection.strips import StripStage
@@ -87,7 +88,7 @@ class Detections:
     stages : dict of str to int
         Windows entering each stage and surviving it.
     bands : (n,) int64
-        Size band (:attr:`Thresholds.bands`) of the window each proposal came from; -1 for a strip.
+        Size band (:attr:`Thresholds.bands`) of the window each proposal came from; -1 for a strip, -2 for a ring.
     """
 
     boxes: np.ndarray
@@ -142,14 +143,21 @@ class CascadeDetector:
         for the scale their proposal scores share with the cascade's); they join the cascade's
         proposals before a last NMS, labelled variant. None in the faithful version and in models
         trained before it existed.
+    rings : RingStage, optional
+        Ours, beside the windows and the strips: the rings of large upright cylinders found by their
+        geometry (:mod:`~slicetrack.detection.rings`; the windows miss the largest and the noisiest),
+        scored just above the final threshold by their quality (see :meth:`ring_scores`) and
+        joining the proposals before one more NMS, labelled invariant. Nothing in it is learned.
+        None in the faithful version and in models made before it existed.
     """
 
     def __init__(self, parts: PartModel, ferns: FernEnsemble, orientation: np.ndarray, *,
                  thresholds: Thresholds | None = None, windows: WindowParams | None = None,
                  verifier: BoostedTrees | None = None, profiles: bool = True, extend: bool = False,
-                 strips: StripStage | None = None) -> None:
+                 strips: StripStage | None = None, rings: RingStage | None = None) -> None:
         self.parts = parts
         self.strips = strips
+        self.rings = rings
         self.ferns = ferns
         self.verifier = verifier
         self.profiles = profiles
@@ -370,6 +378,10 @@ class CascadeDetector:
             boxes, scores, part_scores, orient, bands, strip_counts = self.merge_strips(
                 s["image"], boxes, scores, part_scores, orient, bands=bands,
                 cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor))
+        if self.rings is not None and s.get("image") is not None:
+            boxes, scores, part_scores, orient, bands, ring_counts = self.merge_rings(
+                s["image"], boxes, scores, part_scores, orient, bands=bands)
+            strip_counts.update(ring_counts)
         counts = s.get("counts", {"edges": n, "root": int(pass_root.sum())})    # compact scores count apart
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": counts["edges"],
                   "root": counts["root"], "parts": int(pass_parts.sum()),
@@ -382,14 +394,20 @@ class CascadeDetector:
         """A detector of the same stages (shared) cut at ``thresholds``."""
         return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=thresholds,
                                windows=self.windows, verifier=self.verifier, profiles=self.profiles,
-                               extend=self.extend, strips=self.strips)
+                               extend=self.extend, strips=self.strips, rings=self.rings)
 
     def with_strips(self, strips: StripStage | None) -> "CascadeDetector":
         """A detector of the same cascade (stages and thresholds shared) with ``strips`` as its strip
         stage (None: the cascade alone)."""
         return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=self.thresholds,
                                windows=self.windows, verifier=self.verifier, profiles=self.profiles,
-                               extend=self.extend, strips=strips)
+                               extend=self.extend, strips=strips, rings=self.rings)
+
+    def with_rings(self, rings: RingStage | None) -> "CascadeDetector":
+        """A detector of the same cascade and strips with ``rings`` as its ring stage (None: none)."""
+        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=self.thresholds,
+                               windows=self.windows, verifier=self.verifier, profiles=self.profiles,
+                               extend=self.extend, strips=self.strips, rings=rings)
 
     def strip_scores(self, probability: np.ndarray) -> np.ndarray:
         """(n,) proposal scores of strips of classifier ``probability`` (n,): a piecewise linear map
@@ -418,4 +436,29 @@ class CascadeDetector:
         bd = np.concatenate([np.zeros(len(scores), np.int64) if bands is None else np.asarray(bands, np.int64),
                              np.full(len(sb), -1, np.int64)])
         counts["proposals"] = int(len(keep))
+        return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), bd[keep], counts
+
+    def ring_scores(self, quality: np.ndarray) -> np.ndarray:
+        """(n,) proposal scores of rings of ``quality`` (n,) in 0..1: from the final threshold up to
+        half way to 1. A ring is kept at any threshold up to the final one (nothing in it was
+        calibrated), and a window or strip the cascade scored higher wins the last NMS."""
+        t = self.final_threshold
+        return t + (1 - t) * 0.5 * np.clip(np.asarray(quality, float), 0, 1)
+
+    def merge_rings(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
+                    orient: tuple[str, ...], *, bands: np.ndarray | None = None):
+        """The proposals so far (boxes (n, 4), scores, part scores, labels and bands, best first) and
+        the rings of the slice, suppressed together (best score first; a ring's part score is NaN,
+        its band -2), with the ring counts of the stage table (``rings``: found, ``proposals``:
+        after this NMS): ``(boxes, scores, part_scores, labels, bands, counts)``."""
+        rb, quality = self.rings.find(image)
+        rs = self.ring_scores(quality)
+        allb = np.concatenate([np.asarray(boxes, float).reshape(-1, 4), rb])
+        alls = np.concatenate([np.asarray(scores, float), rs])
+        keep = nms(allb, alls, threshold=self.thresholds.nms_iou) if len(allb) else np.zeros(0, np.int64)
+        labels = tuple(orient) + ("invariant",) * len(rb)
+        ps = np.concatenate([np.asarray(part_scores, float), np.full(len(rb), np.nan)])
+        bd = np.concatenate([np.zeros(len(scores), np.int64) if bands is None else np.asarray(bands, np.int64),
+                             np.full(len(rb), -2, np.int64)])
+        counts = {"rings": int(len(rb)), "proposals": int(len(keep))}
         return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), bd[keep], counts

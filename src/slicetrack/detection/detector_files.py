@@ -12,6 +12,7 @@ from slicetrack.detection.cascade import CascadeDetector, Thresholds
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.model_files import read_index, read_part, write_index, write_part
 from slicetrack.detection.parts import PartModel
+from slicetrack.detection.rings import RingParams, RingStage
 from slicetrack.detection.strips import StripParams, StripStage
 from slicetrack.detection.windows import WindowParams
 from slicetrack.detection.trees import BoostedTrees
@@ -49,7 +50,8 @@ def save_detector(model_dir: str | Path, detector: CascadeDetector, *, pixel: fl
               "profiles": detector.profiles, "extend_arcs": detector.extend,
               "strips": None if detector.strips is None else {
                   "params": detector.strips.params.to_json(), "trees": detector.strips.trees.get_params(),
-                  "context": None if detector.strips.context is None else detector.strips.context.get_params()}}
+                  "context": None if detector.strips.context is None else detector.strips.context.get_params()},
+              "rings": None if detector.rings is None else detector.rings.params.to_json()}
     write_part(model_dir / "detector", kind="detector", version=DETECTOR_VERSION, params=params, arrays=arrays,
                provenance=provenance)
     parts = {"detector": "detector"}
@@ -90,10 +92,13 @@ def load_detector(model_dir: str | Path) -> tuple[CascadeDetector, dict]:
                     k[15:]: v for k, v in arrays.items() if k.startswith("strips_context.")})
             strips = StripStage(StripParams.from_json(p["strips"]["params"]), trees, pixel=float(p["pixel"]),
                                 context=context)
+        rings = None
+        if p.get("rings") is not None:                     # models before the ring stage have none
+            rings = RingStage(RingParams.from_json(p["rings"]), pixel=float(p["pixel"]))
         detector = CascadeDetector(parts, ferns, arrays["orientation"], thresholds=thresholds,
                                    windows=WindowParams(**w), verifier=verifier,
                                    profiles=bool(p.get("profiles", False)),
-                                   extend=bool(p.get("extend_arcs", False)), strips=strips)
+                                   extend=bool(p.get("extend_arcs", False)), strips=strips, rings=rings)
         if verifier is not None and verifier.n_features_ != detector.n_verifier_features:
             raise ValueError(f"the verifier reads {verifier.n_features_} features, the stages give "
                              f"{detector.n_verifier_features}")

@@ -10,7 +10,9 @@
    ingredients a window can find, and measure recall and false proposals per frame.
 5. Ours: the strip stage (:mod:`slicetrack.trainer.strips`), fitted on the same training slices
    and given its own threshold on the held-back ones.
-6. Write ``MODEL/detector/`` with parameters, arrays, provenance and the validation figures.
+6. Ours: the ring stage (:mod:`slicetrack.detection.rings`), geometry only: nothing to fit, its
+   parameters are stored with the model.
+7. Write ``MODEL/detector/`` with parameters, arrays, provenance and the validation figures.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from slicetrack.detection.cascade import CascadeDetector, Thresholds, orientatio
 from slicetrack.detection.detector_files import save_detector
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.parts import PartLayout, PartModel
+from slicetrack.detection.rings import RingParams, RingStage
 from slicetrack.detection.score_maps import band_edges
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import FAITHFUL_WINDOWS, WindowParams
@@ -80,6 +83,9 @@ class DetectorTrainingParams:
         :class:`~slicetrack.detection.cascade.CascadeDetector`).
     strips : bool
         Fit the strip stage after the cascade (ours; off in the faithful version).
+    rings : bool
+        Give the model the ring stage, with default :class:`~slicetrack.detection.rings.RingParams`
+        (ours; off in the faithful version).
     strip_trees : int
         Boosting rounds of the strip classifier.
     strip_false_per_frame : float
@@ -116,6 +122,7 @@ class DetectorTrainingParams:
     verifier_negatives: int = 400
     extend_arcs: bool = True
     strips: bool = True
+    rings: bool = True
     strip_trees: int = 200
     strip_false_per_frame: float = 1.2
     strip_frame_step: int = 1
@@ -133,9 +140,9 @@ class DetectorTrainingParams:
 
 
 def faithful(params: DetectorTrainingParams) -> tuple[DetectorTrainingParams, WindowParams]:
-    """The paper's cascade as it is, for the side-by-side comparison: ``params`` without our verifier
-    and without growing arcs, and the 7.1 windows (square, >= 40 px, exhaustive)."""
-    return replace(params, verifier=False, extend_arcs=False, strips=False), FAITHFUL_WINDOWS
+    """The paper's cascade as it is, for the side-by-side comparison: ``params`` without our verifier,
+    growing arcs, strips and rings, and the 7.1 windows (square, >= 40 px, exhaustive)."""
+    return replace(params, verifier=False, extend_arcs=False, strips=False, rings=False), FAITHFUL_WINDOWS
 
 
 def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
@@ -493,6 +500,8 @@ def train_detector(
                                                        pixel=pixel, progress=progress)
     else:
         figures = {}
+    if params.rings:
+        detector = detector.with_rings(RingStage(RingParams(), pixel=pixel))
     provenance = {
         "slicetrack": __version__, "seed": params.seed, "trained_seconds": round(time.perf_counter() - t0, 1),
         "training": asdict(params), "patches": [str(Path(p).resolve()) for p in patches],
@@ -557,7 +566,7 @@ def train_strips(
         # the verifier's band thresholds first, as train_detector sets them before the strips
         if progress:
             progress("calibrating bands", 0, 1)
-        cascade = detector.with_strips(None)
+        cascade = detector.with_strips(None).with_rings(None)
         thresholds, bands = calibrate_bands(cascade, held, params.max_false_per_frame, params.verifier_bands)
         detector = detector.with_thresholds(thresholds)
         validation = {**validate_curve(cascade.with_thresholds(thresholds), held), "bands": bands}

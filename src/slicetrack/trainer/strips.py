@@ -133,8 +133,9 @@ def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel
             progress("strip context", 1, 1)
     del frames
     stage = StripStage(params, first, pixel=pixel, context=ctx)
-    # the cascade's own proposals are those without any strip stage the model had before
-    detector, out = detector.with_strips(None), detector.with_strips(stage)
+    # the cascade's own proposals are those without any strip stage the model had before (nor its
+    # ring stage, which the returned detector keeps)
+    detector, out = detector.with_strips(None).with_rings(None), detector.with_strips(stage)
     # the cascade's own proposals of each held-back slice, then the strips merged in at the lowest
     # cut with their probability as score (the strips' threshold at the cascade's makes the map of
     # strip_scores the identity): NMS is greedy in score order, so the strips kept at a higher cut
