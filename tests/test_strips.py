@@ -150,3 +150,36 @@ def test_a_line_is_also_proposed_in_pieces_between_the_supports_that_cross_it():
     assert len(right) == 1 and 252 <= right[0, 0] - 1 <= 254 and end(right[0]) == 449
     whole, _ = strip_candidates(img, StripParams(split_at_crossings=False))
     assert len(whole) < len(boxes)
+
+
+def _flanged_run(neighbour: bool = False) -> np.ndarray:
+    """Two pipes on one line joined by a flange at x 200-204: their side lines 16 px apart, and the
+    flange's collar standing 5 px out of each (as the real run of medium plant 12's frame 33)."""
+    img = np.zeros((200, 450), np.uint8)
+    img[80, 40:420] = 60
+    img[96, 40:420] = 60
+    img[74:80, 200:205] = 60                 # the collar above the top line ...
+    img[97:103, 200:205] = 60                # ... and below the bottom one
+    if neighbour:                            # a rack neighbour's line 4 px beside, sparse
+        img[76, 40:420:2] = 60
+    return img
+
+
+def test_a_flange_collar_cuts_a_run_into_its_pipes():
+    img = _flanged_run()
+    boxes, _ = strip_candidates(img, StripParams(split_at_flanges=True))
+    # each pipe's two side lines, paired, without the collar's pixels
+    assert _has(boxes, _mot(40, 80, 199, 96)) and _has(boxes, _mot(205, 80, 419, 96))
+    assert _has(boxes, _mot(40, 80, 199, 80)) and _has(boxes, _mot(205, 96, 419, 96))
+    # the run stays a candidate, and without the option it is the only pair
+    plain, _ = strip_candidates(img)
+    pairs = plain[plain[:, 3] > 10]
+    assert not _has(plain, _mot(40, 80, 199, 96)) and not _has(plain, _mot(205, 80, 419, 96))
+    assert any(b[2] >= 380 for b in pairs)
+
+
+def test_a_neighbours_line_beside_a_run_is_no_collar():
+    boxes, _ = strip_candidates(_flanged_run(neighbour=True), StripParams(split_at_flanges=True))
+    # the sparse line 4 px beside the top one runs the whole length: no cut but the collar's
+    assert not any(b[0] > 205 and b[0] + b[2] < 419 for b in boxes if b[2] >= 30)
+    assert _has(boxes, _mot(205, 96, 419, 96))

@@ -51,6 +51,12 @@ __all__ = ["StripParams", "strip_candidates", "strip_features", "strip_rows", "s
 #: shortest line crossing a fragment that splits it, m
 MIN_CROSSING = 0.05
 
+#: a flange's collar beside a strip: the band looked at beyond the fragment's own, m (from, to),
+#: and its longest extent along the fragment, m (synthetic flanges stand 0.025 m or more proud of
+#: their pipe and are max(0.04, r / 2) long)
+FLANGE_BESIDE = (0.02, 0.07)
+FLANGE_LONGEST = 0.12
+
 #: shape features per candidate (see :func:`strip_candidates`)
 N_SHAPE = 10
 
@@ -86,6 +92,10 @@ class StripParams:
     split_at_crossings : bool
         Also propose the pieces of each fragment between the perpendicular lines that cross it (a
         support, a tee's branch: where one pipe run ends and the next begins).
+    split_at_flanges : bool
+        Also propose the pieces of each fragment between the flange collars along it: short runs
+        of pixels standing out of its band on a side (see :func:`_flange_pieces`). Off in models
+        made before it existed.
     """
 
     directions: tuple[float, ...] = (0.0, 90.0, 45.0, 135.0)
@@ -99,6 +109,7 @@ class StripParams:
     trim: float = 0.1
     split_rows: int = 3
     split_at_crossings: bool = True
+    split_at_flanges: bool = False
 
     def __post_init__(self) -> None:
         if not self.directions or self.across < 1 or self.along <= 0 or self.min_count < 1 \
@@ -165,8 +176,9 @@ def _group(label, pts, u, v):
 
 def _fragments(points: np.ndarray, degrees: float, p: StripParams, pixel: float):
     """The line fragments in one direction: boxes (k, 4) x0, y0, x1, y1 (inclusive, image pixels),
-    extents (k, 4) along0, along1, across0, across1 (rotated pixels), and the pixels behind them
-    (fragment index, rows / cols, along, across) with the frame, for :func:`_pieces`."""
+    extents (k, 4) along0, along1, across0, across1 (rotated pixels), the pixels behind them
+    (fragment index, rows / cols, along, across) with the frame, for :func:`_pieces`, and the
+    occupied pixels in that frame (rows across, columns along)."""
     u, v, frame = _rotated(points, degrees)
     mask = np.zeros((int(v.max()) + 1, int(u.max()) + 1), np.float32)
     mask[v, u] = 1
@@ -202,7 +214,7 @@ def _fragments(points: np.ndarray, degrees: float, p: StripParams, pixel: float)
         present[label] = True
         label = (np.cumsum(present) - 1)[label]
     boxes, ext = _group(label, pts, u, v)
-    return boxes, ext, (label, pts, u, v, frame)
+    return boxes, ext, (label, pts, u, v, frame), mask
 
 
 def _pieces(ext: np.ndarray, pixels, cross_ext: np.ndarray, cross_frame, p: StripParams, pixel: float):
@@ -254,6 +266,60 @@ def _pieces(ext: np.ndarray, pixels, cross_ext: np.ndarray, cross_frame, p: Stri
     return boxes[long], pext[long]
 
 
+def _flange_pieces(ext: np.ndarray, pixels, mask: np.ndarray, p: StripParams, pixel: float):
+    """The pieces of each fragment between the flange collars along it: boxes and extents as
+    :func:`_fragments` gives, those at least ``min_length`` long.
+
+    A collar is a short run along the fragment (at most :data:`FLANGE_LONGEST`, gaps of a pixel
+    bridged) of occupied pixels in the band :data:`FLANGE_BESIDE` beyond the fragment's own on
+    either side, three pixels at least, not at the fragment's ends. A small flange has no line of
+    its own (the crossings of :func:`_pieces` do not see it), and a pipe run's strip goes on
+    through it into the next pipe. A neighbour's line in that band is long, not a collar; the
+    pixels under a collar belong to neither piece.
+    """
+    label, pts, u, v, frame = pixels
+    if not len(ext):
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    near, far = (max(1, int(round(d / pixel))) for d in FLANGE_BESIDE)
+    longest = max(2, int(round(FLANGE_LONGEST / pixel)))
+    rows = mask.shape[0]
+    order = np.argsort(label, kind="stable")
+    starts = np.searchsorted(label[order], np.arange(len(ext) + 1))
+    keep_all = np.ones(len(label), bool)
+    piece = np.zeros(len(label), np.int64)
+    split = np.zeros(len(label), bool)
+    for f in range(len(ext)):
+        u0, u1, a, b = (int(x) for x in ext[f])
+        if u1 - u0 + 1 < 2 * p.min_length / pixel:          # too short for two pieces
+            continue
+        beside = mask[max(a - far, 0):max(a - near + 1, 0), u0:u1 + 1].sum(axis=0) \
+            + mask[min(b + near, rows):min(b + far + 1, rows), u0:u1 + 1].sum(axis=0)
+        on = beside > 0
+        on[1:-1] |= on[:-2] & on[2:]                          # bridge one-pixel gaps
+        edges = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0]))
+        cuts = []
+        for s0, s1 in zip(edges[::2], edges[1::2]):           # runs [s0, s1) of columns
+            if s1 - s0 <= longest and beside[s0:s1].sum() >= 3 and s0 > 2 and s1 < len(on) - 2:
+                cuts.append((u0 + s0, u0 + s1 - 1))
+        if not cuts:
+            continue
+        mine = order[starts[f]:starts[f + 1]]
+        uf = u[mine]
+        under = np.zeros(len(uf), bool)
+        for c0, c1 in cuts:
+            under |= (uf >= c0) & (uf <= c1)
+        keep_all[mine[under]] = False
+        piece[mine] = np.searchsorted(np.array([c[0] for c in cuts]), uf)
+        split[mine] = True
+    use = split & keep_all
+    if not use.any():
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    key = label[use].astype(np.int64) * (len(ext) + 1) + piece[use]
+    boxes, pext = _group(key, pts[use], u[use], v[use])
+    long = pext[:, 1] - pext[:, 0] + 1 >= p.min_length / pixel
+    return boxes[long], pext[long]
+
+
 def _chains(boxes: np.ndarray, ext: np.ndarray, gap: float):
     """Collinear fragments joined across gaps up to ``gap`` px: boxes, extents, fragment counts and
     the length the fragments cover."""
@@ -275,11 +341,22 @@ def _chains(boxes: np.ndarray, ext: np.ndarray, gap: float):
     return cb, ce, np.bincount(lab, minlength=k).astype(float), np.bincount(lab, weights=covered, minlength=k)
 
 
+def _most_alike(ce: np.ndarray, a: int, b: int, rest: np.ndarray) -> int:
+    """Of the chains ``rest`` on chain ``b``'s line (its across start within a pixel: the whole
+    line and its pieces), the one whose extent along is most like chain ``a``'s (by IoU along)."""
+    same = rest[np.abs(ce[rest, 2] - ce[b, 2]) <= 1]
+    lo, hi = np.maximum(ce[same, 0], ce[a, 0]), np.minimum(ce[same, 1], ce[a, 1])
+    span = np.maximum(ce[same, 1], ce[a, 1]) - np.minimum(ce[same, 0], ce[a, 0]) + 1
+    return int(same[int(np.argmax(np.clip(hi - lo + 1, 0, None) / span))])
+
+
 def _pairs(cb: np.ndarray, ce: np.ndarray, nfrag: np.ndarray, covered: np.ndarray, *, gap_m: float,
-           direction: int, max_gap: float) -> tuple[np.ndarray, np.ndarray]:
+           direction: int, max_gap: float, most_alike: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Each chain paired with the next one across (apart across, within ``max_gap`` px) that
     overlaps it along for half the shorter's length: the union boxes (k, 4) and their shape rows
-    (k, N_SHAPE) as :func:`strip_candidates` lists them."""
+    (k, N_SHAPE) as :func:`strip_candidates` lists them. With ``most_alike``, of the chains on that
+    next line the one most like it along (:func:`_most_alike`): a piece between flanges pairs with
+    the other side line's piece, not with the whole line."""
     length = ce[:, 1] - ce[:, 0] + 1
     order = np.argsort(ce[:, 2], kind="stable")
     pb, ps = [], []
@@ -293,6 +370,9 @@ def _pairs(cb: np.ndarray, ce: np.ndarray, nfrag: np.ndarray, covered: np.ndarra
             overlap = min(ce[a, 1], ce[b, 1]) - max(ce[a, 0], ce[b, 0])
             if overlap < 0.5 * min(length[a], length[b]):
                 continue
+            if most_alike:
+                b = _most_alike(ce, a, b, order[i + 1:])
+                g = ce[b, 2] - ce[a, 3]
             pb.append([min(cb[a, 0], cb[b, 0]), min(cb[a, 1], cb[b, 1]),
                        max(cb[a, 2], cb[b, 2]), max(cb[a, 3], cb[b, 3])])
             span = max(ce[a, 1], ce[b, 1]) - min(ce[a, 0], ce[b, 0]) + 1
@@ -334,14 +414,18 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
     out_b, out_s = [], []
     found = [_fragments(points, degrees, p, pixel) for degrees in p.directions]
     for d, degrees in enumerate(p.directions):
-        frag, fext, pixels = found[d]
+        frag, fext, pixels, mask = found[d]
         if not len(frag):
             continue
+        whole = fext
         if p.split_at_crossings:       # pieces join the fragments: chained and paired as they are
             perpendicular = [e for e, other in enumerate(p.directions) if (other - degrees) % 180 == 90]
             for e in perpendicular:
-                pb, pe = _pieces(fext, pixels, found[e][1], found[e][2][4], p, pixel)
+                pb, pe = _pieces(whole, pixels, found[e][1], found[e][2][4], p, pixel)
                 frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
+        if p.split_at_flanges:
+            pb, pe = _flange_pieces(whole, pixels, mask, p, pixel)
+            frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
         for gap_m in p.chain_gaps:
             cb, ce, nfrag, covered = _chains(frag, fext, gap_m / pixel)
             length = ce[:, 1] - ce[:, 0] + 1
@@ -351,7 +435,8 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
             out_s.append(np.column_stack([np.zeros(n), np.full(n, gap_m), np.full(n, d), nfrag, np.log(length),
                                           np.log(width), covered / length, np.zeros(n), np.ones(n),
                                           np.full(n, np.nan)]))
-            pb, ps = _pairs(cb, ce, nfrag, covered, gap_m=gap_m, direction=d, max_gap=max_gap)
+            pb, ps = _pairs(cb, ce, nfrag, covered, gap_m=gap_m, direction=d, max_gap=max_gap,
+                            most_alike=p.split_at_flanges)
             if len(pb):
                 out_b.append(pb)
                 out_s.append(ps)
