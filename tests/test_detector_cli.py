@@ -242,4 +242,16 @@ def test_the_strip_stage_adds_variant_ingredients_and_fits_afterwards_the_same(d
     c = np.load(bare / "detector" / "arrays.npz")
     for k in a.files:
         np.testing.assert_array_equal(a[k], c[k], err_msg=k)
+    # with the flange collars' cuts: the option is stored with the stage, and the cascade and rings stay
+    p = run("train", "detector", "--strips-only", "--strip-flanges", "--sequences", str(data / "seq"), "-o",
+            str(bare), "-q")
+    assert p.returncode == 0, p.stderr
+    flanged, fdoc = load_detector(bare)
+    assert flanged.strips.params.split_at_flanges and not detector.strips.params.split_at_flanges
+    assert fdoc["provenance"]["training"]["strip_flanges"] is True
+    assert fdoc["params"]["rings"] == doc["params"]["rings"] is not None
+    f = np.load(bare / "detector" / "arrays.npz")
+    for k in a.files:
+        if not k.startswith("strips"):
+            np.testing.assert_array_equal(a[k], f[k], err_msg=k)
     _expect_error(["train", "detector", "--strips-only", "-o", str(bare)], "--sequences")

@@ -141,14 +141,15 @@ def test_a_line_is_also_proposed_in_pieces_between_the_supports_that_cross_it():
     img[150, 50:450] = 60                   # a pipe's side line ...
     img[60:240, 250] = 60                   # ... crossed by a support
     img[147:154, 120] = 60                  # and a flange's collar (too short to be a line of its own)
-    boxes, _ = strip_candidates(img)
+    # the crossings alone (the collar's own cut: test_a_flange_collar_cuts_a_run_into_its_pipes)
+    boxes, _ = strip_candidates(img, StripParams(split_at_flanges=False))
     assert _has(boxes, _mot(50, 150, 449, 150))                       # the whole line
     left = boxes[(boxes[:, 0] == 51) & (boxes[:, 3] == 1) & (boxes[:, 0] + boxes[:, 2] < 252)]
     right = boxes[(boxes[:, 0] > 250) & (boxes[:, 3] == 1)]
     end = lambda b: b[0] + b[2] - 2                                  # noqa: E731  (0-based last column)
     assert len(left) == 1 and 246 <= end(left[0]) <= 248             # ends at the support
     assert len(right) == 1 and 252 <= right[0, 0] - 1 <= 254 and end(right[0]) == 449
-    whole, _ = strip_candidates(img, StripParams(split_at_crossings=False))
+    whole, _ = strip_candidates(img, StripParams(split_at_crossings=False, split_at_flanges=False))
     assert len(whole) < len(boxes)
 
 
@@ -172,7 +173,7 @@ def test_a_flange_collar_cuts_a_run_into_its_pipes():
     assert _has(boxes, _mot(40, 80, 199, 96)) and _has(boxes, _mot(205, 80, 419, 96))
     assert _has(boxes, _mot(40, 80, 199, 80)) and _has(boxes, _mot(205, 96, 419, 96))
     # the run stays a candidate, and without the option it is the only pair
-    plain, _ = strip_candidates(img)
+    plain, _ = strip_candidates(img, StripParams(split_at_flanges=False))
     pairs = plain[plain[:, 3] > 10]
     assert not _has(plain, _mot(40, 80, 199, 96)) and not _has(plain, _mot(205, 80, 419, 96))
     assert any(b[2] >= 380 for b in pairs)
@@ -183,3 +184,10 @@ def test_a_neighbours_line_beside_a_run_is_no_collar():
     # the sparse line 4 px beside the top one runs the whole length: no cut but the collar's
     assert not any(b[0] > 205 and b[0] + b[2] < 419 for b in boxes if b[2] >= 30)
     assert _has(boxes, _mot(205, 96, 419, 96))
+
+
+def test_strip_files_from_before_the_flange_option_keep_their_candidates():
+    doc = StripParams(split_at_flanges=True).to_json()
+    assert doc["split_at_flanges"] is True and StripParams.from_json(doc) == StripParams(split_at_flanges=True)
+    del doc["split_at_flanges"]
+    assert StripParams.from_json(doc).split_at_flanges is False

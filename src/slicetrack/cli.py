@@ -236,7 +236,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         progress = _Progress(not args.quiet)
         try:
             prov = train_strips(args.output, sequences=args.sequences, verifier_sequences=args.verifier_sequences,
-                                params=DetectorTrainingParams(seed=args.seed), progress=progress)
+                                params=DetectorTrainingParams(seed=args.seed, strip_flanges=args.strip_flanges),
+                                progress=progress)
         finally:
             progress.close()
         f = prov["validation"]["strips"]
@@ -253,7 +254,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         raise SlicetrackError("train detector: give --patches, --sequences or both")
     params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
                                     negatives_per_frame=args.negatives_per_frame,
-                                    max_false_per_frame=args.max_false_per_frame, profiles=args.profiles)
+                                    max_false_per_frame=args.max_false_per_frame, profiles=args.profiles,
+                                    strip_flanges=args.strip_flanges)
     windows = None
     if args.faithful:
         params, windows = faithful(params)
@@ -527,6 +529,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strips-only", action="store_true",
                    help="keep the cascade of the model in -o and fit its strip stage only, on the same --sequences "
                         "and --verifier-sequences it was trained on (the result is the model trained whole)")
+    p.add_argument("--strip-flanges", action="store_true",
+                   help="cut strip candidates at flange collars too (not yet in the shipped model)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_train_detector)
 

@@ -94,8 +94,9 @@ class StripParams:
         support, a tee's branch: where one pipe run ends and the next begins).
     split_at_flanges : bool
         Also propose the pieces of each fragment between the flange collars along it: short runs
-        of pixels standing out of its band on a side (see :func:`_flange_pieces`). Off in models
-        made before it existed.
+        of pixels standing out of its band on a side (see :func:`_flange_pieces`), and pair a
+        piece with the other side line's piece. Off by default and in the shipped model until a
+        strip stage trained with it ships (files without the key read as off).
     """
 
     directions: tuple[float, ...] = (0.0, 90.0, 45.0, 135.0)
@@ -124,6 +125,7 @@ class StripParams:
 
     @classmethod
     def from_json(cls, doc: dict) -> "StripParams":
+        doc = {"split_at_flanges": False, **doc}       # files from before the option: as they were
         return cls(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in doc.items()})
 
 

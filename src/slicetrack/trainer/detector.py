@@ -33,6 +33,7 @@ from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.parts import PartLayout, PartModel
 from slicetrack.detection.rings import RingParams, RingStage
 from slicetrack.detection.score_maps import band_edges
+from slicetrack.detection.strips import StripParams
 from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import FAITHFUL_WINDOWS, WindowParams
 from slicetrack.errors import ModelError, ParameterError
@@ -96,6 +97,10 @@ class DetectorTrainingParams:
         leaving out the held-back frames.
     strip_context : bool
         Fit the strips' context trees (stacking on the candidates' relations) too.
+    strip_flanges : bool
+        Cut strip candidates at flange collars too
+        (:attr:`~slicetrack.detection.strips.StripParams.split_at_flanges`; not yet in the shipped
+        model).
     verifier_bands : tuple of float
         Edges (px, the window's longest side) of the size bands that each get their own verifier
         threshold, calibrated together for the most held-back hits at ``max_false_per_frame``
@@ -127,6 +132,7 @@ class DetectorTrainingParams:
     strip_false_per_frame: float = 1.2
     strip_frame_step: int = 1
     strip_context: bool = True
+    strip_flanges: bool = False
     verifier_bands: tuple[float, ...] = (10.0, 30.0, 100.0)
 
     def __post_init__(self) -> None:
@@ -335,7 +341,9 @@ def _strip_stage(detector: CascadeDetector, frames: list, held: list, params: De
                  pixel: float, progress) -> tuple[CascadeDetector, dict]:
     """The strip stage fitted on training frames ``(folder, frame, truth)`` (read one at a time)."""
     train = [(lambda fo=fo, f=f: fo.read_image(f), tr, str(fo.path)) for fo, f, tr in frames]
-    return fit_strip_stage(detector, train, held, pixel=pixel, trees=params.strip_trees, seed=params.seed,
+    return fit_strip_stage(detector, train, held, pixel=pixel,
+                           params=StripParams(split_at_flanges=params.strip_flanges),
+                           trees=params.strip_trees, seed=params.seed,
                            max_added_false=params.strip_false_per_frame, context=params.strip_context,
                            progress=progress)
 
@@ -574,7 +582,7 @@ def train_strips(
     prov["validation"] = {**validation, "strips": figures}
     prov["training"] = {**prov.get("training", {}), **{k: getattr(params, k) for k in
                                                         ("strips", "strip_trees", "strip_false_per_frame",
-                                                         "strip_frame_step", "strip_context",
+                                                         "strip_frame_step", "strip_context", "strip_flanges",
                                                          "verifier_bands", "max_false_per_frame")}}
     prov["thresholds"] = asdict(detector.thresholds)
     prov["strips_seconds"] = round(time.perf_counter() - t0, 1)
