@@ -88,7 +88,8 @@ class Detections:
     stages : dict of str to int
         Windows entering each stage and surviving it.
     bands : (n,) int64
-        Size band (:attr:`Thresholds.bands`) of the window each proposal came from; -1 for a strip, -2 for a ring.
+        Size band (:attr:`Thresholds.bands`) of the window each proposal came from; -1 for a strip,
+        -2 for a ring.
     """
 
     boxes: np.ndarray
@@ -373,20 +374,20 @@ class CascadeDetector:
         scores, part_scores = score[keep], s["parts"][keep]
         bands = size_bands(s["windows"][keep], t.bands)
         orient = tuple("variant" if v >= t.orientation else "invariant" for v in s["variant"][keep])
-        strip_counts = {}
+        extra_counts = {}
         if self.strips is not None and s.get("image") is not None:
-            boxes, scores, part_scores, orient, bands, strip_counts = self.merge_strips(
+            boxes, scores, part_scores, orient, bands, extra_counts = self.merge_strips(
                 s["image"], boxes, scores, part_scores, orient, bands=bands,
                 cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor))
         if self.rings is not None and s.get("image") is not None:
             boxes, scores, part_scores, orient, bands, ring_counts = self.merge_rings(
                 s["image"], boxes, scores, part_scores, orient, bands=bands)
-            strip_counts.update(ring_counts)
+            extra_counts.update(ring_counts)
         counts = s.get("counts", {"edges": n, "root": int(pass_root.sum())})    # compact scores count apart
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": counts["edges"],
                   "root": counts["root"], "parts": int(pass_parts.sum()),
                   "ferns": int(pass_ferns.sum()), **({"verifier": int(final.sum())} if self.verifier is not None
-                                                      else {}), "nms": len(keep), **strip_counts}
+                                                      else {}), "nms": len(keep), **extra_counts}
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
         return Detections(boxes, scores, orient, part_scores, stages, bands)
 
@@ -426,15 +427,21 @@ class CascadeDetector:
         sb, sp = self.strips.score(image, occupancy_integral(image))
         ss = self.strip_scores(sp)
         up = ss >= cut
-        sb, ss = sb[up], ss[up]
         counts = {"strips": int(len(up)), "strips kept": int(up.sum())}
-        allb = np.concatenate([boxes.reshape(-1, 4), sb])
-        alls = np.concatenate([scores, ss])
+        return self._suppress_with(boxes, scores, part_scores, orient, bands, sb[up], ss[up], "variant", -1, counts)
+
+    def _suppress_with(self, boxes, scores, part_scores, orient, bands, extra_boxes, extra_scores, label: str,
+                       band: int, counts: dict):
+        """The proposals so far and ``extra`` boxes (strips or rings, labelled ``label``, of part score
+        NaN and band ``band``) suppressed together, best score first; ``counts`` gets the number
+        left as ``proposals``."""
+        allb = np.concatenate([np.asarray(boxes, float).reshape(-1, 4), np.asarray(extra_boxes, float).reshape(-1, 4)])
+        alls = np.concatenate([np.asarray(scores, float), extra_scores])
         keep = nms(allb, alls, threshold=self.thresholds.nms_iou) if len(allb) else np.zeros(0, np.int64)
-        labels = orient + ("variant",) * len(sb)
-        ps = np.concatenate([part_scores, np.full(len(sb), np.nan)])
+        labels = tuple(orient) + (label,) * len(extra_scores)
+        ps = np.concatenate([np.asarray(part_scores, float), np.full(len(extra_scores), np.nan)])
         bd = np.concatenate([np.zeros(len(scores), np.int64) if bands is None else np.asarray(bands, np.int64),
-                             np.full(len(sb), -1, np.int64)])
+                             np.full(len(extra_scores), band, np.int64)])
         counts["proposals"] = int(len(keep))
         return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), bd[keep], counts
 
@@ -452,13 +459,5 @@ class CascadeDetector:
         its band -2), with the ring counts of the stage table (``rings``: found, ``proposals``:
         after this NMS): ``(boxes, scores, part_scores, labels, bands, counts)``."""
         rb, quality = self.rings.find(image)
-        rs = self.ring_scores(quality)
-        allb = np.concatenate([np.asarray(boxes, float).reshape(-1, 4), rb])
-        alls = np.concatenate([np.asarray(scores, float), rs])
-        keep = nms(allb, alls, threshold=self.thresholds.nms_iou) if len(allb) else np.zeros(0, np.int64)
-        labels = tuple(orient) + ("invariant",) * len(rb)
-        ps = np.concatenate([np.asarray(part_scores, float), np.full(len(rb), np.nan)])
-        bd = np.concatenate([np.zeros(len(scores), np.int64) if bands is None else np.asarray(bands, np.int64),
-                             np.full(len(rb), -2, np.int64)])
-        counts = {"rings": int(len(rb)), "proposals": int(len(keep))}
-        return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), bd[keep], counts
+        return self._suppress_with(boxes, scores, part_scores, orient, bands, rb, self.ring_scores(quality),
+                                   "invariant", -2, {"rings": int(len(rb))})

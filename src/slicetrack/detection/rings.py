@@ -46,19 +46,28 @@ class RingParams:
     link : float
         Dilation joining a sparse or noisy ring into one component, m.
     min_coverage : float
-        Share of the circle's angle (in ``sectors`` sectors) its inliers must cover.
+        Share of the circle's angle its inliers must cover.
+    sectors : int
+        Sectors the angle is counted in (one covered holds two inliers or more).
     max_band : float
         Largest half-width of the inlier band over the radius (10 % noise gives about 0.25).
     max_interior : float
         Occupied pixels well inside the circle, as a share of its inliers, above which it is a disc.
     min_density : float
         Inlier pixels per pixel of covered arc length.
+    max_wobble : float
+        Largest median over the sectors of their median residual, in bands: a circle forced
+        through clutter, two lines or a square misses the points sector by sector.
+    min_peak : float
+        Least share of the inliers within half the band of the circle.
     hypotheses : int
         RANSAC triples per circle.
     max_points : int
         Pixels a component is subsampled to for RANSAC.
     max_rings : int
         Circles looked for per component.
+    seed : int
+        Of the RANSAC draws (the same slice gives the same rings).
     """
 
     min_radius: float = 0.12
@@ -110,6 +119,14 @@ class Ring:
         MOT box (1-based left, top, width, height) of its inlier pixels.
     quality : float
         0..1, from coverage and emptiness (what its score maps).
+    peak : float
+        Share of its inliers within half the band.
+    density : float
+        Inliers per pixel of covered arc length.
+    n : int
+        Inliers.
+    wobble : float
+        Median over the sectors of their median residual, in bands.
     """
 
     cx: float
@@ -120,10 +137,10 @@ class Ring:
     interior: float
     box: np.ndarray
     quality: float
-    peak: float = 0.0
-    density: float = 0.0
-    n: int = 0
-    wobble: float = 0.0
+    peak: float
+    density: float
+    n: int
+    wobble: float
 
 
 def _circles_through(p: np.ndarray, q: np.ndarray, s: np.ndarray):
