@@ -246,23 +246,32 @@ def _pieces(ext: np.ndarray, pixels, cross_ext: np.ndarray, cross_frame, p: Stri
            & (c_lo[None] <= ext[:, 3:4]) & (c_hi[None] >= ext[:, 2:3])
            & ((c_lo[None] <= ext[:, 2:3] - out) | (c_hi[None] >= ext[:, 3:4] + out)))
     frag, cross = np.nonzero(hit)
-    if not len(frag):
+    cuts = {}
+    for f in np.unique(frag):
+        mine = cross[frag == f]
+        cuts[int(f)] = [(c - w, c + w) for c, w in sorted(zip(at[mine], half[mine]))]
+    return _cut(pixels, cuts, p, pixel)
+
+
+def _cut(pixels, cuts: dict, p: StripParams, pixel: float):
+    """The pieces of fragments between their cuts: ``cuts`` maps a fragment to its cuts, (lo, hi)
+    ranges along (inclusive); the pixels under a cut belong to neither piece. Boxes and
+    extents as :func:`_fragments` gives, of the pieces at least ``min_length`` long."""
+    label, pts, u, v, _ = pixels
+    if not cuts:
         return np.zeros((0, 4)), np.zeros((0, 4))
     keep_all = np.ones(len(label), bool)
     piece = np.zeros(len(label), np.int64)
-    for f in np.unique(frag):
-        mine_cross = cross[frag == f]
-        order = np.argsort(at[mine_cross])
-        cuts, widths = at[mine_cross][order], half[mine_cross][order]
-        mine = label == f
+    for f, ranges in cuts.items():
+        mine = np.flatnonzero(label == f)
         uf = u[mine]
         under = np.zeros(len(uf), bool)
-        for c, w in zip(cuts, widths):
-            under |= np.abs(uf - c) <= w
-        keep_all[np.flatnonzero(mine)[under]] = False
-        piece[mine] = np.searchsorted(cuts, uf)
-    split = np.isin(label, np.unique(frag)) & keep_all
-    key = label[split].astype(np.int64) * (len(cross_ext) + 1) + piece[split]
+        for lo, hi in ranges:
+            under |= (uf >= lo) & (uf <= hi)
+        keep_all[mine[under]] = False
+        piece[mine] = np.searchsorted(np.sort([(lo + hi) / 2 for lo, hi in ranges]), uf)
+    split = np.isin(label, list(cuts)) & keep_all
+    key = label[split].astype(np.int64) * (max(len(r) for r in cuts.values()) + 1) + piece[split]
     boxes, pext = _group(key, pts[split], u[split], v[split])
     long = pext[:, 1] - pext[:, 0] + 1 >= p.min_length / pixel
     return boxes[long], pext[long]
@@ -279,17 +288,11 @@ def _flange_pieces(ext: np.ndarray, pixels, mask: np.ndarray, p: StripParams, pi
     through it into the next pipe. A neighbour's line in that band is long, not a collar; the
     pixels under a collar belong to neither piece.
     """
-    label, pts, u, v, frame = pixels
-    if not len(ext):
-        return np.zeros((0, 4)), np.zeros((0, 4))
+    label = pixels[0]
     near, far = (max(1, int(round(d / pixel))) for d in FLANGE_BESIDE)
     longest = max(2, int(round(FLANGE_LONGEST / pixel)))
     rows = mask.shape[0]
-    order = np.argsort(label, kind="stable")
-    starts = np.searchsorted(label[order], np.arange(len(ext) + 1))
-    keep_all = np.ones(len(label), bool)
-    piece = np.zeros(len(label), np.int64)
-    split = np.zeros(len(label), bool)
+    cuts = {}
     for f in range(len(ext)):
         u0, u1, a, b = (int(x) for x in ext[f])
         if u1 - u0 + 1 < 2 * p.min_length / pixel:          # too short for two pieces
@@ -299,27 +302,11 @@ def _flange_pieces(ext: np.ndarray, pixels, mask: np.ndarray, p: StripParams, pi
         on = beside > 0
         on[1:-1] |= on[:-2] & on[2:]                          # bridge one-pixel gaps
         edges = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0]))
-        cuts = []
-        for s0, s1 in zip(edges[::2], edges[1::2]):           # runs [s0, s1) of columns
-            if s1 - s0 <= longest and beside[s0:s1].sum() >= 3 and s0 > 2 and s1 < len(on) - 2:
-                cuts.append((u0 + s0, u0 + s1 - 1))
-        if not cuts:
-            continue
-        mine = order[starts[f]:starts[f + 1]]
-        uf = u[mine]
-        under = np.zeros(len(uf), bool)
-        for c0, c1 in cuts:
-            under |= (uf >= c0) & (uf <= c1)
-        keep_all[mine[under]] = False
-        piece[mine] = np.searchsorted(np.array([c[0] for c in cuts]), uf)
-        split[mine] = True
-    use = split & keep_all
-    if not use.any():
-        return np.zeros((0, 4)), np.zeros((0, 4))
-    key = label[use].astype(np.int64) * (len(ext) + 1) + piece[use]
-    boxes, pext = _group(key, pts[use], u[use], v[use])
-    long = pext[:, 1] - pext[:, 0] + 1 >= p.min_length / pixel
-    return boxes[long], pext[long]
+        mine = [(u0 + s0, u0 + s1 - 1) for s0, s1 in zip(edges[::2], edges[1::2])     # runs [s0, s1)
+                if s1 - s0 <= longest and beside[s0:s1].sum() >= 3 and s0 > 2 and s1 < len(on) - 2]
+        if mine and (label == f).any():
+            cuts[f] = mine
+    return _cut(pixels, cuts, p, pixel)
 
 
 def _chains(boxes: np.ndarray, ext: np.ndarray, gap: float):
