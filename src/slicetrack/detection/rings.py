@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from slicetrack.errors import ParameterError
+from slicetrack.geometry.cylinder_fit import geometric_circle_2d
 
 __all__ = ["RingParams", "Ring", "RingStage", "find_rings"]
 
@@ -185,21 +185,12 @@ def _best_circle(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi:
 
 
 def _geometric(xy: np.ndarray, start: tuple[float, float, float], scale: float) -> tuple[float, float, float]:
-    """Geometric circle (cx, cy, r) of points (n, 2): least squares of the distances to the circle
-    (Huber loss at ``scale`` px, trust-region steps), from ``start``. The algebraic fit alone is
-    pulled inwards on a short noisy arc, and a RANSAC circle on a noisy annulus can be far off:
-    plain Gauss-Newton steps from it run away to a line."""
-    def res(q):
-        return np.hypot(xy[:, 0] - q[0], xy[:, 1] - q[1]) - q[2]
-
-    def jac(q):
-        dx, dy = xy[:, 0] - q[0], xy[:, 1] - q[1]
-        rho = np.maximum(np.hypot(dx, dy), 1e-9)
-        return np.stack([-dx / rho, -dy / rho, -np.ones_like(rho)], axis=1)
-
-    sol = least_squares(res, np.asarray(start, float), jac=jac, loss="huber", f_scale=max(scale, 0.5),
-                        max_nfev=50)
-    return float(sol.x[0]), float(sol.x[1]), float(abs(sol.x[2]))
+    """Geometric circle (cx, cy, r) of points (n, 2) with a Huber loss at ``scale`` px (trust-region
+    steps), from ``start``. The algebraic fit alone is pulled inwards on a short noisy arc, and a
+    RANSAC circle on a noisy annulus can be far off: plain Gauss-Newton steps from it run away to a
+    line."""
+    q = geometric_circle_2d(xy, start, loss="huber", f_scale=max(scale, 0.5), max_nfev=50)
+    return float(q[0]), float(q[1]), float(abs(q[2]))
 
 
 def _refine(xy: np.ndarray, circle: tuple[float, float, float], rng: np.random.Generator, *, r_lo: float,

@@ -30,7 +30,7 @@ from slicetrack.errors import ParameterError, require_positive
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.geometry.sampling import orthonormal_frame
 
-__all__ = ["LOSSES", "CylinderFitParams", "CylinderFit", "fit_cylinder", "circle_fit_2d"]
+__all__ = ["LOSSES", "CylinderFitParams", "CylinderFit", "fit_cylinder", "circle_fit_2d", "geometric_circle_2d"]
 
 #: robust losses of :func:`scipy.optimize.least_squares` accepted by :class:`CylinderFitParams`
 LOSSES = ("soft_l1", "huber", "cauchy", "linear")
@@ -225,22 +225,37 @@ def circle_fit_2d(xy: np.ndarray, *, refine: bool = True) -> tuple[float, float,
         return _NAN_CIRCLE
     x = np.array([cx, cy, math.sqrt(r2)])
     if refine:
-        from scipy.optimize import least_squares
-
-        def fun(v: np.ndarray) -> np.ndarray:
-            return np.hypot(q[:, 0] - v[0], q[:, 1] - v[1]) - v[2]
-
-        def jac(v: np.ndarray) -> np.ndarray:
-            dx, dy = q[:, 0] - v[0], q[:, 1] - v[1]
-            d = np.maximum(np.hypot(dx, dy), 1e-12)
-            return np.column_stack([-dx / d, -dy / d, -np.ones(len(q))])
-
-        res = least_squares(fun, x, jac=jac, method="lm", max_nfev=100)
-        if np.all(np.isfinite(res.x)) and res.x[2] > 0:
-            x = res.x
+        refined = geometric_circle_2d(q, x, method="lm", max_nfev=100)
+        if np.all(np.isfinite(refined)) and refined[2] > 0:
+            x = refined
     resid = np.hypot(q[:, 0] - x[0], q[:, 1] - x[1]) - x[2]
     rms = float(np.sqrt(np.mean(resid * resid)))
     return (float(x[0] * scale + mean[0]), float(x[1] * scale + mean[1]), float(x[2] * scale), rms * scale)
+
+
+def geometric_circle_2d(xy: np.ndarray, start, *, loss: str = "linear", f_scale: float = 1.0,
+                        method: str = "trf", max_nfev: int = 100) -> np.ndarray:
+    """The circle (cx, cy, r) of least squares of the geometric residuals ``|p - centre| - r`` of
+    points (n, 2), from ``start`` (``scipy.optimize.least_squares`` with the analytic Jacobian;
+    ``loss`` and ``f_scale`` as there, e.g. a Huber loss against clutter; ``method="lm"`` takes the
+    linear loss only). The radius may come out negative: callers take its magnitude or refuse it.
+
+    Returns
+    -------
+    (3,) float64
+    """
+    from scipy.optimize import least_squares
+
+    def fun(v: np.ndarray) -> np.ndarray:
+        return np.hypot(xy[:, 0] - v[0], xy[:, 1] - v[1]) - v[2]
+
+    def jac(v: np.ndarray) -> np.ndarray:
+        dx, dy = xy[:, 0] - v[0], xy[:, 1] - v[1]
+        d = np.maximum(np.hypot(dx, dy), 1e-12)
+        return np.column_stack([-dx / d, -dy / d, -np.ones(len(xy))])
+
+    return least_squares(fun, np.asarray(start, float), jac=jac, method=method, loss=loss, f_scale=f_scale,
+                         max_nfev=max_nfev).x
 
 
 # ---------------------------------------------------------------------- cylinders
