@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from slicetrack.detection.windows import occupancy_integral
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinder_fit import geometric_circle_2d
 
@@ -266,7 +267,7 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
     joined = cv2.dilate(mask.astype(np.uint8), np.ones((2 * link + 1,) * 2, np.uint8)) if link else mask.astype(
         np.uint8)
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
-    integral = cv2.integral(mask.astype(np.uint8), sdepth=cv2.CV_32S)
+    integral = occupancy_integral(mask)
     rng = np.random.default_rng(p.seed)
     ys_all, xs_all = np.nonzero(mask)
     lab_all = labels[ys_all, xs_all]

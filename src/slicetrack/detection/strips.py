@@ -288,7 +288,6 @@ def _flange_pieces(ext: np.ndarray, pixels, mask: np.ndarray, p: StripParams, pi
     through it into the next pipe. A neighbour's line in that band is long, not a collar; the
     pixels under a collar belong to neither piece.
     """
-    label = pixels[0]
     near, far = (max(1, int(round(d / pixel))) for d in FLANGE_BESIDE)
     longest = max(2, int(round(FLANGE_LONGEST / pixel)))
     rows = mask.shape[0]
@@ -304,7 +303,7 @@ def _flange_pieces(ext: np.ndarray, pixels, mask: np.ndarray, p: StripParams, pi
         edges = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0]))
         mine = [(u0 + s0, u0 + s1 - 1) for s0, s1 in zip(edges[::2], edges[1::2])     # runs [s0, s1)
                 if s1 - s0 <= longest and beside[s0:s1].sum() >= 3 and s0 > 2 and s1 < len(on) - 2]
-        if mine and (label == f).any():
+        if mine:
             cuts[f] = mine
     return _cut(pixels, cuts, p, pixel)
 
