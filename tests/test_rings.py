@@ -148,3 +148,53 @@ def test_the_cascade_merges_rings_into_its_proposals():
              verifier=np.full(1, np.nan), variant=np.zeros(1), scanned=1, occupied=1)
     d = det.decide(s)
     assert len(d.boxes) == 1 and d.scores[0] > 0.95 and np.isfinite(d.part_scores[0])
+
+
+def ellipse_image(rng, *, minor=60.0, aspect=1.45, angle=30.0, span=(0.0, 2 * np.pi), sigma=0.5, n=3000,
+                  shape=(400, 500), centre=(250.0, 200.0)):
+    """A slice with the cut of a tilted pipe: an ellipse of ``minor`` half-axis px and ``aspect``,
+    its major axis ``angle`` degrees from the x axis, seen over the angle ``span`` (``sigma`` px of
+    noise on either half-axis), and the MOT box of its pixels."""
+    img = np.zeros(shape, np.uint8)
+    a = rng.uniform(*span, n)
+    u = (aspect * minor + rng.normal(0, sigma, n)) * np.cos(a)
+    v = (minor + rng.normal(0, sigma, n)) * np.sin(a)
+    t = np.radians(angle)
+    xs = np.floor(centre[0] + u * np.cos(t) - v * np.sin(t)).astype(int)
+    ys = np.floor(centre[1] + u * np.sin(t) + v * np.cos(t)).astype(int)
+    img[ys, xs] = 200
+    box = np.array([xs.min() + 1, ys.min() + 1, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
+    return img, box
+
+
+@pytest.mark.parametrize("angle, span, sigma", [
+    (0.0, (0.0, 2 * np.pi), 0.5), (30.0, (0.0, 2 * np.pi), 6.0),        # whole, sharp and at 10 % noise
+    (75.0, (0.2, 3.6), 0.5), (30.0, (0.2, 3.6), 6.0)])                  # seen from one side
+def test_a_tilted_pipes_ellipse_is_found_with_its_axes_and_box(angle, span, sigma):
+    """A 45-degree pipe cuts an ellipse of about 1.45 : 1; with ellipses on, it is one ring of its
+    minor half-axis, aspect and direction, boxed as its pixels are."""
+    img, box = ellipse_image(np.random.default_rng(6), angle=angle, span=span, sigma=sigma)
+    rings = find_rings(img, pixel=PIXEL, params=RingParams(max_aspect=2.0))
+    assert len(rings) == 1
+    r = rings[0]
+    assert abs(r.cx - 250) < 2 and abs(r.cy - 200) < 2
+    assert abs(r.radius - 60) < 2 and abs(r.aspect - 1.45) < 0.05
+    assert abs((np.degrees(r.angle) - angle + 90) % 180 - 90) < 3           # a direction, modulo 180
+    assert iou_matrix(r.box[None], box[None])[0, 0] > 0.9
+
+
+def test_ellipses_are_looked_for_only_up_to_their_aspect_and_only_when_asked():
+    rng = np.random.default_rng(7)
+    tilted, _ = ellipse_image(rng, aspect=1.45)
+    assert find_rings(tilted, pixel=PIXEL, params=RingParams(max_aspect=1.0)) == []
+    flat, _ = ellipse_image(rng, aspect=2.6)                            # beyond 2: a pipe near the slices
+    assert find_rings(flat, pixel=PIXEL, params=RingParams(max_aspect=2.0)) == []
+    with pytest.raises(ParameterError):
+        RingParams(max_aspect=0.9)
+
+
+@pytest.mark.parametrize("what", ["disc", "ring around a blob", "half ring and chord", "lines", "square",
+                                  "scatter"])
+def test_with_ellipses_on_what_is_no_ring_is_still_refused(what):
+    img = _not_a_ring(what, np.random.default_rng(3))
+    assert find_rings(img, pixel=PIXEL, params=RingParams(max_aspect=2.0)) == []

@@ -10,10 +10,18 @@ directly, beside the cascade:
 1. **Components.** The occupied pixels, dilated by ``link`` pixels so a sparse or noisy ring holds
    together, split into connected components; those at least ``min_radius`` across are candidates.
 2. **Circles.** In each component, RANSAC on triples of pixels (a fixed seed: the same slice gives
-   the same rings) at a tolerance of a share of the radius, then algebraic refits on the pixels in a
-   band whose half-width follows the band's own robust spread (thin at low noise, wide at high).
+   the same rings) at a tolerance of a share of the radius, then geometric refits (a Huber loss)
+   on the pixels in a band whose half-width follows the band's own robust spread (thin at low
+   noise, wide at high).
    The inliers of an accepted circle leave the component and the next circle is looked for.
-3. **Tests.** A circle is a ring when its inliers cover ``min_coverage`` of its angle (an elbow's
+3. **Ellipses** (``max_aspect`` above 1). A pipe tilted from the slicing axis cuts an ellipse (45
+   degrees: about 1.45 : 1), which no circle fits; its end fits a circle of about its minor
+   half-axis, which holds only part of it. So where no circle is found, or the one found covers
+   under three quarters of its angle, RANSAC on 5 pixels (the conic through them), a geometric
+   refit (a Huber loss on the Sampson distance) and, in the frame where the ellipse's major axis
+   is shrunk to its minor one, the circle's tests below. The ellipse replaces the circle when it
+   holds a quarter more pixels, or as many in a thinner band.
+4. **Tests.** A circle is a ring when its inliers cover ``min_coverage`` of its angle (an elbow's
    arc spans 90 degrees, a vessel seen from one side 180), its band is thin against its radius,
    its interior is empty (a filled disc or a box's face is no ring), and its arc is dense enough.
 
@@ -67,6 +75,10 @@ class RingParams:
         Pixels a component is subsampled to for RANSAC.
     max_rings : int
         Circles looked for per component.
+    max_aspect : float
+        Largest ratio of an ellipse's axes looked for where no circle is found (1: circles only).
+        A cylinder at a tilt t to the slicing axis cuts an ellipse of minor half-axis its radius
+        and aspect 1 / cos t, stretched by the slab's thickness (45 degrees: about 1.5).
     seed : int
         Of the RANSAC draws (the same slice gives the same rings).
     """
@@ -84,6 +96,7 @@ class RingParams:
     hypotheses: int = 300
     max_points: int = 3000
     max_rings: int = 3
+    max_aspect: float = 1.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -91,6 +104,8 @@ class RingParams:
             raise ParameterError(f"ring radii {self.min_radius}..{self.max_radius}: need 0 < min < max")
         if not 0 < self.min_coverage <= 1 or not 0 < self.max_band < 1:
             raise ParameterError("min_coverage must be in (0, 1] and max_band in (0, 1)")
+        if self.max_aspect < 1:
+            raise ParameterError(f"max_aspect {self.max_aspect}: must be 1 (circles only) or more")
         if self.link < 0 or self.sectors < 8 or self.hypotheses < 1 or self.max_points < 10 or self.max_rings < 1:
             raise ParameterError("link >= 0, sectors >= 8, hypotheses >= 1, max_points >= 10 and "
                                  "max_rings >= 1 are needed")
@@ -128,6 +143,12 @@ class Ring:
         Inliers.
     wobble : float
         Median over the sectors of their median residual, in bands.
+    aspect : float
+        Major over minor axis (1 for a circle). For an ellipse, ``cx, cy`` is its centre,
+        ``radius`` its minor half-axis and every other figure is measured in the frame where
+        its major axis is shrunk to a circle.
+    angle : float
+        Direction of the major axis, radians from the image's x axis towards its y axis.
     """
 
     cx: float
@@ -142,6 +163,8 @@ class Ring:
     density: float
     n: int
     wobble: float
+    aspect: float = 1.0
+    angle: float = 0.0
 
 
 def _circles_through(p: np.ndarray, q: np.ndarray, s: np.ndarray):
@@ -183,6 +206,109 @@ def _best_circle(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi:
     if best < 0:
         return None
     return float(ux[best]), float(uy[best]), float(r[best])
+
+
+def _ellipses_through(pts: np.ndarray):
+    """Centres, half-axes and major-axis directions (each (k,)) of the conics through 5 points each
+    (pts: (k, 5, 2), centred and scaled for conditioning by the caller); NaN where a conic is no
+    ellipse."""
+    x, y = pts[..., 0], pts[..., 1]
+    m = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=-1)          # (k, 5, 6)
+    conic = np.linalg.svd(m)[2][:, -1, :]                                          # null vectors
+    conic = conic * np.where(conic[:, 0] + conic[:, 2] < 0, -1.0, 1.0)[:, None]      # positive definite
+    a, b, c, d, e, f = conic.T
+    det = 4 * a * c - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x0 = (b * e - 2 * c * d) / det
+        y0 = (b * d - 2 * a * e) / det
+        f0 = a * x0 * x0 + b * x0 * y0 + c * y0 * y0 + d * x0 + e * y0 + f       # the conic at its centre
+        mean, half = (a + c) / 2, np.hypot((a - c) / 2, b / 2)
+        l_lo, l_hi = mean - half, mean + half                                      # eigenvalues of [[a, b/2], [b/2, c]]
+        major, minor = np.sqrt(-f0 / l_lo), np.sqrt(-f0 / l_hi)
+    phi = 0.5 * np.arctan2(-b, c - a)                     # direction of the eigenvector of l_lo
+    ok = (det > 0) & np.isfinite(major) & np.isfinite(minor) & (minor > 0)
+    nan = np.full(len(conic), np.nan)
+    return (np.where(ok, x0, nan), np.where(ok, y0, nan), np.where(ok, major, nan), np.where(ok, minor, nan),
+            np.where(ok, phi, nan))
+
+
+def _shrink(xy: np.ndarray, cx: float, cy: float, phi: float, aspect: float) -> np.ndarray:
+    """Points (n, 2) in the frame of an ellipse centred at (cx, cy) whose major axis (direction
+    ``phi``) is shrunk by ``aspect``: the ellipse becomes a circle of its minor half-axis about 0."""
+    c, s = np.cos(phi), np.sin(phi)
+    dx, dy = xy[:, 0] - cx, xy[:, 1] - cy
+    return np.stack([(c * dx + s * dy) / aspect, -s * dx + c * dy], axis=1)
+
+
+def _best_ellipse(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi: float, max_aspect: float,
+                  hypotheses: int, max_points: int, min_inliers: float) -> tuple[float, float, float, float, float] | None:
+    """The RANSAC ellipse ``(cx, cy, major, minor, phi)`` of most inliers among points (n, 2), its
+    minor half-axis in r_lo..r_hi and its aspect at most ``max_aspect`` (tolerance 5 % of the
+    minor half-axis, at least 1.5 px, on the Sampson distance); None when it has fewer than
+    ``min_inliers`` inliers per pixel of minor half-axis."""
+    n = len(xy)
+    if n < 5:
+        return None
+    sample = xy if n <= max_points else xy[rng.choice(n, max_points, replace=False)]
+    centre, scale = sample.mean(axis=0), max(float(sample.std()), 1.0)
+    idx = rng.integers(0, len(sample), size=(hypotheses, 5))
+    ux, uy, major, minor, phi = _ellipses_through((sample[idx] - centre) / scale)
+    ux, uy, major, minor = ux * scale + centre[0], uy * scale + centre[1], major * scale, minor * scale
+    ok = np.isfinite(minor) & (minor >= r_lo) & (minor <= r_hi) & (major <= max_aspect * minor)
+    if not ok.any():
+        return None
+    ux, uy, major, minor, phi = ux[ok], uy[ok], major[ok], minor[ok], phi[ok]
+    tol = np.maximum(1.5, 0.05 * minor)
+    best, best_n = -1, 0
+    for c in range(0, len(minor), 64):
+        sl = slice(c, c + 64)
+        cs, sn = np.cos(phi[sl])[:, None], np.sin(phi[sl])[:, None]
+        dx, dy = sample[None, :, 0] - ux[sl, None], sample[None, :, 1] - uy[sl, None]
+        u, v = (cs * dx + sn * dy) / major[sl, None], (-sn * dx + cs * dy) / minor[sl, None]
+        g = u * u + v * v - 1                              # the implicit form and its gradient's length
+        grad = 2 * np.hypot(u / major[sl, None], v / minor[sl, None])
+        cnt = (np.abs(g) <= tol[sl, None] * grad).sum(axis=1)
+        k = int(np.argmax(cnt))
+        if cnt[k] > best_n:
+            best, best_n = c + k, int(cnt[k])
+    # too few inliers for a ring's least arc: no refinement is spent on it
+    if best < 0 or best_n * n / len(sample) < min_inliers * minor[best]:
+        return None
+    return float(ux[best]), float(uy[best]), float(major[best]), float(minor[best]), float(phi[best])
+
+
+def _ellipse_distance(xy: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n,) signed Sampson distances, px, of points (n, 2) from the ellipse v = (cx, cy, major, minor, phi)."""
+    cs, sn = np.cos(v[4]), np.sin(v[4])
+    dx, dy = xy[:, 0] - v[0], xy[:, 1] - v[1]
+    u, w = (cs * dx + sn * dy) / v[2], (-sn * dx + cs * dy) / v[3]
+    return (u * u + w * w - 1) / np.maximum(2 * np.hypot(u / v[2], w / v[3]), 1e-12)
+
+
+def _refine_ellipse(xy: np.ndarray, start: tuple, rng: np.random.Generator, *, max_points: int):
+    """The ellipse ``(cx, cy, major, minor, phi)`` refitted on the band around ``start`` (Huber
+    loss on the Sampson distance, the band following its own robust spread), or None."""
+    from scipy.optimize import least_squares
+
+    v = np.asarray(start, float)
+    band = max(2.0, 0.3 * v[3])
+    for _ in range(2):
+        inl = np.flatnonzero(np.abs(_ellipse_distance(xy, v)) <= band)
+        if len(inl) < 12:
+            return None
+        if len(inl) > max_points:
+            inl = rng.choice(inl, max_points, replace=False)
+        d = _ellipse_distance(xy[inl], v)
+        spread = max(1.4826 * float(np.median(np.abs(d - np.median(d)))), 0.5)
+        v = least_squares(lambda q: _ellipse_distance(xy[inl], q), v, loss="huber", f_scale=spread,
+                          max_nfev=30).x
+        if not (np.all(np.isfinite(v)) and v[2] > 0 and v[3] > 0):
+            return None
+        d = _ellipse_distance(xy[inl], v)
+        band = max(2.0, 2.5 * 1.4826 * float(np.median(np.abs(d - np.median(d)))))
+    if v[3] > v[2]:                                         # the axes swapped over in the fit
+        v = np.array([v[0], v[1], v[3], v[2], v[4] + np.pi / 2])
+    return tuple(float(q) for q in v)
 
 
 def _geometric(xy: np.ndarray, start: tuple[float, float, float], scale: float) -> tuple[float, float, float]:
@@ -285,29 +411,91 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
             if len(sel) < 12:
                 break
             xy = np.stack([xs_all[sel] + 0.5, ys_all[sel] + 0.5], axis=1)
-            c = _best_circle(xy, rng, r_lo=r_lo, r_hi=min(r_hi, 2 * max(w, h)), hypotheses=p.hypotheses,
-                             max_points=p.max_points)
-            if c is None:
+            found = _circle_ring(xy, xs_all, ys_all, integral, rng, p, r_lo=r_lo, r_hi=r_hi, extent=max(w, h))
+            # an ellipse where no circle is, or where a circle holds only one end of an ellipse (a
+            # tilted pipe's cut: the end of its major axis fits a circle of about its minor half-axis)
+            if p.max_aspect > 1 and min(w, h) >= r_lo and (found is None or found[0].coverage < 0.75):
+                ellipse = _ellipse_ring(xy, xs_all, ys_all, rng, p, r_lo=r_lo, r_hi=r_hi, extent=max(w, h))
+                if ellipse is not None and (found is None or _better_as_ellipse(ellipse[0], found[0])):
+                    found = ellipse
+            if found is None:
                 break
-            fit = _refine(xy, c, rng, r_lo=r_lo, r_hi=r_hi, max_points=p.max_points)
-            if fit is None:
-                break
-            cx, cy, r, band = fit
-            # the circle's pixels anywhere in the slice: a vessel's sparse far side is often a
-            # component of its own
-            on = _on_circle(xs_all, ys_all, cx, cy, r, band)
-            ring = _judge(np.stack([xs_all[on] + 0.5, ys_all[on] + 0.5], axis=1), integral, cx, cy, r, band, p)
-            if ring is None:
-                break
-            rings.append(ring)
-            used[on] = True
+            rings.append(found[0])
+            used[found[1]] = True
     return rings
 
 
-def _judge(pts: np.ndarray, integral: np.ndarray, cx: float, cy: float, r: float, band: float,
-           p: RingParams) -> Ring | None:
-    """The ring of inlier pixels ``pts`` (n, 2) on circle (cx, cy, r) of half-width ``band``, or None
-    when it fails a test."""
+def _better_as_ellipse(ellipse: Ring, circle: Ring) -> bool:
+    """Whether an ellipse explains a component's pixels better than the circle found there: a
+    quarter more inliers (the circle held one end of it), or as many in a thinner band (a noisy
+    half ellipse fits a wide circle's band too)."""
+    return ellipse.n >= 1.25 * circle.n or (ellipse.n >= 0.9 * circle.n and ellipse.band <= 0.8 * circle.band)
+
+
+def _circle_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, integral: np.ndarray, rng: np.random.Generator,
+                 p: RingParams, *, r_lo: float, r_hi: float, extent: float) -> tuple[Ring, np.ndarray] | None:
+    """The circular ring among a component's free pixels ``xy`` (n, 2), with the slice's pixels
+    (xs, ys: (m,) columns and rows) it holds as an (m,) bool, or None."""
+    c = _best_circle(xy, rng, r_lo=r_lo, r_hi=min(r_hi, 2 * extent), hypotheses=p.hypotheses, max_points=p.max_points)
+    if c is None:
+        return None
+    fit = _refine(xy, c, rng, r_lo=r_lo, r_hi=r_hi, max_points=p.max_points)
+    if fit is None:
+        return None
+    cx, cy, r, band = fit
+    # the circle's pixels anywhere in the slice: a vessel's sparse far side is often a component of its own
+    on = _on_circle(xs, ys, cx, cy, r, band)
+    pts = np.stack([xs[on] + 0.5, ys[on] + 0.5], axis=1)
+    ring = _judge(pts, _interior(integral, cx, cy, r - band - 1.0), cx, cy, r, band, p)
+    return None if ring is None else (ring, on)
+
+
+def _ellipse_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, rng: np.random.Generator, p: RingParams, *,
+                  r_lo: float, r_hi: float, extent: float) -> tuple[Ring, np.ndarray] | None:
+    """As :func:`_circle_ring` for an ellipse of aspect 1.15..``max_aspect`` (a tilted cylinder's
+    cut): RANSAC on 5 pixels, then the circle's refinement and tests in the frame where the
+    ellipse's major axis is shrunk to a circle."""
+    e = _best_ellipse(xy, rng, r_lo=r_lo, r_hi=min(r_hi, extent), max_aspect=p.max_aspect,
+                      hypotheses=p.hypotheses, max_points=min(p.max_points, 1000),
+                      min_inliers=p.min_density * p.min_coverage * 2 * np.pi)
+    if e is None:
+        return None
+    e = _refine_ellipse(xy, e, rng, max_points=min(p.max_points, 1000))
+    if e is None or e[2] < 1.15 * e[3] or e[2] > p.max_aspect * e[3] or not r_lo <= e[3] <= r_hi:
+        return None                                       # near round: the circle was refused already
+    ex, ey, major, minor, phi = e
+    k = major / minor
+    d = np.hypot(*_shrink(xy, ex, ey, phi, k).T) - minor
+    d = d[np.abs(d) <= max(2.0, 0.3 * minor)]
+    if len(d) < 12:
+        return None
+    cx, cy, r = 0.0, 0.0, minor
+    band = max(2.0, 2.5 * 1.4826 * float(np.median(np.abs(d - np.median(d)))))
+    reach = (r + band) * k + abs(cx) * k + abs(cy) + 2
+    near = np.flatnonzero((np.abs(xs + 0.5 - ex) <= reach) & (np.abs(ys + 0.5 - ey) <= reach))
+    orig = np.stack([xs[near] + 0.5, ys[near] + 0.5], axis=1)
+    loc = _shrink(orig, ex, ey, phi, k)
+    dx, dy = loc[:, 0] - cx, loc[:, 1] - cy
+    hit = np.abs(np.hypot(dx, dy) - r) <= band
+    half = max(r - band - 1.0, 0.0) / np.sqrt(2)
+    inside = int(((np.abs(dx) <= half) & (np.abs(dy) <= half)).sum() / k)   # shrinking packs pixels k-fold
+    cs, sn = np.cos(phi), np.sin(phi)
+    centre = (ex + cs * cx * k - sn * cy, ey + sn * cx * k + cs * cy)
+    ring = _judge(loc[hit], inside, cx, cy, r, band, p, box_points=orig[hit])
+    if ring is None:
+        return None
+    on = np.zeros(len(xs), bool)
+    on[near[hit]] = True
+    ring = Ring(centre[0], centre[1], ring.radius, ring.band, ring.coverage, ring.interior, ring.box, ring.quality,
+                ring.peak, ring.density, ring.n, ring.wobble, aspect=float(k), angle=float(phi))
+    return ring, on
+
+
+def _judge(pts: np.ndarray, inside: int, cx: float, cy: float, r: float, band: float, p: RingParams, *,
+           box_points: np.ndarray | None = None) -> Ring | None:
+    """The ring of inlier pixels ``pts`` (n, 2) on circle (cx, cy, r) of half-width ``band``, with
+    ``inside`` occupied pixels in its inscribed square, or None when it fails a test. Its box is
+    that of ``box_points`` (n, 2; default ``pts``): the pixels where the circle is an ellipse shrunk."""
     if band > p.max_band * r:
         return None
     ang = np.arctan2(pts[:, 1] - cy, pts[:, 0] - cx)
@@ -318,7 +506,6 @@ def _judge(pts: np.ndarray, integral: np.ndarray, cx: float, cy: float, r: float
         return None
     if len(pts) < p.min_density * coverage * 2 * np.pi * r:
         return None
-    inside = _interior(integral, cx, cy, r - band - 1.0)
     interior = inside / len(pts)
     if interior > p.max_interior:
         return None
@@ -331,8 +518,9 @@ def _judge(pts: np.ndarray, integral: np.ndarray, cx: float, cy: float, r: float
     if wobble > p.max_wobble or peak < p.min_peak:
         return None
     density = len(pts) / (coverage * 2 * np.pi * r)
-    x0, y0 = np.floor(pts.min(axis=0))
-    x1, y1 = np.ceil(pts.max(axis=0))
+    bp = pts if box_points is None else box_points
+    x0, y0 = np.floor(bp.min(axis=0))
+    x1, y1 = np.ceil(bp.max(axis=0))
     box = np.array([x0 + 1, y0 + 1, x1 - x0, y1 - y0], float)
     quality = float(np.clip((coverage - p.min_coverage) / (1 - p.min_coverage), 0, 1) * (1 - interior / p.max_interior))
     return Ring(cx, cy, r, band, coverage, interior, box, quality, peak, density, len(pts), wobble)
