@@ -32,7 +32,7 @@ invariant, before the last non-maximum suppression.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -241,7 +241,8 @@ def _shrink(xy: np.ndarray, cx: float, cy: float, phi: float, aspect: float) -> 
 
 
 def _best_ellipse(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi: float, max_aspect: float,
-                  hypotheses: int, max_points: int, min_inliers: float) -> tuple[float, float, float, float, float] | None:
+                  hypotheses: int, max_points: int,
+                  min_inliers: float) -> tuple[float, float, float, float, float] | None:
     """The RANSAC ellipse ``(cx, cy, major, minor, phi)`` of most inliers among points (n, 2), its
     minor half-axis in r_lo..r_hi and its aspect at most ``max_aspect`` (tolerance 5 % of the
     minor half-axis, at least 1.5 px, on the Sampson distance); None when it has fewer than
@@ -453,8 +454,8 @@ def _circle_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, integral: np.nd
 def _ellipse_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, rng: np.random.Generator, p: RingParams, *,
                   r_lo: float, r_hi: float, extent: float) -> tuple[Ring, np.ndarray] | None:
     """As :func:`_circle_ring` for an ellipse of aspect 1.15..``max_aspect`` (a tilted cylinder's
-    cut): RANSAC on 5 pixels, then the circle's refinement and tests in the frame where the
-    ellipse's major axis is shrunk to a circle."""
+    cut): RANSAC on 5 pixels, a geometric refit, then the circle's tests in the frame where the
+    ellipse's major axis is shrunk to its minor one."""
     e = _best_ellipse(xy, rng, r_lo=r_lo, r_hi=min(r_hi, extent), max_aspect=p.max_aspect,
                       hypotheses=p.hypotheses, max_points=min(p.max_points, 1000),
                       min_inliers=p.min_density * p.min_coverage * 2 * np.pi)
@@ -469,26 +470,21 @@ def _ellipse_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, rng: np.random
     d = d[np.abs(d) <= max(2.0, 0.3 * minor)]
     if len(d) < 12:
         return None
-    cx, cy, r = 0.0, 0.0, minor
     band = max(2.0, 2.5 * 1.4826 * float(np.median(np.abs(d - np.median(d)))))
-    reach = (r + band) * k + abs(cx) * k + abs(cy) + 2
+    # the slice's pixels on the ellipse, in the frame where it is the circle of radius ``minor`` about 0
+    reach = (minor + band) * k + 2
     near = np.flatnonzero((np.abs(xs + 0.5 - ex) <= reach) & (np.abs(ys + 0.5 - ey) <= reach))
     orig = np.stack([xs[near] + 0.5, ys[near] + 0.5], axis=1)
     loc = _shrink(orig, ex, ey, phi, k)
-    dx, dy = loc[:, 0] - cx, loc[:, 1] - cy
-    hit = np.abs(np.hypot(dx, dy) - r) <= band
-    half = max(r - band - 1.0, 0.0) / np.sqrt(2)
-    inside = int(((np.abs(dx) <= half) & (np.abs(dy) <= half)).sum() / k)   # shrinking packs pixels k-fold
-    cs, sn = np.cos(phi), np.sin(phi)
-    centre = (ex + cs * cx * k - sn * cy, ey + sn * cx * k + cs * cy)
-    ring = _judge(loc[hit], inside, cx, cy, r, band, p, box_points=orig[hit])
+    hit = np.abs(np.hypot(loc[:, 0], loc[:, 1]) - minor) <= band
+    half = max(minor - band - 1.0, 0.0) / np.sqrt(2)
+    inside = int(((np.abs(loc[:, 0]) <= half) & (np.abs(loc[:, 1]) <= half)).sum() / k)  # shrunk: k-fold denser
+    ring = _judge(loc[hit], inside, 0.0, 0.0, minor, band, p, box_points=orig[hit])
     if ring is None:
         return None
     on = np.zeros(len(xs), bool)
     on[near[hit]] = True
-    ring = Ring(centre[0], centre[1], ring.radius, ring.band, ring.coverage, ring.interior, ring.box, ring.quality,
-                ring.peak, ring.density, ring.n, ring.wobble, aspect=float(k), angle=float(phi))
-    return ring, on
+    return replace(ring, cx=ex, cy=ey, aspect=float(k), angle=float(phi)), on
 
 
 def _judge(pts: np.ndarray, inside: int, cx: float, cy: float, r: float, band: float, p: RingParams, *,
