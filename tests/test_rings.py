@@ -177,8 +177,10 @@ def test_a_tilted_pipes_ellipse_is_found_with_its_axes_and_box(angle, span, sigm
     rings = find_rings(img, pixel=PIXEL, params=RingParams(max_aspect=2.0))
     assert len(rings) == 1
     r = rings[0]
-    assert abs(r.cx - 250) < 2 and abs(r.cy - 200) < 2
-    assert abs(r.radius - 60) < 2 and abs(r.aspect - 1.45) < 0.05
+    tol = 2.0 if sigma < 1 or span[1] > 6 else 4.0          # a noisy half ellipse pins its axes less
+    assert abs(r.cx - 250) < tol and abs(r.cy - 200) < tol
+    assert abs(r.radius - 60) < tol and abs(r.aspect - 1.45) < 0.05
+    assert -np.pi / 2 <= r.angle < np.pi / 2
     assert abs((np.degrees(r.angle) - angle + 90) % 180 - 90) < 3           # a direction, modulo 180
     assert iou_matrix(r.box[None], box[None])[0, 0] > 0.9
 
@@ -193,8 +195,39 @@ def test_ellipses_are_looked_for_only_up_to_their_aspect_and_only_when_asked():
         RingParams(max_aspect=0.9)
 
 
-@pytest.mark.parametrize("what", ["disc", "ring around a blob", "half ring and chord", "lines", "square",
+@pytest.mark.parametrize("what", ["disc", "ring around a blob", "half ring and chord", "elbow", "lines", "square",
                                   "scatter"])
 def test_with_ellipses_on_what_is_no_ring_is_still_refused(what):
     img = _not_a_ring(what, np.random.default_rng(3))
     assert find_rings(img, pixel=PIXEL, params=RingParams(max_aspect=2.0)) == []
+
+
+def test_with_ellipses_on_a_ring_stays_a_circle_and_its_draws_are_the_circles_own():
+    """A ring is still found as a circle with ellipses on, with the very same circle: the ellipses
+    draw from a stream of their own."""
+    rng = np.random.default_rng(8)
+    for sigma in (0.5, 7.0):                                     # 1 and 10 % noise
+        img, _ = ring_image(rng, radius=70.0, sigma=sigma, span=(-0.5 * np.pi, 0.6 * np.pi), n=4000)
+        off = find_rings(img, pixel=PIXEL)
+        on = find_rings(img, pixel=PIXEL, params=RingParams(max_aspect=2.0))
+        assert len(on) == 1 and on[0].aspect == 1.0
+        assert (on[0].cx, on[0].cy, on[0].radius) == (off[0].cx, off[0].cy, off[0].radius)
+
+
+def test_the_conic_through_five_points_of_an_ellipse_is_that_ellipse():
+    from slicetrack.detection.rings import _ellipses_through
+    rng = np.random.default_rng(9)
+    a = rng.uniform(0, 2 * np.pi, (200, 5))
+    major, minor = rng.uniform(1.2, 3.0, 200), rng.uniform(0.3, 1.0, 200)
+    phi, cx, cy = rng.uniform(-np.pi / 2, np.pi / 2, 200), rng.normal(0, 1, 200), rng.normal(0, 1, 200)
+    u, v = major[:, None] * np.cos(a), minor[:, None] * np.sin(a)
+    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    pts = np.stack([cx[:, None] + c * u - s * v, cy[:, None] + s * u + c * v], axis=-1)
+    ux, uy, A, B, P = _ellipses_through(pts)
+    ok = np.isfinite(A)
+    assert ok.mean() > 0.95                                     # near-degenerate draws (points bunched) aside
+    assert np.allclose(ux[ok], cx[ok], atol=1e-5) and np.allclose(uy[ok], cy[ok], atol=1e-5)
+    assert np.allclose(A[ok], major[ok], atol=1e-5) and np.allclose(B[ok], minor[ok], atol=1e-5)
+    assert np.allclose(np.sin(2 * (P[ok] - phi[ok])), 0, atol=1e-5) and np.allclose(np.cos(2 * (P[ok] - phi[ok])), 1)
+    hyperbola = np.stack([np.linspace(1, 3, 5), 1 / np.linspace(1, 3, 5)], axis=-1)[None]
+    assert np.isnan(_ellipses_through(hyperbola)[2]).all()

@@ -20,7 +20,7 @@ directly, beside the cascade:
    under three quarters of its angle, RANSAC on 5 pixels (the conic through them), a geometric
    refit (a Huber loss on the Sampson distance) and, in the frame where the ellipse's major axis
    is shrunk to its minor one, the circle's tests below. The ellipse replaces the circle when it
-   holds a quarter more pixels, or as many in a thinner band.
+   holds a quarter more pixels, or nearly as many with half the circle's wobble.
 4. **Tests.** A circle is a ring when its inliers cover ``min_coverage`` of its angle (an elbow's
    arc spans 90 degrees, a vessel seen from one side 180), its band is thin against its radius,
    its interior is empty (a filled disc or a box's face is no ring), and its arc is dense enough.
@@ -42,6 +42,9 @@ from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinder_fit import geometric_circle_2d
 
 __all__ = ["RingParams", "Ring", "RingStage", "find_rings"]
+
+#: an ellipse rounder than this is left to the circle (which was refused there already)
+_MIN_ASPECT = 1.15
 
 
 @dataclass(frozen=True)
@@ -76,7 +79,8 @@ class RingParams:
     max_rings : int
         Circles looked for per component.
     max_aspect : float
-        Largest ratio of an ellipse's axes looked for where no circle is found (1: circles only).
+        Largest ratio of an ellipse's axes looked for (1: circles only; else at least 1.15), where
+        no circle is found or the one found covers under three quarters of its angle.
         A cylinder at a tilt t to the slicing axis cuts an ellipse of minor half-axis its radius
         and aspect 1 / cos t, stretched by the slab's thickness (45 degrees: about 1.5).
     seed : int
@@ -104,8 +108,8 @@ class RingParams:
             raise ParameterError(f"ring radii {self.min_radius}..{self.max_radius}: need 0 < min < max")
         if not 0 < self.min_coverage <= 1 or not 0 < self.max_band < 1:
             raise ParameterError("min_coverage must be in (0, 1] and max_band in (0, 1)")
-        if self.max_aspect < 1:
-            raise ParameterError(f"max_aspect {self.max_aspect}: must be 1 (circles only) or more")
+        if self.max_aspect != 1 and not self.max_aspect >= _MIN_ASPECT:
+            raise ParameterError(f"max_aspect {self.max_aspect}: must be 1 (circles only) or at least {_MIN_ASPECT}")
         if self.link < 0 or self.sectors < 8 or self.hypotheses < 1 or self.max_points < 10 or self.max_rings < 1:
             raise ParameterError("link >= 0, sectors >= 8, hypotheses >= 1, max_points >= 10 and "
                                  "max_rings >= 1 are needed")
@@ -145,10 +149,11 @@ class Ring:
         Median over the sectors of their median residual, in bands.
     aspect : float
         Major over minor axis (1 for a circle). For an ellipse, ``cx, cy`` is its centre,
-        ``radius`` its minor half-axis and every other figure is measured in the frame where
-        its major axis is shrunk to a circle.
+        ``radius`` its minor half-axis, ``band`` and the residuals behind ``peak`` and ``wobble``
+        are its pixels' distances from it (px, Sampson's), and ``coverage`` and ``interior`` are
+        measured in the frame where its major axis is shrunk to its minor one.
     angle : float
-        Direction of the major axis, radians from the image's x axis towards its y axis.
+        Direction of the major axis in [-pi/2, pi/2), radians from the image's x axis towards its y axis.
     """
 
     cx: float
@@ -208,7 +213,7 @@ def _best_circle(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi:
     return float(ux[best]), float(uy[best]), float(r[best])
 
 
-def _ellipses_through(pts: np.ndarray):
+def _ellipses_through(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Centres, half-axes and major-axis directions (each (k,)) of the conics through 5 points each
     (pts: (k, 5, 2), centred and scaled for conditioning by the caller); NaN where a conic is no
     ellipse."""
@@ -279,14 +284,16 @@ def _best_ellipse(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi
 
 
 def _ellipse_distance(xy: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(n,) signed Sampson distances, px, of points (n, 2) from the ellipse v = (cx, cy, major, minor, phi)."""
+    """(n,) signed Sampson distances, px, of points (n, 2) from the ellipse v (5,) = (cx, cy, major,
+    minor, phi): first-order geometric distances (within 3 % at 1 px, 13 % at 3 px)."""
     cs, sn = np.cos(v[4]), np.sin(v[4])
     dx, dy = xy[:, 0] - v[0], xy[:, 1] - v[1]
     u, w = (cs * dx + sn * dy) / v[2], (-sn * dx + cs * dy) / v[3]
     return (u * u + w * w - 1) / np.maximum(2 * np.hypot(u / v[2], w / v[3]), 1e-12)
 
 
-def _refine_ellipse(xy: np.ndarray, start: tuple, rng: np.random.Generator, *, max_points: int):
+def _refine_ellipse(xy: np.ndarray, start: tuple[float, float, float, float, float], rng: np.random.Generator, *,
+                    max_points: int) -> tuple[float, float, float, float, float] | None:
     """The ellipse ``(cx, cy, major, minor, phi)`` refitted on the band around ``start`` (Huber
     loss on the Sampson distance, the band following its own robust spread), or None."""
     from scipy.optimize import least_squares
@@ -303,12 +310,14 @@ def _refine_ellipse(xy: np.ndarray, start: tuple, rng: np.random.Generator, *, m
         spread = max(1.4826 * float(np.median(np.abs(d - np.median(d)))), 0.5)
         v = least_squares(lambda q: _ellipse_distance(xy[inl], q), v, loss="huber", f_scale=spread,
                           max_nfev=30).x
-        if not (np.all(np.isfinite(v)) and v[2] > 0 and v[3] > 0):
+        v[2:4] = np.abs(v[2:4])                            # the distance does not depend on their signs
+        if not (np.all(np.isfinite(v)) and v[3] > 0):
             return None
         d = _ellipse_distance(xy[inl], v)
         band = max(2.0, 2.5 * 1.4826 * float(np.median(np.abs(d - np.median(d)))))
     if v[3] > v[2]:                                         # the axes swapped over in the fit
         v = np.array([v[0], v[1], v[3], v[2], v[4] + np.pi / 2])
+    v[4] = (v[4] + np.pi / 2) % np.pi - np.pi / 2
     return tuple(float(q) for q in v)
 
 
@@ -396,6 +405,8 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
     n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
     integral = occupancy_integral(mask)
     rng = np.random.default_rng(p.seed)
+    # the ellipses draw from their own stream: turning them on leaves every circle's draws as they were
+    erng = np.random.default_rng([p.seed, 1])
     ys_all, xs_all = np.nonzero(mask)
     lab_all = labels[ys_all, xs_all]
     order = np.argsort(lab_all, kind="stable")
@@ -416,7 +427,7 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
             # an ellipse where no circle is, or where a circle holds only one end of an ellipse (a
             # tilted pipe's cut: the end of its major axis fits a circle of about its minor half-axis)
             if p.max_aspect > 1 and min(w, h) >= r_lo and (found is None or found[0].coverage < 0.75):
-                ellipse = _ellipse_ring(xy, xs_all, ys_all, rng, p, r_lo=r_lo, r_hi=r_hi, extent=max(w, h))
+                ellipse = _ellipse_ring(xy, xs_all, ys_all, erng, p, r_lo=r_lo, r_hi=r_hi, extent=max(w, h))
                 if ellipse is not None and (found is None or _better_as_ellipse(ellipse[0], found[0])):
                     found = ellipse
             if found is None:
@@ -428,9 +439,9 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
 
 def _better_as_ellipse(ellipse: Ring, circle: Ring) -> bool:
     """Whether an ellipse explains a component's pixels better than the circle found there: a
-    quarter more inliers (the circle held one end of it), or as many in a thinner band (a noisy
-    half ellipse fits a wide circle's band too)."""
-    return ellipse.n >= 1.25 * circle.n or (ellipse.n >= 0.9 * circle.n and ellipse.band <= 0.8 * circle.band)
+    quarter more inliers (the circle held one end of it), or nearly as many with half the wobble
+    (a noisy half ellipse fits a wide circle's band too, but the circle misses it sector by sector)."""
+    return ellipse.n >= 1.25 * circle.n or (ellipse.n >= 0.9 * circle.n and ellipse.wobble <= 0.5 * circle.wobble)
 
 
 def _circle_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, integral: np.ndarray, rng: np.random.Generator,
@@ -462,24 +473,30 @@ def _ellipse_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, rng: np.random
     if e is None:
         return None
     e = _refine_ellipse(xy, e, rng, max_points=min(p.max_points, 1000))
-    if e is None or e[2] < 1.15 * e[3] or e[2] > p.max_aspect * e[3] or not r_lo <= e[3] <= r_hi:
+    if e is None or e[2] < _MIN_ASPECT * e[3] or e[2] > p.max_aspect * e[3] or not r_lo <= e[3] <= r_hi:
         return None                                       # near round: the circle was refused already
     ex, ey, major, minor, phi = e
     k = major / minor
-    d = np.hypot(*_shrink(xy, ex, ey, phi, k).T) - minor
+    v = np.array(e)
+    d = _ellipse_distance(xy, v)
     d = d[np.abs(d) <= max(2.0, 0.3 * minor)]
     if len(d) < 12:
         return None
     band = max(2.0, 2.5 * 1.4826 * float(np.median(np.abs(d - np.median(d)))))
-    # the slice's pixels on the ellipse, in the frame where it is the circle of radius ``minor`` about 0
+    # the slice's pixels within the band of the ellipse (px from it), and in the frame where it is
+    # the circle of radius ``minor`` about 0 for their angles and the inside
     reach = (minor + band) * k + 2
     near = np.flatnonzero((np.abs(xs + 0.5 - ex) <= reach) & (np.abs(ys + 0.5 - ey) <= reach))
     orig = np.stack([xs[near] + 0.5, ys[near] + 0.5], axis=1)
+    dist = _ellipse_distance(orig, v)
+    hit = np.abs(dist) <= band
     loc = _shrink(orig, ex, ey, phi, k)
-    hit = np.abs(np.hypot(loc[:, 0], loc[:, 1]) - minor) <= band
     half = max(minor - band - 1.0, 0.0) / np.sqrt(2)
     inside = int(((np.abs(loc[:, 0]) <= half) & (np.abs(loc[:, 1]) <= half)).sum() / k)  # shrunk: k-fold denser
-    ring = _judge(loc[hit], inside, 0.0, 0.0, minor, band, p, box_points=orig[hit])
+    # an ellipse's perimeter (Ramanujan's) holds more inliers than the circle of its minor half-axis
+    perimeter = np.pi * (3 * (major + minor) - np.sqrt((3 * major + minor) * (major + 3 * minor)))
+    ring = _judge(loc[hit], inside, 0.0, 0.0, minor, band, p, residuals=dist[hit], box_points=orig[hit],
+                  count_scale=2 * np.pi * minor / perimeter)
     if ring is None:
         return None
     on = np.zeros(len(xs), bool)
@@ -488,10 +505,16 @@ def _ellipse_ring(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, rng: np.random
 
 
 def _judge(pts: np.ndarray, inside: int, cx: float, cy: float, r: float, band: float, p: RingParams, *,
-           box_points: np.ndarray | None = None) -> Ring | None:
+           residuals: np.ndarray | None = None, box_points: np.ndarray | None = None,
+           count_scale: float = 1.0) -> Ring | None:
     """The ring of inlier pixels ``pts`` (n, 2) on circle (cx, cy, r) of half-width ``band``, with
-    ``inside`` occupied pixels in its inscribed square, or None when it fails a test. Its box is
-    that of ``box_points`` (n, 2; default ``pts``): the pixels where the circle is an ellipse shrunk."""
+    ``inside`` occupied pixels in its inscribed square, or None when it fails a test.
+
+    For an ellipse, ``pts`` are in the frame where it is that circle, and ``residuals`` (n,) are
+    the pixels' distances from the ellipse itself (px; default: from the circle), ``box_points``
+    (n, 2) the same pixels in the image (default ``pts``), which the box is made of, and
+    ``count_scale`` what an inlier counts for in the density and interior tests (the circle's
+    perimeter over the ellipse's)."""
     if band > p.max_band * r:
         return None
     ang = np.arctan2(pts[:, 1] - cy, pts[:, 0] - cx)
@@ -500,12 +523,13 @@ def _judge(pts: np.ndarray, inside: int, cx: float, cy: float, r: float, band: f
     coverage = float((per >= 2).mean())
     if coverage < p.min_coverage:
         return None
-    if len(pts) < p.min_density * coverage * 2 * np.pi * r:
+    counted = len(pts) * count_scale
+    if counted < p.min_density * coverage * 2 * np.pi * r:
         return None
-    interior = inside / len(pts)
+    interior = inside / counted
     if interior > p.max_interior:
         return None
-    d = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r
+    d = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r if residuals is None else residuals
     peak = float((np.abs(d) <= band / 2).mean())
     order = np.argsort(sector, kind="stable")
     cuts = np.searchsorted(sector[order], np.arange(p.sectors + 1))
@@ -513,7 +537,7 @@ def _judge(pts: np.ndarray, inside: int, cx: float, cy: float, r: float, band: f
     wobble = float(np.median(np.abs(med)) / band)
     if wobble > p.max_wobble or peak < p.min_peak:
         return None
-    density = len(pts) / (coverage * 2 * np.pi * r)
+    density = counted / (coverage * 2 * np.pi * r)
     bp = pts if box_points is None else box_points
     x0, y0 = np.floor(bp.min(axis=0))
     x1, y1 = np.ceil(bp.max(axis=0))
