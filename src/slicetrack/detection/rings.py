@@ -17,10 +17,11 @@ directly, beside the cascade:
 3. **Ellipses** (``max_aspect`` above 1). A pipe tilted from the slicing axis cuts an ellipse (45
    degrees: about 1.45 : 1), which no circle fits; its end fits a circle of about its minor
    half-axis, which holds only part of it. So where no circle is found, or the one found covers
-   under three quarters of its angle, RANSAC on 5 pixels (the conic through them), a geometric
-   refit (a Huber loss on the Sampson distance) and, in the frame where the ellipse's major axis
-   is shrunk to its minor one, the circle's tests below. The ellipse replaces the circle when it
-   holds a quarter more pixels, or nearly as many with half the circle's wobble.
+   under three quarters of its angle, RANSAC on 5 pixels (the conic through them; a random stream
+   of its own), a geometric refit (a Huber loss on the Sampson distance) and the circle's tests
+   below, on the pixels' distances from the ellipse with their angles taken in the frame where
+   its major axis is shrunk to its minor one. The ellipse replaces the circle when it holds a
+   quarter more pixels, or nearly as many with half the circle's wobble.
 4. **Tests.** A circle is a ring when its inliers cover ``min_coverage`` of its angle (an elbow's
    arc spans 90 degrees, a vessel seen from one side 180), its band is thin against its radius,
    its interior is empty (a filled disc or a box's face is no ring), and its arc is dense enough.
