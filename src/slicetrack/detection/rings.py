@@ -267,14 +267,10 @@ def _best_ellipse(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi
     ux, uy, major, minor, phi = ux[ok], uy[ok], major[ok], minor[ok], phi[ok]
     tol = np.maximum(1.5, 0.05 * minor)
     best, best_n = -1, 0
-    for c in range(0, len(minor), 64):
+    for c in range(0, len(minor), 64):                   # (hypotheses, points) a block at a time
         sl = slice(c, c + 64)
-        cs, sn = np.cos(phi[sl])[:, None], np.sin(phi[sl])[:, None]
-        dx, dy = sample[None, :, 0] - ux[sl, None], sample[None, :, 1] - uy[sl, None]
-        u, v = (cs * dx + sn * dy) / major[sl, None], (-sn * dx + cs * dy) / minor[sl, None]
-        g = u * u + v * v - 1                              # the implicit form and its gradient's length
-        grad = 2 * np.hypot(u / major[sl, None], v / minor[sl, None])
-        cnt = (np.abs(g) <= tol[sl, None] * grad).sum(axis=1)
+        d = _ellipse_distance(sample, np.stack([ux[sl], uy[sl], major[sl], minor[sl], phi[sl]]))
+        cnt = (np.abs(d) <= tol[sl, None]).sum(axis=1)
         k = int(np.argmax(cnt))
         if cnt[k] > best_n:
             best, best_n = c + k, int(cnt[k])
@@ -285,12 +281,14 @@ def _best_ellipse(xy: np.ndarray, rng: np.random.Generator, *, r_lo: float, r_hi
 
 
 def _ellipse_distance(xy: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(n,) signed Sampson distances, px, of points (n, 2) from the ellipse v (5,) = (cx, cy, major,
-    minor, phi): first-order geometric distances (within 3 % at 1 px, 13 % at 3 px)."""
-    cs, sn = np.cos(v[4]), np.sin(v[4])
-    dx, dy = xy[:, 0] - v[0], xy[:, 1] - v[1]
-    u, w = (cs * dx + sn * dy) / v[2], (-sn * dx + cs * dy) / v[3]
-    return (u * u + w * w - 1) / np.maximum(2 * np.hypot(u / v[2], w / v[3]), 1e-12)
+    """Signed Sampson distances, px, of points (n, 2) from the ellipse v (5,) = (cx, cy, major,
+    minor, phi), (n,); or from each of h ellipses v (5, h), (h, n): first-order geometric distances
+    (within 3 % at 1 px, 13 % at 3 px)."""
+    cx, cy, major, minor, phi = (np.asarray(q, float)[..., None] for q in v)
+    cs, sn = np.cos(phi), np.sin(phi)
+    dx, dy = xy[:, 0] - cx, xy[:, 1] - cy
+    u, w = (cs * dx + sn * dy) / major, (-sn * dx + cs * dy) / minor
+    return (u * u + w * w - 1) / np.maximum(2 * np.hypot(u / major, w / minor), 1e-12)
 
 
 def _refine_ellipse(xy: np.ndarray, start: tuple[float, float, float, float, float], rng: np.random.Generator, *,
