@@ -41,8 +41,9 @@ def data(tmp_path_factory):
     return d
 
 
-def _finish(qtbot, dlg, *, timeout: int = 60_000) -> list[str]:
-    """Press Run and wait for the outputReady(path) signal; the emitted paths."""
+def _finish(qtbot, dlg, *, timeout: int = 300_000) -> list[str]:
+    """Press Run and wait for the outputReady(path) signal; the emitted paths. The timeout guards
+    against a hang, not the speed: a detection on the small plant took over 60 s on 2 shared cores."""
     got: list[str] = []
     dlg.outputReady.connect(got.append)
     with qtbot.waitSignal(dlg.panel.ended, timeout=timeout) as blocker:
@@ -240,7 +241,7 @@ def test_train_detector_writes_the_model_and_plots_its_validation(qtbot, data, t
     dlg.det_patches.set_paths([data / "patches"])
     dlg.det_sequences.set_paths([data / "seq25"])
     dlg.det_verifier.setChecked(False)
-    got = _finish(qtbot, dlg, timeout=180_000)      # the strip stage fits three more sets of trees
+    got = _finish(qtbot, dlg)                       # the strip stage fits three more sets of trees
     out = tmp_path / "model"
     assert got == [str(out)]
     doc = json.loads((out / "detector" / "model.json").read_text())
@@ -270,7 +271,7 @@ def test_train_tracker_with_the_shipped_detector(qtbot, data, tmp_path):
     qtbot.addWidget(dlg)
     dlg.set_mode("tracker")
     dlg.trk_sequences.set_paths([seq])
-    got = _finish(qtbot, dlg, timeout=120_000)      # 37 s beside another test's work on 2 cores
+    got = _finish(qtbot, dlg)                       # 37 s beside another test's work on 2 cores
     out = tmp_path / "model"
     assert got == [str(out)]
     assert json.loads((out / "model.json").read_text())["parts"] == {"detector": "detector", "tracker": "tracker"}
