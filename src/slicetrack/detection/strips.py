@@ -262,15 +262,19 @@ def _cut(pixels, cuts: dict, p: StripParams, pixel: float):
         return np.zeros((0, 4)), np.zeros((0, 4))
     keep_all = np.ones(len(label), bool)
     piece = np.zeros(len(label), np.int64)
+    in_cut = np.zeros(len(label), bool)
+    order = np.argsort(label, kind="stable")             # each fragment's pixels, in index order,
+    by_label = label[order]                              # without a pass over all pixels per fragment
     for f, ranges in cuts.items():
-        mine = np.flatnonzero(label == f)
+        mine = order[np.searchsorted(by_label, f, "left"):np.searchsorted(by_label, f, "right")]
         uf = u[mine]
         under = np.zeros(len(uf), bool)
         for lo, hi in ranges:
             under |= (uf >= lo) & (uf <= hi)
         keep_all[mine[under]] = False
+        in_cut[mine] = True
         piece[mine] = np.searchsorted(np.sort([(lo + hi) / 2 for lo, hi in ranges]), uf)
-    split = np.isin(label, list(cuts)) & keep_all
+    split = in_cut & keep_all
     key = label[split].astype(np.int64) * (max(len(r) for r in cuts.values()) + 1) + piece[split]
     boxes, pext = _group(key, pts[split], u[split], v[split])
     long = pext[:, 1] - pext[:, 0] + 1 >= p.min_length / pixel
