@@ -38,6 +38,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from slicetrack.detection.components import label_components
 from slicetrack.detection.windows import occupancy_integral
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinder_fit import geometric_circle_2d
@@ -401,7 +402,7 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
     link = int(round(p.link / pixel))
     joined = cv2.dilate(mask.astype(np.uint8), np.ones((2 * link + 1,) * 2, np.uint8)) if link else mask.astype(
         np.uint8)
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
+    n_lab, labels, stats = label_components(joined)
     integral = occupancy_integral(mask)
     rng = np.random.default_rng(p.seed)
     # the ellipses draw from their own stream: turning them on leaves every circle's draws as they were

@@ -26,6 +26,7 @@ import cv2
 import numba
 import numpy as np
 
+from slicetrack.detection.components import label_components, pixel_boxes
 from slicetrack.errors import ParameterError
 
 __all__ = ["WindowParams", "scan_windows", "region_windows", "candidate_regions", "occupancy_integral",
@@ -284,7 +285,7 @@ def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min
     kx, ky = (link, link) if np.isscalar(link) else (int(link[0]), int(link[1]))
     if kx > 1 or ky > 1:
         occ = cv2.dilate(occ, np.ones((max(ky, 1), max(kx, 1)), np.uint8))
-    n, labels, st, _ = cv2.connectedComponentsWithStats(occ, connectivity=8)
+    n, labels, st = label_components(occ)
     if kx <= 1 and ky <= 1:      # nothing dilated: the components' own boxes and areas, in label order
         st = st[1:].astype(np.int64)
         boxes = np.stack([st[:, 0], st[:, 1], st[:, 0] + st[:, 2], st[:, 1] + st[:, 3]], axis=1)
@@ -292,14 +293,8 @@ def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min
     ys, xs = np.nonzero(raw) if pixels is None else pixels
     if not len(xs):
         return np.zeros((0, 4), dtype=np.int64)
-    lab = labels[ys, xs]
-    order = np.argsort(lab, kind="stable")
-    lab, xs, ys = lab[order], xs[order], ys[order]
-    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
-    counts = np.diff(np.r_[starts, len(lab)])
-    boxes = np.stack([np.minimum.reduceat(xs, starts), np.minimum.reduceat(ys, starts),
-                      np.maximum.reduceat(xs, starts) + 1, np.maximum.reduceat(ys, starts) + 1], axis=1)
-    return boxes[counts >= min_pixels].astype(np.int64)
+    boxes, counts = pixel_boxes(labels, n, ys, xs)     # of the raw pixels, in label order
+    return boxes[counts >= max(min_pixels, 1)]
 
 
 def _sizes(lo: float, hi: float, step: float) -> np.ndarray:
