@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
+import pytest
 
-from slicetrack.detection.hog import channels
+from slicetrack.detection.hog import CHANNELS, channels
 from slicetrack.detection.model_files import read_part, write_part
-from slicetrack.detection.parts import PartLayout, PartModel
+from slicetrack.detection.parts import PartLayout, PartModel, _responses
 from slicetrack.detection.tiles import window_descriptors
 from slicetrack.detection.windows import WindowParams, scan_windows
 from slicetrack.geometry.boxes import iou_matrix
@@ -71,3 +73,42 @@ def test_part_score_peaks_on_a_ring(tmp_path):
     doc, arrays = read_part(tmp_path / "p", kind="parts", version=1)
     again = PartModel.from_arrays(doc["params"], arrays)
     np.testing.assert_array_equal(again.decision_function(held_root, held_fine), full)
+
+
+@numba.njit
+def _one_at_a_time(fine, filters, anchors, s, cost):
+    """The plain loop the lanes replaced: one window, one dependent sum at a time."""
+    n = fine.shape[0]
+    P, ps, _, ch = filters.shape
+    side = 2 * s + 1
+    out = np.empty((n, P, side * side))
+    for i in range(n):
+        for m in range(P):
+            for dy in range(side):
+                for dx in range(side):
+                    acc = 0.0
+                    for a in range(ps):
+                        for b in range(ps):
+                            for k in range(ch):
+                                acc += fine[i, anchors[m, 0] + dy + a, anchors[m, 1] + dx + b, k] * filters[m, a, b, k]
+                    out[i, m, dy * side + dx] = acc - cost[m, dy * side + dx]
+    return out
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 61])
+def test_part_responses_in_lanes_are_the_one_window_sums_bit_for_bit(n):
+    rng = np.random.default_rng(n)
+    layout = PartLayout()
+    fr, fc = layout.fine
+    s = layout.max_shift
+    fine = rng.standard_normal((n, fr + 2 * s, fc + 2 * s, CHANNELS)).astype(np.float32)
+    filters = rng.standard_normal((len(layout.parts), layout.part_size, layout.part_size, CHANNELS)).astype(np.float32)
+    anchors = np.asarray(layout.parts, np.int64)
+    cost = rng.random((len(layout.parts), (2 * s + 1) ** 2))
+    got = _responses(fine, filters, anchors, s, cost)
+    assert np.array_equal(got, _one_at_a_time(fine, filters, anchors, s, cost))
+    # and the responses are the correlations themselves
+    blocks = np.stack([fine[:, r + dy:r + dy + 4, c + dx:c + dx + 4] for r, c in layout.parts
+                       for dy in range(5) for dx in range(5)], axis=1).reshape(n, 5, 25, 4, 4, CHANNELS)
+    want = np.einsum("npdabk,pabk->npd", blocks.astype(np.float64), filters.astype(np.float64)) - cost[None]
+    assert np.allclose(got, want, atol=1e-4)
