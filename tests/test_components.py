@@ -20,14 +20,15 @@ def test_labels_and_stats_are_opencvs(seed):
     n, lab, st = label_components(img)
     assert n == n0 > 10
     assert np.array_equal(lab, lab0)
-    assert st.dtype == st0.dtype and np.array_equal(st, st0)
+    assert st.dtype == st0.dtype and np.array_equal(st, st0[1:])
+    assert label_components(img, stats=False)[2] is None
 
 
 def test_empty_and_full_images():
     n, lab, st = label_components(np.zeros((5, 7), np.uint8))
-    assert n == 1 and not lab.any() and st.tolist() == [[0, 0, 7, 5, 35]]
+    assert n == 1 and not lab.any() and st.shape == (0, 5)
     n, lab, st = label_components(np.ones((5, 7), np.uint8))
-    assert n == 2 and st[1].tolist() == [0, 0, 7, 5, 35] and st[0, 4] == 0
+    assert n == 2 and st.tolist() == [[0, 0, 7, 5, 35]]
 
 
 def test_pixel_boxes_are_the_extent_of_each_labels_pixels():

@@ -16,27 +16,29 @@ import numpy as np
 __all__ = ["label_components", "pixel_boxes"]
 
 
-def label_components(binary: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
-    """8-connected components of a binary image: what ``cv2.connectedComponentsWithStats`` returns
-    (its centroids aside), label for label and value for value.
+def label_components(binary: np.ndarray, *, stats: bool = True) -> tuple[int, np.ndarray, np.ndarray | None]:
+    """8-connected components of a binary image: the labels ``cv2.connectedComponentsWithStats``
+    gives, label for label, and its statistics of the foreground labels, value for value.
 
     Parameters
     ----------
     binary : (h, w) uint8
         Non-zero pixels are foreground.
+    stats : bool
+        Compute the statistics (one more pass over the image); None in their place when False.
 
     Returns
     -------
     n : int
         Labels, the background's 0 included.
     labels : (h, w) int32
-    stats : (n, 5) int32
-        ``left, top, width, height, area`` of each label (``cv2.CC_STAT_*`` order), row 0 the
-        background's.
+    stats : (n - 1, 5) int32 or None
+        ``left, top, width, height, area`` of labels 1 .. n - 1 (``cv2.CC_STAT_*`` order: OpenCV's
+        rows 1 .. n - 1; the background's row is not computed).
     """
     img = np.ascontiguousarray(binary, np.uint8)
     n, labels = cv2.connectedComponents(img, connectivity=8, ltype=cv2.CV_32S)
-    return int(n), labels, _label_stats(labels, int(n))
+    return int(n), labels, (_label_stats(labels, int(n)) if stats else None)
 
 
 def pixel_boxes(labels: np.ndarray, n: int, ys: np.ndarray, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -66,14 +68,17 @@ def pixel_boxes(labels: np.ndarray, n: int, ys: np.ndarray, xs: np.ndarray) -> t
 @numba.njit(cache=True, nogil=True)
 def _label_stats(labels, n):  # pragma: no cover - compiled
     h, w = labels.shape
-    lo_x = np.full(n, w, np.int64)
-    lo_y = np.full(n, h, np.int64)
-    hi_x = np.full(n, -1, np.int64)
-    hi_y = np.full(n, -1, np.int64)
-    area = np.zeros(n, np.int64)
+    m = max(n - 1, 0)
+    lo_x = np.full(m, w, np.int64)
+    lo_y = np.full(m, h, np.int64)
+    hi_x = np.full(m, -1, np.int64)
+    hi_y = np.full(m, -1, np.int64)
+    area = np.zeros(m, np.int64)
     for y in range(h):
         for x in range(w):
-            k = labels[y, x]
+            k = labels[y, x] - 1
+            if k < 0:                        # the background, most of a slice
+                continue
             area[k] += 1
             if x < lo_x[k]:
                 lo_x[k] = x
@@ -82,14 +87,13 @@ def _label_stats(labels, n):  # pragma: no cover - compiled
             if y < lo_y[k]:
                 lo_y[k] = y
             hi_y[k] = y                      # rows come in order
-    out = np.zeros((n, 5), np.int32)
-    for k in range(n):
-        if area[k]:
-            out[k, 0] = lo_x[k]
-            out[k, 1] = lo_y[k]
-            out[k, 2] = hi_x[k] - lo_x[k] + 1
-            out[k, 3] = hi_y[k] - lo_y[k] + 1
-            out[k, 4] = area[k]
+    out = np.zeros((m, 5), np.int32)
+    for k in range(m):
+        out[k, 0] = lo_x[k]
+        out[k, 1] = lo_y[k]
+        out[k, 2] = hi_x[k] - lo_x[k] + 1
+        out[k, 3] = hi_y[k] - lo_y[k] + 1
+        out[k, 4] = area[k]
     return out
 
 

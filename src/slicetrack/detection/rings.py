@@ -414,7 +414,7 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
     used = np.zeros(len(xs_all), bool)      # pixels of a ring found already
     rings: list[Ring] = []
     for k in range(1, n_lab):
-        w, h = stats[k, cv2.CC_STAT_WIDTH], stats[k, cv2.CC_STAT_HEIGHT]
+        w, h = stats[k - 1, cv2.CC_STAT_WIDTH], stats[k - 1, cv2.CC_STAT_HEIGHT]
         if max(w, h) < r_lo:                 # an arc of min_coverage of a circle is about r across
             continue
         for _ in range(p.max_rings):

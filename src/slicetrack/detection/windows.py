@@ -285,9 +285,10 @@ def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min
     kx, ky = (link, link) if np.isscalar(link) else (int(link[0]), int(link[1]))
     if kx > 1 or ky > 1:
         occ = cv2.dilate(occ, np.ones((max(ky, 1), max(kx, 1)), np.uint8))
-    n, labels, st = label_components(occ)
-    if kx <= 1 and ky <= 1:      # nothing dilated: the components' own boxes and areas, in label order
-        st = st[1:].astype(np.int64)
+    plain = kx <= 1 and ky <= 1
+    n, labels, st = label_components(occ, stats=plain)
+    if plain:                    # nothing dilated: the components' own boxes and areas, in label order
+        st = st.astype(np.int64)
         boxes = np.stack([st[:, 0], st[:, 1], st[:, 0] + st[:, 2], st[:, 1] + st[:, 3]], axis=1)
         return boxes[st[:, 4] >= min_pixels]
     ys, xs = np.nonzero(raw) if pixels is None else pixels
