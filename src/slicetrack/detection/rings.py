@@ -41,7 +41,7 @@ import numpy as np
 from slicetrack.detection.components import label_components
 from slicetrack.detection.windows import occupancy_integral
 from slicetrack.errors import ParameterError
-from slicetrack.geometry.circle_trf import huber_circle
+from slicetrack.geometry.trf import huber_circle
 
 __all__ = ["RingParams", "Ring", "RingStage", "find_rings"]
 
@@ -326,7 +326,7 @@ def _geometric(xy: np.ndarray, start: tuple[float, float, float], scale: float) 
     steps), from ``start``. The algebraic fit alone is pulled inwards on a short noisy arc, and a
     RANSAC circle on a noisy annulus can be far off: plain Gauss-Newton steps from it run away to a
     line. The fit is SciPy's ``least_squares(method="trf", loss="huber")`` compiled
-    (:func:`~slicetrack.geometry.circle_trf.huber_circle`: the same iterates, 4-25x faster)."""
+    (:func:`~slicetrack.geometry.trf.huber_circle`: the same iterates, 4-25x faster)."""
     q = huber_circle(xy, start, f_scale=max(scale, 0.5), max_nfev=50)
     return float(q[0]), float(q[1]), float(abs(q[2]))
 
