@@ -122,3 +122,22 @@ def test_tiles_are_bounded_and_cover_every_window_once(seed):
     assert biggest < 60 * 2**20
     # the whole image's integrals would be (1501 x 1901 x 10) float64 = 228 MB
     assert channel_integrals(img[:10]).shape[2] == CHANNELS
+
+
+@pytest.mark.parametrize("level", [0, 1, 2, 3])
+def test_compiled_edges_are_grid_edges_snapped_half_up(level):
+    from slicetrack.detection.hog import grid_edges
+    from slicetrack.detection.tiles import _snapped_edges
+
+    rng = np.random.default_rng(level)
+    H, W, ox, oy = 700, 900, 37, 11
+    fw = np.c_[rng.uniform(-20, 900, 500), rng.uniform(-20, 700, 500), rng.uniform(3, 2000, 500),
+               rng.uniform(3, 900, 500)].round()
+    for (nr, nc), pad in (((6, 6), 0), ((12, 12), 2), ((7, 5), 1)):
+        ys, xs = grid_edges(fw, (nr, nc), shape=(H, W), pad=pad, offset=(ox, oy))
+        if level:
+            half = 1 << (level - 1)
+            ys = np.clip(((ys + oy + half) >> level << level) - oy, 0, H)
+            xs = np.clip(((xs + ox + half) >> level << level) - ox, 0, W)
+        got_y, got_x = _snapped_edges(fw, nr, nc, pad, H, W, ox, oy, level)
+        assert np.array_equal(got_y, ys) and np.array_equal(got_x, xs)

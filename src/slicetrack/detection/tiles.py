@@ -19,9 +19,10 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-from slicetrack.detection.hog import CHANNELS, Channels, grid_edges, grids_at
+from slicetrack.detection.hog import CHANNELS, Channels, grids_at
 from slicetrack.detection.parts import PartLayout
 
 __all__ = ["LEVEL_SPAN", "TILE", "window_levels", "plan_tiles", "TileFeatures", "window_descriptors"]
@@ -73,12 +74,33 @@ def plan_tiles(fw: np.ndarray, levels: np.ndarray, *, offset: tuple[int, int] = 
     return [(int(levels[idx[0]]), idx) for idx in np.split(order, cut)]
 
 
-def _snap(e: np.ndarray, level: int, origin: int, limit: int) -> np.ndarray:
-    """Crop edges snapped to the slice's lines at multiples of ``2**level`` (half up), in the crop."""
-    if level == 0:
-        return e
-    a = e + origin
-    return np.clip(((a + (1 << (level - 1))) >> level << level) - origin, 0, limit)
+@numba.njit(cache=True, nogil=True)
+def _snapped_edges(w, nr, nc, pad, H, W, ox, oy, level):  # pragma: no cover - compiled
+    """(n, nr + 2 pad + 1) rows and (n, nc + 2 pad + 1) columns of the cell edges of windows ``w``
+    (MOT boxes) in a crop at ``(ox, oy)`` of ``H x W`` pixels, snapped to multiples of ``2**level``
+    of the slice: ``floor(x0 + t w + 0.5)`` clipped to the crop, as grid_edges computes it."""
+    n = w.shape[0]
+    ys = np.empty((n, nr + 2 * pad + 1), np.int64)
+    xs = np.empty((n, nc + 2 * pad + 1), np.int64)
+    half = (1 << (level - 1)) if level > 0 else 0
+    for i in range(n):
+        x0 = w[i, 0] - 1 - ox
+        y0 = w[i, 1] - 1 - oy
+        for j in range(nc + 2 * pad + 1):
+            t = (j - pad) / nc
+            e = min(max(np.floor(x0 + t * w[i, 2] + 0.5), 0.0), float(W))
+            e_int = np.int64(e)
+            if level:
+                e_int = min(max((((e_int + ox) + half) >> level << level) - ox, 0), W)
+            xs[i, j] = e_int
+        for j in range(nr + 2 * pad + 1):
+            t = (j - pad) / nr
+            e = min(max(np.floor(y0 + t * w[i, 3] + 0.5), 0.0), float(H))
+            e_int = np.int64(e)
+            if level:
+                e_int = min(max((((e_int + oy) + half) >> level << level) - oy, 0), H)
+            ys[i, j] = e_int
+    return ys, xs
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +150,11 @@ class TileFeatures:
                 use_c[px.ravel()] = True
         self.rows = np.flatnonzero(use_r)
         self.cols = np.flatnonzero(use_c)
+        # where each kept line sits among them (np.searchsorted of a kept line, as a look-up)
+        self._row_at = np.full(H + 1, -1, np.int64)
+        self._row_at[self.rows] = np.arange(len(self.rows))
+        self._col_at = np.full(W + 1, -1, np.int64)
+        self._col_at[self.cols] = np.arange(len(self.cols))
         y0, x0 = int(self.rows[0]), int(self.cols[0])
         self.hog, self.grey = channels.integrals((x0, y0), rows=self.rows - y0, cols=self.cols - x0)
 
@@ -140,13 +167,19 @@ class TileFeatures:
         return [(L.root, 0), (L.fine, L.max_shift), ((self.patch_size, self.patch_size), 0)]
 
     def _edges(self, fw: np.ndarray, cells: tuple[int, int], pad: int) -> tuple[np.ndarray, np.ndarray]:
+        """The grid's edges in the crop, snapped to the level's lines: the integers of
+        :func:`~slicetrack.detection.hog.grid_edges` snapped half up, in one compiled pass."""
         H, W = self.ch.shape
-        ys, xs = grid_edges(fw, cells, shape=(H, W), pad=pad, offset=self.offset)
-        return _snap(ys, self.level, self.offset[1], H), _snap(xs, self.level, self.offset[0], W)
+        w = np.ascontiguousarray(fw, np.float64).reshape(-1, 4)
+        return _snapped_edges(w, int(cells[0]), int(cells[1]), int(pad), H, W, self.offset[0], self.offset[1],
+                              self.level)
 
     def _grid(self, fw: np.ndarray, cells: tuple[int, int], pad: int) -> _Grid:
         py, px = self._edges(fw, cells, pad)
-        return _Grid(np.searchsorted(self.rows, py), np.searchsorted(self.cols, px), py, px)
+        yi, xi = self._row_at[py], self._col_at[px]
+        if len(yi) and (yi.min() < 0 or xi.min() < 0):
+            raise ValueError("a grid edge outside the lines this tile keeps: its windows are not the tile's")
+        return _Grid(yi, xi, py, px)
 
     def root(self, fw: np.ndarray) -> np.ndarray:
         """(n, R, C, CHANNELS) float32 normalised root grids."""
