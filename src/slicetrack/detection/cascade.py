@@ -169,6 +169,8 @@ class CascadeDetector:
 
     #: windows whose features are computed at once (bounds the memory of a large region)
     CHUNK = 4096
+    #: windows whose part grids are made and filtered at once (they stay in the cache)
+    FINE_BLOCK = 512
 
     def score_windows(self, image: np.ndarray, *, keep_all: bool = False, near: np.ndarray | None = None,
                       features: bool = False, compact: bool = False) -> dict:
@@ -276,8 +278,13 @@ class CascadeDetector:
         X = None
         stage = np.ones(len(w), bool) if keep_all else rs >= t.root
         if stage.any():
-            fine = tile.fine(fw[stage])
-            ps[stage] = rs[stage] + self.parts.part_responses(fine).max(axis=2).sum(axis=1)
+            # a block of windows at a time: a block's part grids (10 KB a window) stay in the cache
+            # between their making and the part filters reading them (4096 at once, 41 MB, took
+            # twice as long to make)
+            idx = np.flatnonzero(stage)
+            for b in range(0, len(idx), self.FINE_BLOCK):
+                ib = idx[b:b + self.FINE_BLOCK]
+                ps[ib] = rs[ib] + self.parts.part_responses(tile.fine(fw[ib])).max(axis=2).sum(axis=1)
             stage2 = stage & ((ps >= t.parts) | keep_all)
             if stage2.any():
                 patches = tile.patches(fw[stage2])
