@@ -584,14 +584,12 @@ def test_a_fit_on_fewer_inliers_than_a_track_needs_is_a_failure():
     assert rec.cylinders == [] and len(rec.failures) == 1
     reason = rec.failures[0].reason
     assert "inliers (fewer than 30)" in reason and 10 <= int(reason.split()[0]) < 30, reason
-    # when fewer inliers are enough, the count no longer refuses it (what is left of a fit on
-    # clutter may still fail a later check: with SciPy 1.17 and NumPy 2.4 it is 0.066 m wide and
-    # tapers, and is refused as a cone; it stood with older versions)
+    # the same fit stands when fewer inliers are enough: the inlier count refused it (the taper
+    # check is off here: what is left of a fit on clutter tapers with SciPy 1.17 and NumPy 2.4, a
+    # 0.066 m fit refused as a cone, where it did not with older versions)
     loose = recover_tracks([track], xyz, np.zeros(3), result.mapping, result.offsets, result.indices,
-                           params=RecoveryParams(min_points=10))
-    assert len(loose.cylinders) + len(loose.failures) == 1
-    assert all("inliers" not in f.reason for f in loose.failures), [f.reason for f in loose.failures]
-    assert all(10 <= c.n_points < 30 for c in loose.cylinders)
+                           params=RecoveryParams(min_points=10, max_radius_change=10.0))
+    assert len(loose.cylinders) == 1 and 10 <= loose.cylinders[0].n_points < 30
 
 
 def test_a_fit_a_plane_explains_as_well_is_flat_whatever_its_arc():

@@ -27,6 +27,11 @@ LOSS_CODES = {"linear": 0, "huber": 1, "soft_l1": 2, "cauchy": 3}
 
 _CIRCLE, _CYLINDER = 0, 1
 
+# SciPy squares f_scale with libm's pow (``f_scale ** 2``), which is not always x * x to the last
+# bit, and takes ``(a * b) ** 0.5`` of NumPy scalars through pow too; a constant 0.5 exponent would be
+# folded into sqrt by the compiler, so both come in as values from Python
+_HALF = [0.5]
+
 
 def huber_circle(xy: np.ndarray, start, *, f_scale: float = 1.0, max_nfev: int = 100) -> np.ndarray:
     """The circle ``(cx, cy, r)`` minimising the Huber loss of the geometric residuals
@@ -51,7 +56,7 @@ def huber_circle(xy: np.ndarray, start, *, f_scale: float = 1.0, max_nfev: int =
     p = np.ascontiguousarray(xy, np.float64).reshape(-1, 2)
     x0 = np.array(start, np.float64).reshape(3)
     x, _, _ = _trf(_CIRCLE, p, np.zeros((4, 3)), x0, 1, float(f_scale), int(max_nfev), False, False,
-                   1e-8, 1e-8, 1e-8)
+                   1e-8, 1e-8, 1e-8, float(f_scale) ** 2, _HALF[0])
     return x
 
 
@@ -83,10 +88,10 @@ def cylinder_least_squares(points: np.ndarray, frame: np.ndarray, start, *, loss
     fr = np.ascontiguousarray(frame, np.float64).reshape(4, 3)
     x0 = np.array(start, np.float64).reshape(5)
     return _trf(_CYLINDER, p, fr, x0, LOSS_CODES[loss], float(f_scale), int(max_nfev), True, True,
-                1e-8, 1e-8, 1e-8)
+                1e-8, 1e-8, 1e-8, float(f_scale) ** 2, _HALF[0])
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _block_sum(a, lo, n):  # pragma: no cover - compiled
     """NumPy's sum of a block of at most 128 values: eight running sums, then the rest."""
     if n < 8:
@@ -115,7 +120,7 @@ def _block_sum(a, lo, n):  # pragma: no cover - compiled
     return res
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _pairwise_sum(a):  # pragma: no cover - compiled
     """NumPy's pairwise summation of a contiguous float64 vector (``np.sum``), bit for bit: halves
     (cut at a multiple of 8) summed apart down to blocks of 128. Walked with a stack of its own
@@ -163,7 +168,7 @@ def _pairwise_sum(a):  # pragma: no cover - compiled
     return result
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _circle_residuals(p, x):  # pragma: no cover - compiled
     f = np.empty(len(p))
     for i in range(len(p)):
@@ -171,7 +176,7 @@ def _circle_residuals(p, x):  # pragma: no cover - compiled
     return f
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _circle_jacobian(p, x):  # pragma: no cover - compiled
     J = np.empty((len(p), 3))
     for i in range(len(p)):
@@ -183,7 +188,7 @@ def _circle_jacobian(p, x):  # pragma: no cover - compiled
     return J
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _line(fr, x):  # pragma: no cover - compiled
     """The chart's axis direction, its point and the norm before normalising (``_Model.line``)."""
     nvec = (fr[2] + x[0] * fr[0]) + x[1] * fr[1]
@@ -191,7 +196,7 @@ def _line(fr, x):  # pragma: no cover - compiled
     return nvec / norm, (fr[3] + x[2] * fr[0]) + x[3] * fr[1], norm
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _cylinder_residuals(p, fr, x):  # pragma: no cover - compiled
     a, c, _ = _line(fr, x)
     f = np.empty(len(p))
@@ -203,7 +208,7 @@ def _cylinder_residuals(p, fr, x):  # pragma: no cover - compiled
     return f
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _cylinder_jacobian(p, fr, x):  # pragma: no cover - compiled
     a, c, norm = _line(fr, x)
     u, v = fr[0], fr[1]
@@ -225,17 +230,17 @@ def _cylinder_jacobian(p, fr, x):  # pragma: no cover - compiled
     return J
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _residuals(kind, p, fr, x):  # pragma: no cover - compiled
     return _circle_residuals(p, x) if kind == _CIRCLE else _cylinder_residuals(p, fr, x)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _jacobian(kind, p, fr, x):  # pragma: no cover - compiled
     return _circle_jacobian(p, x) if kind == _CIRCLE else _cylinder_jacobian(p, fr, x)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _rho(loss, z):  # pragma: no cover - compiled
     """SciPy's rho(z) and its first two derivatives (z = (f / f_scale)^2)."""
     if loss == 1:                                    # huber
@@ -251,8 +256,8 @@ def _rho(loss, z):  # pragma: no cover - compiled
     return np.log1p(z), 1 / t, -1 / (t * t)
 
 
-@numba.njit(cache=True, nogil=True)
-def _cost(loss, f, fs):  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cost(loss, f, fs, fs2):  # pragma: no cover - compiled
     """SciPy's cost of residuals ``f`` (``loss_function(f, cost_only=True)``)."""
     if loss == 0:
         return 0.5 * np.dot(f, f)
@@ -260,11 +265,11 @@ def _cost(loss, f, fs):  # pragma: no cover - compiled
     for i in range(len(f)):
         t = f[i] / fs
         rho0[i] = _rho(loss, t * t)[0]
-    return 0.5 * (fs * fs) * _pairwise_sum(rho0)
+    return 0.5 * fs2 * _pairwise_sum(rho0)
 
 
-@numba.njit(cache=True, nogil=True)
-def _robust(loss, J, f, fs):  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _robust(loss, J, f, fs, fs2):  # pragma: no cover - compiled
     """SciPy's ``loss_function(f)`` and ``scale_for_robust_loss_function``: the cost, and J and f
     scaled in place."""
     if loss == 0:
@@ -274,8 +279,8 @@ def _robust(loss, J, f, fs):  # pragma: no cover - compiled
     for i in range(m):
         t = f[i] / fs
         r0, r1, r2 = _rho(loss, t * t)
-        r0 *= fs * fs
-        r2 /= fs * fs
+        r0 *= fs2
+        r2 /= fs2
         rho0[i] = r0
         s = r1 + 2 * r2 * (f[i] * f[i])
         if s < _EPS:
@@ -287,7 +292,7 @@ def _robust(loss, J, f, fs):  # pragma: no cover - compiled
     return 0.5 * _pairwise_sum(rho0)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _jac_scale(J, old):  # pragma: no cover - compiled
     """SciPy's compute_jac_scale: (scale, scale_inv), the column norms of J (never below ``old``,
     when given; zero ones made 1 the first time)."""
@@ -306,12 +311,12 @@ def _jac_scale(J, old):  # pragma: no cover - compiled
     return 1 / inv, inv
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _norm(v):  # pragma: no cover - compiled
     return np.sqrt(np.dot(v, v))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _phi(alpha, suf, s, delta):  # pragma: no cover - compiled
     denom = s * s + alpha
     p_norm = _norm(suf / denom)
@@ -321,8 +326,8 @@ def _phi(alpha, suf, s, delta):  # pragma: no cover - compiled
     return p_norm - delta, -_pairwise_sum(terms) / p_norm
 
 
-@numba.njit(cache=True, nogil=True)
-def _trust_region_step(n, m, uf, s, V, delta, alpha):  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _trust_region_step(n, m, uf, s, V, delta, alpha, half):  # pragma: no cover - compiled
     """SciPy's solve_lsq_trust_region (rtol 0.01, 10 iterations): (step, alpha)."""
     suf = s * uf
     full_rank = s[-1] > _EPS * m * s[0] if m >= n else False
@@ -337,10 +342,10 @@ def _trust_region_step(n, m, uf, s, V, delta, alpha):  # pragma: no cover - comp
     else:
         alpha_lower = 0.0
     if not full_rank and alpha == 0:
-        alpha = max(0.001 * alpha_upper, (alpha_lower * alpha_upper) ** 0.5)
+        alpha = max(0.001 * alpha_upper, (alpha_lower * alpha_upper) ** half)
     for _ in range(10):
         if alpha < alpha_lower or alpha > alpha_upper:
-            alpha = max(0.001 * alpha_upper, (alpha_lower * alpha_upper) ** 0.5)
+            alpha = max(0.001 * alpha_upper, (alpha_lower * alpha_upper) ** half)
         phi, phi_prime = _phi(alpha, suf, s, delta)
         if phi < 0:
             alpha_upper = alpha
@@ -354,8 +359,9 @@ def _trust_region_step(n, m, uf, s, V, delta, alpha):  # pragma: no cover - comp
     return p, alpha
 
 
-@numba.njit(cache=True, nogil=True)
-def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol):  # pragma: no cover - compiled
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol,
+         fs2, half):  # pragma: no cover - compiled
     """SciPy's trf_no_bounds, tr_solver "exact": (x, nfev, status). ``tall``: the SVD of the scaled
     Jacobian through its QR factorisation (SciPy takes it directly)."""
     x = x0.copy()
@@ -364,7 +370,7 @@ def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol)
     m = len(f)
     nfev = 1
     J = _jacobian(kind, p, fr, x)
-    cost = _robust(loss, J, f, fs)
+    cost = _robust(loss, J, f, fs, fs2)
     g = np.dot(J.T, f)
     if jac_scale:
         scale, scale_inv = _jac_scale(J, None)
@@ -404,7 +410,7 @@ def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol)
         f_new = f
         cost_new = cost
         while actual <= 0 and nfev < max_nfev:
-            step_h, alpha = _trust_region_step(n, m, uf, s, V, delta, alpha)
+            step_h, alpha = _trust_region_step(n, m, uf, s, V, delta, alpha, half)
             Js = np.dot(J_h, step_h)
             predicted = -(0.5 * np.dot(Js, Js) + np.dot(step_h, g_h))
             step = d * step_h
@@ -415,7 +421,7 @@ def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol)
             if not np.all(np.isfinite(f_new)):
                 delta = 0.25 * step_h_norm
                 continue
-            cost_new = _cost(loss, f_new, fs)
+            cost_new = _cost(loss, f_new, fs, fs2)
             actual = cost - cost_new
             if predicted > 0:                        # update_tr_radius
                 ratio = actual / predicted
@@ -441,7 +447,7 @@ def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol)
             f = f_new
             cost = cost_new
             J = _jacobian(kind, p, fr, x)
-            _robust(loss, J, f, fs)
+            _robust(loss, J, f, fs, fs2)
             g = np.dot(J.T, f)
             if jac_scale:
                 scale, scale_inv = _jac_scale(J, scale_inv)
