@@ -82,25 +82,24 @@ def _snapped_edges(w, nr, nc, pad, H, W, ox, oy, level):  # pragma: no cover - c
     n = w.shape[0]
     ys = np.empty((n, nr + 2 * pad + 1), np.int64)
     xs = np.empty((n, nc + 2 * pad + 1), np.int64)
-    half = (1 << (level - 1)) if level > 0 else 0
     for i in range(n):
-        x0 = w[i, 0] - 1 - ox
-        y0 = w[i, 1] - 1 - oy
-        for j in range(nc + 2 * pad + 1):
-            t = (j - pad) / nc
-            e = min(max(np.floor(x0 + t * w[i, 2] + 0.5), 0.0), float(W))
-            e_int = np.int64(e)
-            if level:
-                e_int = min(max((((e_int + ox) + half) >> level << level) - ox, 0), W)
-            xs[i, j] = e_int
-        for j in range(nr + 2 * pad + 1):
-            t = (j - pad) / nr
-            e = min(max(np.floor(y0 + t * w[i, 3] + 0.5), 0.0), float(H))
-            e_int = np.int64(e)
-            if level:
-                e_int = min(max((((e_int + oy) + half) >> level << level) - oy, 0), H)
-            ys[i, j] = e_int
+        _line_edges(w[i, 0] - 1 - ox, w[i, 2], nc, pad, W, ox, level, xs[i])
+        _line_edges(w[i, 1] - 1 - oy, w[i, 3], nr, pad, H, oy, level, ys[i])
     return ys, xs
+
+
+@numba.njit(cache=True, nogil=True)
+def _line_edges(start, size, cells, pad, limit, origin, level, out):  # pragma: no cover - compiled
+    """The edges of one window along one axis into ``out``: from ``start`` (in the crop), ``cells``
+    cells over ``size`` pixels and ``pad`` more each side, clipped to ``[0, limit]`` and snapped half
+    up to multiples of ``2**level`` of the slice (the crop starts at ``origin``)."""
+    half = (1 << (level - 1)) if level > 0 else 0
+    for j in range(cells + 2 * pad + 1):
+        t = (j - pad) / cells
+        e = np.int64(min(max(np.floor(start + t * size + 0.5), 0.0), float(limit)))
+        if level:
+            e = min(max((((e + origin) + half) >> level << level) - origin, 0), limit)
+        out[j] = e
 
 
 @dataclass(frozen=True, eq=False)
