@@ -257,8 +257,8 @@ def geometric_circle_2d(xy: np.ndarray, start, *, loss: str = "linear", f_scale:
         d = np.maximum(np.hypot(dx, dy), 1e-12)
         return np.column_stack([-dx / d, -dy / d, -np.ones(len(xy))])
 
-    # x_scale 1 said outright: SciPy 1.16 changed the default of "lm" to "jac", which moved these
-    # circles (and a recovery test's borderline fit) with the SciPy version installed
+    # x_scale 1 said outright: SciPy 1.16 changed the default of "lm" to "jac", so these circles
+    # moved with the SciPy version installed
     return least_squares(fun, np.asarray(start, float), jac=jac, method=method, loss=loss, f_scale=f_scale,
                          max_nfev=max_nfev, x_scale=1.0).x
 
