@@ -125,19 +125,20 @@ def test_tiles_are_bounded_and_cover_every_window_once(seed):
 
 
 @pytest.mark.parametrize("level", [0, 1, 2, 3])
-def test_compiled_edges_are_grid_edges_snapped_half_up(level):
-    from slicetrack.detection.hog import grid_edges
-    from slicetrack.detection.tiles import _snapped_edges
-
+def test_compiled_edges_are_the_formula_snapped_half_up(level):
     rng = np.random.default_rng(level)
     H, W, ox, oy = 700, 900, 37, 11
     fw = np.c_[rng.uniform(-20, 900, 500), rng.uniform(-20, 700, 500), rng.uniform(3, 2000, 500),
                rng.uniform(3, 900, 500)].round()
+    fw[::7, :2] += 0.5                                   # fractional corners, and ties at .5
     for (nr, nc), pad in (((6, 6), 0), ((12, 12), 2), ((7, 5), 1)):
-        ys, xs = grid_edges(fw, (nr, nc), shape=(H, W), pad=pad, offset=(ox, oy))
+        # the formula in numpy: floor(x0 + t w + 0.5) clipped to the crop, snapped half up
+        tx, ty = np.arange(-pad, nc + pad + 1) / nc, np.arange(-pad, nr + pad + 1) / nr
+        xs = np.clip(np.floor((fw[:, 0] - 1 - ox)[:, None] + tx[None, :] * fw[:, 2:3] + 0.5), 0, W).astype(np.int64)
+        ys = np.clip(np.floor((fw[:, 1] - 1 - oy)[:, None] + ty[None, :] * fw[:, 3:4] + 0.5), 0, H).astype(np.int64)
         if level:
             half = 1 << (level - 1)
             ys = np.clip(((ys + oy + half) >> level << level) - oy, 0, H)
             xs = np.clip(((xs + ox + half) >> level << level) - ox, 0, W)
-        got_y, got_x = _snapped_edges(fw, nr, nc, pad, H, W, ox, oy, level)
+        got_y, got_x = grid_edges(fw, (nr, nc), shape=(H, W), pad=pad, offset=(ox, oy), level=level)
         assert np.array_equal(got_y, ys) and np.array_equal(got_x, xs)

@@ -178,8 +178,11 @@ def _integrals_at(mag, frac, b0, sm, image, y0, x0, rows, cols):  # pragma: no c
 
 
 def grid_edges(windows: np.ndarray, cells: tuple[int, int], *, shape: tuple[int, int], pad: int = 0,
-               offset: tuple[int, int] = (0, 0)) -> tuple[np.ndarray, np.ndarray]:
+               offset: tuple[int, int] = (0, 0), level: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Integral-image rows and columns of the cell edges of every window's grid.
+
+    An edge is ``floor(x0 + t w + 0.5)``: half up, not numpy's half to even, so an edge does not
+    move with the parity of the crop's offset (the trainer's crops and the detector's differ).
 
     Parameters
     ----------
@@ -192,24 +195,44 @@ def grid_edges(windows: np.ndarray, cells: tuple[int, int], *, shape: tuple[int,
         Extra cells on every side (parts may move beyond the window).
     offset : (x, y)
         Where that crop starts in the slice (0-based).
+    level : int
+        Snap the edges half up to the slice's lines at multiples of ``2**level`` (a tile's level,
+        :mod:`~slicetrack.detection.tiles`; 0: not snapped).
 
     Returns
     -------
     ys : (n, rows + 2 pad + 1) int64
     xs : (n, cols + 2 pad + 1) int64
     """
-    w = np.asarray(windows, dtype=np.float64).reshape(-1, 4)
+    w = np.ascontiguousarray(windows, dtype=np.float64).reshape(-1, 4)
     H, W = shape
-    nr, nc = cells
-    x0 = w[:, 0] - 1 - offset[0]
-    y0 = w[:, 1] - 1 - offset[1]
-    tx = (np.arange(-pad, nc + pad + 1) / nc)
-    ty = (np.arange(-pad, nr + pad + 1) / nr)
-    # half up, not numpy's half to even: an edge must not move with the parity of the crop's offset
-    # (the trainer's crops and the detector's differ)
-    xs = np.clip(np.floor(x0[:, None] + tx[None, :] * w[:, 2:3] + 0.5), 0, W).astype(np.int64)
-    ys = np.clip(np.floor(y0[:, None] + ty[None, :] * w[:, 3:4] + 0.5), 0, H).astype(np.int64)
+    return _grid_edges(w, int(cells[0]), int(cells[1]), int(pad), int(H), int(W), int(offset[0]), int(offset[1]),
+                       int(level))
+
+
+@numba.njit(cache=True, nogil=True)
+def _grid_edges(w, nr, nc, pad, H, W, ox, oy, level):  # pragma: no cover - compiled
+    n = w.shape[0]
+    ys = np.empty((n, nr + 2 * pad + 1), np.int64)
+    xs = np.empty((n, nc + 2 * pad + 1), np.int64)
+    for i in range(n):
+        _line_edges(w[i, 0] - 1 - ox, w[i, 2], nc, pad, W, ox, level, xs[i])
+        _line_edges(w[i, 1] - 1 - oy, w[i, 3], nr, pad, H, oy, level, ys[i])
     return ys, xs
+
+
+@numba.njit(cache=True, nogil=True)
+def _line_edges(start, size, cells, pad, limit, origin, level, out):  # pragma: no cover - compiled
+    """The edges of one window along one axis into ``out``: from ``start`` (in the crop), ``cells``
+    cells over ``size`` pixels and ``pad`` more each side, clipped to ``[0, limit]`` and snapped half
+    up to multiples of ``2**level`` of the slice (the crop starts at ``origin``)."""
+    half = (1 << (level - 1)) if level > 0 else 0
+    for j in range(cells + 2 * pad + 1):
+        t = (j - pad) / cells
+        e = np.int64(min(max(np.floor(start + t * size + 0.5), 0.0), float(limit)))
+        if level:
+            e = min(max((((e + origin) + half) >> level << level) - origin, 0), limit)
+        out[j] = e
 
 
 def grids_at(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray | None = None,

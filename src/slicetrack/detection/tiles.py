@@ -19,10 +19,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from slicetrack.detection.hog import CHANNELS, Channels, grids_at
+from slicetrack.detection.hog import CHANNELS, Channels, grid_edges, grids_at
 from slicetrack.detection.parts import PartLayout
 
 __all__ = ["LEVEL_SPAN", "TILE", "window_levels", "plan_tiles", "TileFeatures", "window_descriptors"]
@@ -72,34 +71,6 @@ def plan_tiles(fw: np.ndarray, levels: np.ndarray, *, offset: tuple[int, int] = 
     keys = np.stack([levels[order], ky[order], kx[order]], axis=1)
     cut = np.flatnonzero((np.diff(keys, axis=0) != 0).any(axis=1)) + 1
     return [(int(levels[idx[0]]), idx) for idx in np.split(order, cut)]
-
-
-@numba.njit(cache=True, nogil=True)
-def _snapped_edges(w, nr, nc, pad, H, W, ox, oy, level):  # pragma: no cover - compiled
-    """(n, nr + 2 pad + 1) rows and (n, nc + 2 pad + 1) columns of the cell edges of windows ``w``
-    (MOT boxes) in a crop at ``(ox, oy)`` of ``H x W`` pixels, snapped to multiples of ``2**level``
-    of the slice: ``floor(x0 + t w + 0.5)`` clipped to the crop, as grid_edges computes it."""
-    n = w.shape[0]
-    ys = np.empty((n, nr + 2 * pad + 1), np.int64)
-    xs = np.empty((n, nc + 2 * pad + 1), np.int64)
-    for i in range(n):
-        _line_edges(w[i, 0] - 1 - ox, w[i, 2], nc, pad, W, ox, level, xs[i])
-        _line_edges(w[i, 1] - 1 - oy, w[i, 3], nr, pad, H, oy, level, ys[i])
-    return ys, xs
-
-
-@numba.njit(cache=True, nogil=True)
-def _line_edges(start, size, cells, pad, limit, origin, level, out):  # pragma: no cover - compiled
-    """The edges of one window along one axis into ``out``: from ``start`` (in the crop), ``cells``
-    cells over ``size`` pixels and ``pad`` more each side, clipped to ``[0, limit]`` and snapped half
-    up to multiples of ``2**level`` of the slice (the crop starts at ``origin``)."""
-    half = (1 << (level - 1)) if level > 0 else 0
-    for j in range(cells + 2 * pad + 1):
-        t = (j - pad) / cells
-        e = np.int64(min(max(np.floor(start + t * size + 0.5), 0.0), float(limit)))
-        if level:
-            e = min(max((((e + origin) + half) >> level << level) - origin, 0), limit)
-        out[j] = e
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,12 +137,8 @@ class TileFeatures:
         return [(L.root, 0), (L.fine, L.max_shift), ((self.patch_size, self.patch_size), 0)]
 
     def _edges(self, fw: np.ndarray, cells: tuple[int, int], pad: int) -> tuple[np.ndarray, np.ndarray]:
-        """The grid's edges in the crop, snapped to the level's lines: the integers of
-        :func:`~slicetrack.detection.hog.grid_edges` snapped half up, in one compiled pass."""
-        H, W = self.ch.shape
-        w = np.ascontiguousarray(fw, np.float64).reshape(-1, 4)
-        return _snapped_edges(w, int(cells[0]), int(cells[1]), int(pad), H, W, self.offset[0], self.offset[1],
-                              self.level)
+        """The grid's edges in the crop, snapped to the level's lines."""
+        return grid_edges(fw, cells, shape=self.ch.shape, pad=pad, offset=self.offset, level=self.level)
 
     def _grid(self, fw: np.ndarray, cells: tuple[int, int], pad: int) -> _Grid:
         py, px = self._edges(fw, cells, pad)
