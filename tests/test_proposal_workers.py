@@ -44,6 +44,11 @@ def test_compact_scores_decide_as_all_scores(demo_slices):
         full = det.score_windows(img)
         small = det.score_windows(img, compact=True)
         assert len(small["windows"]) <= len(full["windows"])
+        # the windows kept, in the order of all of them (scored tile by tile, put back in order)
+        kept = ~np.isnan(full["ferns"])
+        np.testing.assert_array_equal(small["windows"], full["windows"][kept])
+        for k in ("root", "parts", "ferns", "verifier", "variant"):
+            np.testing.assert_array_equal(small[k], full[k][kept])
         seen += len(full["windows"]) - len(small["windows"])
         for floor in (None, 0.0):
             a, b = det.decide(full, ferns_floor=floor), det.decide(small, ferns_floor=floor)

@@ -142,3 +142,24 @@ def test_compiled_edges_are_the_formula_snapped_half_up(level):
             xs = np.clip(((xs + ox + half) >> level << level) - ox, 0, W)
         got_y, got_x = grid_edges(fw, (nr, nc), shape=(H, W), pad=pad, offset=(ox, oy), level=level)
         assert np.array_equal(got_y, ys) and np.array_equal(got_x, xs)
+
+
+def test_tiles_of_plans_on_grown_windows_a_chunk_at_a_time():
+    """tiles_of grows the windows itself, a chunk at a time: the tiles of plan_tiles on the grown
+    windows, each with its grown windows, whatever the chunk."""
+    from slicetrack.detection.tiles import tiles_of
+    from slicetrack.detection.windows import grow_windows
+
+    rng = np.random.default_rng(4)
+    img = plant_slice((600, 800), 4)
+    w = random_windows(rng, 2500, img.shape, sizes=(4, 900))
+    ch = channels(img)
+    fw = grow_windows(w, 0.1)
+    want = plan_tiles(fw, window_levels(fw, LAYOUT))
+    for chunk in (7, 1000, 1 << 16):
+        got = list(tiles_of(ch, w, LAYOUT, 15, context=0.1, chunk=chunk))
+        assert len(got) == len(want) > 3
+        for (level, idx), (i2, tw, tile) in zip(want, got):
+            np.testing.assert_array_equal(idx, i2)
+            np.testing.assert_array_equal(tw, fw[idx])
+            assert tile.level == level

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from slicetrack.detection.windows import (FAITHFUL_WINDOWS, WindowParams, candidate_regions, occupancy_integral,
-                                          scan_windows, window_counts)
+from slicetrack.detection.windows import (FAITHFUL_WINDOWS, WindowParams, candidate_regions, edge_support,
+                                          occupancy_integral, scan_windows, window_counts)
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.boxes import iou_matrix
 
@@ -124,11 +124,81 @@ def test_windows_placed_in_batches_are_those_placed_at_once(monkeypatch):
     img[150:153, 10:290] = 200                      # a long strip: many windows snap onto it
     at_once_stats, batched_stats = {}, {}
     monkeypatch.setattr(W, "PLACE_BATCH", 1 << 40)
-    at_once = W.region_windows(img, WindowParams(), stats=at_once_stats)
+    at_once = list(W.region_windows(img, WindowParams(), stats=at_once_stats))
     monkeypatch.setattr(W, "PLACE_BATCH", 500)
     assert len(W._job_batches(np.array([[0, 0, 300, 200, 5, 5, 0.25]] * 3), 500)) == 3
-    batched = W.region_windows(img, WindowParams(), stats=batched_stats)
+    batched = list(W.region_windows(img, WindowParams(), stats=batched_stats))
     assert [c for c, _ in at_once] == [c for c, _ in batched]
     for (_, a), (_, b) in zip(at_once, batched):
         np.testing.assert_array_equal(a, b)
     assert at_once_stats == batched_stats and at_once_stats["placed"] > 4 * sum(len(w) for _, w in at_once)
+
+
+def _counts_in_numpy(integral, w):
+    """window_counts written out in numpy: corners floored, sizes rounded half to even, clipped."""
+    x0 = np.clip(np.floor(w[:, 0] - 1).astype(np.int64), 0, integral.shape[1] - 1)
+    y0 = np.clip(np.floor(w[:, 1] - 1).astype(np.int64), 0, integral.shape[0] - 1)
+    x1 = np.clip(x0 + np.round(w[:, 2]).astype(np.int64), 0, integral.shape[1] - 1)
+    y1 = np.clip(y0 + np.round(w[:, 3]).astype(np.int64), 0, integral.shape[0] - 1)
+    return integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+
+
+def _random_windows(seed, n=20000, shape=(300, 400)):
+    rng = np.random.default_rng(seed)
+    w = np.column_stack([rng.integers(-5, shape[1] + 5, n), rng.integers(-5, shape[0] + 5, n),
+                         rng.integers(1, 90, n), rng.integers(1, 90, n)]).astype(float)
+    w[: n // 4] += rng.choice([0.25, 0.5, 0.75], size=(n // 4, 4))        # fractional, and .5 ties
+    return w
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_compiled_occupancy_tests_are_the_array_formulas(seed):
+    """window_counts, the occupied share and the four edge bands, compiled: the same counts and the
+    same decisions as the formulas in numpy, fractional windows and windows past the border too."""
+    from slicetrack.detection.windows import _from_keys, _key_counts, _window_keys, occupied_windows
+
+    rng = np.random.default_rng(seed)
+    img = (rng.random((300, 400)) < 0.03).astype(np.uint8) * 200
+    img[120:124, 30:380] = 90
+    occ = occupancy_integral(img)
+    w = _random_windows(seed)
+    counts = window_counts(occ, w)
+    assert counts.dtype == occ.dtype
+    np.testing.assert_array_equal(counts, _counts_in_numpy(occ, w))
+    share = counts / (w[:, 2] * w[:, 3])
+    inside = (share >= 0.01) & (share <= 0.4)
+
+    def band_count(x, y, ww, hh):
+        return _counts_in_numpy(occ, np.stack([x, y, ww, hh], axis=1)) > 0
+
+    x, y, ww, hh = w.T
+    bw, bh = np.maximum(1, np.round(ww * 0.25)), np.maximum(1, np.round(hh * 0.25))
+    edges = (band_count(x, y, bw, hh) & band_count(x + ww - bw, y, bw, hh) & band_count(x, y, ww, bh)
+             & band_count(x, y + hh - bh, ww, bh))
+    level = occupied_windows(occ, w, share=(0.01, 0.4), edges=True)
+    np.testing.assert_array_equal(level >= 1, inside)
+    np.testing.assert_array_equal(level == 2, inside & edges)
+    assert 0 < (level == 2).sum() < (level >= 1).sum() < len(w)          # each test decides some
+    np.testing.assert_array_equal(occupied_windows(occ, w, share=(0.01, 0.4)), inside.astype(np.uint8))
+    np.testing.assert_array_equal(edge_support(occ, w), edges)
+    # counted from packed keys without making the windows
+    whole = np.abs(np.floor(w[:500]))
+    keys = _window_keys(whole)
+    np.testing.assert_array_equal(_key_counts(occ, keys), window_counts(occ, _from_keys(keys)))
+
+
+def test_region_windows_are_made_one_crop_at_a_time():
+    """A generator: the windows of one crop are made when asked for (the same as all at once)."""
+    import types
+
+    from slicetrack.detection.windows import region_windows
+
+    img = np.zeros((300, 600), np.uint8)
+    ring(img, 60, 60, 20)
+    ring(img, 450, 200, 30)
+    gen = region_windows(img, WindowParams())
+    assert isinstance(gen, types.GeneratorType)
+    stats: dict = {}
+    crops = list(region_windows(img, WindowParams(), stats=stats))
+    assert len(crops) == 2 and stats["placed"] >= sum(len(w) for _, w in crops)
+    np.testing.assert_array_equal(np.concatenate([w for _, w in crops]), np.concatenate([w for _, w in gen]))

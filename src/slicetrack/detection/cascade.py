@@ -29,8 +29,7 @@ from slicetrack.detection.shape import extend_arcs
 from slicetrack.detection.strips import StripStage
 from slicetrack.detection.tiles import tiles_of
 from slicetrack.detection.trees import BoostedTrees
-from slicetrack.detection.windows import WindowParams, edge_support, grow_windows, occupancy_integral, \
-    region_windows, window_counts
+from slicetrack.detection.windows import WindowParams, occupancy_integral, occupied_windows, region_windows
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.boxes import iou_matrix, nms
 
@@ -217,12 +216,11 @@ class CascadeDetector:
         for (x0, y0, x1, y1), wins in region_windows(img, self.windows, stats=stats):
             scanned += len(wins)
             if not keep_all:
-                frac = window_counts(occ, wins) / (wins[:, 2] * wins[:, 3])
-                keep = (frac >= t.occupancy_min) & (frac <= t.occupancy_max)
-                occupied += int(keep.sum())
-                if t.edge_support >= 0.5 and not self.windows.snap:    # snapped windows touch all sides
-                    keep &= edge_support(occ, wins)
-                wins = wins[keep]
+                edges = t.edge_support >= 0.5 and not self.windows.snap     # snapped windows touch all sides
+                level = occupied_windows(occ, wins, share=(t.occupancy_min, t.occupancy_max), edges=edges)
+                occupied += int(np.count_nonzero(level))
+                wins = wins[level == (2 if edges else 1)]
+                del level
                 if not len(wins):
                     continue
             if near is not None:
@@ -232,30 +230,35 @@ class CascadeDetector:
                 if not len(wins):
                     continue
             ch = channels(img[y0:y1, x0:x1])
-            fw_all = grow_windows(wins, self.windows.context)          # what the features see
-            n = len(wins)
-            region = {k: np.full(n, np.nan) for k in ("root", "parts", "ferns", "verifier", "variant")}
-            region["reached"] = np.zeros(n, bool)
-            rows, rows_of = [], []
-            for index, tile in tiles_of(ch, fw_all, L, self.ferns.patch_size, offset=(x0, y0)):
+            # tile by tile, keeping with ``compact`` only what a decision reads: a rack's region holds
+            # half a million windows, and their grown copies and five scores each were 120 MB a slice
+            got_idx, got_val, rows, rows_of = [], {k: [] for k in outs if k != "windows"}, [], []
+            for index, fw, tile in tiles_of(ch, wins, L, self.ferns.patch_size, offset=(x0, y0),
+                                            context=self.windows.context):
                 for c in range(0, len(index), self.CHUNK):
                     ii = index[c:c + self.CHUNK]
-                    got, X = self._score_chunk(tile, wins[ii], fw_all[ii], occ, keep_all=keep_all, verify=verify)
-                    for k, v in got.items():
-                        region[k][ii] = v
+                    got, X = self._score_chunk(tile, wins[ii], fw[c:c + self.CHUNK], occ, keep_all=keep_all,
+                                               verify=verify)
                     if features and X is not None:
                         rows.append(X)
                         rows_of.append(ii[got["reached"]])
-            if compact:
-                counts["edges"] += n
-                counts["root"] += int((region["root"] >= t.root).sum())
-                kept = ~np.isnan(region["ferns"])
-                wins, region = wins[kept], {k: v[kept] for k, v in region.items()}
-            outs["windows"].append(wins)
-            for k, v in region.items():
-                outs[k].append(v)
+                    if compact:
+                        counts["edges"] += len(ii)
+                        counts["root"] += int((got["root"] >= t.root).sum())
+                        kept = ~np.isnan(got["ferns"])
+                        ii, got = ii[kept], {k: v[kept] for k, v in got.items()}
+                    got_idx.append(ii)
+                    for k, v in got.items():
+                        got_val[k].append(v if k == "reached" else np.asarray(v, np.float64))
+                del tile, fw                                # before the next tile's integrals are made
+            idx = np.concatenate(got_idx)
+            order = np.argsort(idx, kind="stable")          # the region's own order of windows
+            outs["windows"].append(wins[idx[order]])
+            for k, v in got_val.items():
+                outs[k].append(np.concatenate(v)[order])
             if rows:                                   # the verifier's rows in the windows' order
                 feats_out.append(np.concatenate(rows)[np.argsort(np.concatenate(rows_of), kind="stable")])
+            del wins, ch                               # before the next region's are made
         extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img}
         if compact:
             extra["counts"] = counts

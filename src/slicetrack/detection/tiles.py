@@ -23,6 +23,7 @@ import numpy as np
 
 from slicetrack.detection.hog import CHANNELS, Channels, grid_edges, grids_at
 from slicetrack.detection.parts import PartLayout
+from slicetrack.detection.windows import grow_windows
 
 __all__ = ["LEVEL_SPAN", "TILE", "window_levels", "plan_tiles", "TileFeatures", "window_descriptors"]
 
@@ -49,7 +50,7 @@ def window_levels(fw: np.ndarray, layout: PartLayout) -> np.ndarray:
 
 def plan_tiles(fw: np.ndarray, levels: np.ndarray, *, offset: tuple[int, int] = (0, 0)) -> list[tuple[int, np.ndarray]]:
     """``[(level, index)]``: the windows of each tile, in a fixed order (by level, then by row and
-    column of the tile their top-left corner lies in).
+    column of the tile their top-left corner lies in; by index within a tile).
 
     Parameters
     ----------
@@ -61,16 +62,30 @@ def plan_tiles(fw: np.ndarray, levels: np.ndarray, *, offset: tuple[int, int] = 
         Where the crop the features are computed on starts in the slice.
     """
     fw = np.asarray(fw, float).reshape(-1, 4)
-    if not len(fw):
-        return []
-    levels = np.asarray(levels, np.int64)
+    return _split_tiles(_tile_keys(fw, np.asarray(levels, np.int64), offset))
+
+
+#: bits of a tile's column and of its row in a tile key (level above them)
+_KEY_BITS = 21
+
+
+def _tile_keys(fw: np.ndarray, levels: np.ndarray, offset: tuple[int, int]) -> np.ndarray:
+    """(n,) int64 key of each window's tile: level, tile row and tile column packed, so the keys'
+    order is the plan's."""
     cell = TILE * (1 << levels)
     kx = np.floor(np.maximum(fw[:, 0] - 1 - offset[0], 0) / cell).astype(np.int64)
     ky = np.floor(np.maximum(fw[:, 1] - 1 - offset[1], 0) / cell).astype(np.int64)
-    order = np.lexsort((kx, ky, levels))
-    keys = np.stack([levels[order], ky[order], kx[order]], axis=1)
-    cut = np.flatnonzero((np.diff(keys, axis=0) != 0).any(axis=1)) + 1
-    return [(int(levels[idx[0]]), idx) for idx in np.split(order, cut)]
+    return (levels << (2 * _KEY_BITS)) | (ky << _KEY_BITS) | kx
+
+
+def _split_tiles(key: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """:func:`plan_tiles` of the windows' tile keys (a stable sort: by index within a tile)."""
+    if not len(key):
+        return []
+    order = np.argsort(key, kind="stable")
+    ordered = key[order]
+    cut = np.flatnonzero(ordered[1:] != ordered[:-1]) + 1
+    return [(int(key[idx[0]] >> (2 * _KEY_BITS)), idx) for idx in np.split(order, cut)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,12 +182,24 @@ class TileFeatures:
         return (sums / np.maximum(area, 1.0)).astype(np.float32)
 
 
-def tiles_of(channels: Channels, fw: np.ndarray, layout: PartLayout, patch_size: int, *,
-             offset: tuple[int, int] = (0, 0)) -> Iterator[tuple[np.ndarray, TileFeatures]]:
-    """``(index, TileFeatures)`` of every tile of windows ``fw``, one tile's integrals alive at a time."""
-    fw = np.asarray(fw, float).reshape(-1, 4)
-    for level, idx in plan_tiles(fw, window_levels(fw, layout), offset=offset):
-        yield idx, TileFeatures(channels, fw[idx], level, layout, patch_size, offset=offset)
+def tiles_of(channels: Channels, windows: np.ndarray, layout: PartLayout, patch_size: int, *,
+             offset: tuple[int, int] = (0, 0), context: float = 0.0, chunk: int = 1 << 16
+             ) -> Iterator[tuple[np.ndarray, np.ndarray, TileFeatures]]:
+    """``(index, fw, TileFeatures)`` of every tile of ``windows``, one tile's integrals alive at a time.
+
+    ``windows`` (n, 4) are MOT boxes in the slice; the features see them grown by ``context``
+    (:func:`~slicetrack.detection.windows.grow_windows`), and ``fw`` is the tile's windows so grown.
+    Only a tile's grown windows are held: the plan is made ``chunk`` windows at a time, so a region
+    of a million windows costs 8 bytes a window here, not the 56 of their grown copies and keys.
+    """
+    w = np.asarray(windows, float).reshape(-1, 4)
+    key = np.empty(len(w), np.int64)
+    for a in range(0, len(w), chunk):
+        fw = grow_windows(w[a:a + chunk], context)
+        key[a:a + chunk] = _tile_keys(fw, window_levels(fw, layout), offset)
+    for level, idx in _split_tiles(key):
+        fw = grow_windows(w[idx], context)
+        yield idx, fw, TileFeatures(channels, fw, level, layout, patch_size, offset=offset)
 
 
 def window_descriptors(channels: Channels, fw: np.ndarray, layout: PartLayout, patch_size: int, *,
@@ -195,6 +222,6 @@ def window_descriptors(channels: Channels, fw: np.ndarray, layout: PartLayout, p
     root = np.zeros((len(fw), *layout.root, CHANNELS), np.float32)
     fine = np.zeros((len(fw), fr + 2 * s, fc + 2 * s, CHANNELS), np.float32)
     patch = np.zeros((len(fw), patch_size, patch_size), np.float32)
-    for idx, t in tiles_of(channels, fw, layout, patch_size, offset=offset):
-        root[idx], fine[idx], patch[idx] = t.root(fw[idx]), t.fine(fw[idx]), t.patches(fw[idx])
+    for idx, tw, t in tiles_of(channels, fw, layout, patch_size, offset=offset):
+        root[idx], fine[idx], patch[idx] = t.root(tw), t.fine(tw), t.patches(tw)
     return root, fine, patch

@@ -20,6 +20,7 @@ Windows are (n, 4) arrays ``left, top, width, height`` in the MOT convention (``
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -30,8 +31,8 @@ from slicetrack.detection.components import label_components, pixel_boxes
 from slicetrack.errors import ParameterError
 
 __all__ = ["WindowParams", "scan_windows", "region_windows", "candidate_regions", "occupancy_integral",
-           "window_counts", "edge_support", "clean_occupancy", "snap_windows", "grow_windows", "feature_crop",
-           "dedupe_windows", "FAITHFUL_WINDOWS", "STRIP_ASPECTS"]
+           "window_counts", "edge_support", "occupied_windows", "clean_occupancy", "snap_windows", "grow_windows",
+           "feature_crop", "dedupe_windows", "FAITHFUL_WINDOWS", "STRIP_ASPECTS"]
 
 #: the narrowest window side, pixels (an ingredient under 3 px across does not count)
 MIN_SIDE = 3.0
@@ -243,13 +244,19 @@ def occupancy_integral(image: np.ndarray) -> np.ndarray:
 
 
 def window_counts(integral: np.ndarray, windows: np.ndarray) -> np.ndarray:
-    """Occupied pixels inside each window (MOT boxes), from an integral image."""
-    w = np.asarray(windows)
-    x0 = np.clip(np.floor(w[:, 0] - 1).astype(np.int64), 0, integral.shape[1] - 1)
-    y0 = np.clip(np.floor(w[:, 1] - 1).astype(np.int64), 0, integral.shape[0] - 1)
-    x1 = np.clip(x0 + np.round(w[:, 2]).astype(np.int64), 0, integral.shape[1] - 1)
-    y1 = np.clip(y0 + np.round(w[:, 3]).astype(np.int64), 0, integral.shape[0] - 1)
-    return integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+    """(n,) occupied pixels inside each window (MOT boxes (n, 4); corners floored, sizes rounded,
+    clipped to the image), from an integral image (h + 1, w + 1); of the integral's dtype."""
+    w = np.ascontiguousarray(np.asarray(windows, np.float64).reshape(-1, 4))
+    ii = np.ascontiguousarray(integral)
+    out = np.empty(len(w), ii.dtype)
+    _counts_kernel(ii, w, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _counts_kernel(ii, w, out):  # pragma: no cover - compiled
+    for i in range(w.shape[0]):
+        out[i] = _box_count(ii, w[i, 0], w[i, 1], w[i, 2], w[i, 3])
 
 
 def edge_support(integral: np.ndarray, windows: np.ndarray, *, band: float = 0.25) -> np.ndarray:
@@ -260,15 +267,49 @@ def edge_support(integral: np.ndarray, windows: np.ndarray, *, band: float = 0.2
     overlapping it by IoU >= 0.5 keeps points near all four sides. On small-preset slices this
     drops 50-80 % of the region windows and keeps 61 of 62 ingredients that a window can cover.
     """
-    w = np.asarray(windows, float)
-    x, y, ww, hh = w[:, 0], w[:, 1], w[:, 2], w[:, 3]
-    bw, bh = np.maximum(1, np.round(ww * band)), np.maximum(1, np.round(hh * band))
-    bands = (np.stack([x, y, bw, hh], 1), np.stack([x + ww - bw, y, bw, hh], 1),
-             np.stack([x, y, ww, bh], 1), np.stack([x, y + hh - bh, ww, bh], 1))
-    ok = np.ones(len(w), bool)
-    for b in bands:
-        ok &= window_counts(integral, b) > 0
-    return ok
+    return occupied_windows(integral, windows, edges=True, band=band) == 2
+
+
+def occupied_windows(integral: np.ndarray, windows: np.ndarray, *, share: tuple[float, float] = (-np.inf, np.inf),
+                     edges: bool = False, band: float = 0.25) -> np.ndarray:
+    """(n,) uint8: how far each window gets through the occupancy tests: 0 its occupied share
+    (:func:`window_counts` over its area) lies outside ``share`` (inclusive bounds), 1 it lies
+    inside, 2 inside and, with ``edges``, each edge band holds a pixel (:func:`edge_support`; 1 stays
+    1 without ``edges``).
+
+    One compiled pass without temporaries (the regions of a pipe-rack slice test over a million
+    windows, and the array-at-a-time tests held about 100 bytes a window).
+    """
+    w = np.ascontiguousarray(np.asarray(windows, np.float64).reshape(-1, 4))
+    out = np.empty(len(w), np.uint8)
+    _occupied_kernel(np.ascontiguousarray(integral), w, float(share[0]), float(share[1]), bool(edges),
+                     float(band), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _box_count(ii, x, y, ww, wh):  # pragma: no cover - compiled
+    """:func:`window_counts` of one window, clipped the same way."""
+    hmax, wmax = ii.shape[0] - 1, ii.shape[1] - 1
+    x0 = min(max(int(np.floor(x - 1)), 0), wmax)
+    y0 = min(max(int(np.floor(y - 1)), 0), hmax)
+    x1 = min(max(x0 + int(np.rint(ww)), 0), wmax)
+    y1 = min(max(y0 + int(np.rint(wh)), 0), hmax)
+    return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
+
+
+@numba.njit(cache=True, nogil=True)
+def _occupied_kernel(ii, w, lo, hi, edges, band, out):  # pragma: no cover - compiled
+    for i in range(w.shape[0]):
+        x, y, ww, wh = w[i, 0], w[i, 1], w[i, 2], w[i, 3]
+        frac = _box_count(ii, x, y, ww, wh) / (ww * wh)
+        level = 1 if frac >= lo and frac <= hi else 0
+        if level and edges:
+            bw, bh = max(1.0, np.rint(ww * band)), max(1.0, np.rint(wh * band))
+            if (_box_count(ii, x, y, bw, wh) > 0 and _box_count(ii, x + ww - bw, y, bw, wh) > 0
+                    and _box_count(ii, x, y, ww, bh) > 0 and _box_count(ii, x, y + wh - bh, ww, bh) > 0):
+                level = 2
+        out[i] = level
 
 
 def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min_pixels: int = 3,
@@ -403,8 +444,9 @@ def _job_batches(jobs: np.ndarray, limit: int) -> list[np.ndarray]:
 
 
 def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None
-                   ) -> list[tuple[tuple[int, int, int, int], np.ndarray]]:
-    """Windows grouped by the crop their features are computed on: ``[((x0, y0, x1, y1), windows)]``.
+                   ) -> Iterator[tuple[tuple[int, int, int, int], np.ndarray]]:
+    """Windows grouped by the crop their features are computed on: ``((x0, y0, x1, y1), windows)``
+    per crop, made as they are asked for (one crop's windows alive at a time; a rack's are tens of MB).
 
     ``stats["placed"]`` (when given) adds up the windows placed (before the occupancy test,
     snapping and deduplication; a window placed twice counts twice).
@@ -424,8 +466,9 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
         wins = dedupe_windows(np.concatenate(parts)) if parts else np.zeros((0, 4))
         if stats is not None:
             stats["placed"] = stats.get("placed", 0) + len(wins)
-        return [((0, 0, w, h), wins)] if len(wins) else []
-    out = []
+        if len(wins):
+            yield (0, 0, w, h), wins
+        return
     m = params.margin
     mask = clean_occupancy(img, neighbours=params.clean)
     occ = occupancy_integral(mask)
@@ -476,15 +519,20 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
             stats["placed"] = stats.get("placed", 0) + placed
         if not parts:
             continue
-        wins = _from_keys(_distinct_keys(np.concatenate(parts)))
-        if params.snap and len(wins) and params.min_occupied > 0:
-            wins = wins[window_counts(occ, wins) >= params.min_occupied]
-        wins = wins[np.minimum(wins[:, 2], wins[:, 3]) >= min(MIN_SIDE, params.min_size)] if len(wins) else wins
-        if not len(wins):
+        keys = _distinct_keys(np.concatenate(parts))
+        del parts
+        side = (1 << 16) - 1
+        keys = keys[np.minimum((keys >> 16) & side, keys & side) >= min(MIN_SIDE, params.min_size)]
+        if params.snap and len(keys) and params.min_occupied > 0:
+            keys = keys[_key_counts(occ, keys) >= params.min_occupied]
+        if not len(keys):
             continue
-        # the crop: every window, its context and the parts' padding (a third of its size) on each side
-        out.append((feature_crop(wins, (h, w), pad=params.context + 1 / 3), wins))
-    return out
+        wins = [_from_keys(keys)]
+        del keys
+        # the crop: every window, its context and the parts' padding (a third of its size) on each
+        # side; the windows handed over (popped: this frame keeps no reference while the caller
+        # filters them)
+        yield feature_crop(wins[0], (h, w), pad=params.context + 1 / 3), wins.pop()
 
 
 def _merge_boxes(boxes: np.ndarray) -> np.ndarray:
@@ -516,7 +564,7 @@ def scan_windows(image: np.ndarray, params: WindowParams | None = None) -> np.nd
     (n, 4) float64
         MOT boxes, duplicates removed.
     """
-    groups = region_windows(image, params or WindowParams())
+    groups = list(region_windows(image, params or WindowParams()))
     return dedupe_windows(np.concatenate([wins for _, wins in groups])) if groups else np.zeros((0, 4))
 
 
@@ -540,10 +588,39 @@ def _distinct_keys(key: np.ndarray) -> np.ndarray:
 
 
 def _from_keys(key: np.ndarray) -> np.ndarray:
-    if not len(key):
-        return np.zeros((0, 4))
+    """(m, 4) float64 windows of keys (m,) (:func:`_window_keys`), written straight from them (the
+    column-at-a-time version held 72 bytes a window)."""
+    out = np.empty((len(key), 4), np.float64)
+    if len(key):
+        _keys_kernel(np.ascontiguousarray(key, np.int64), out)
+    return out
+
+
+def _key_counts(integral: np.ndarray, key: np.ndarray) -> np.ndarray:
+    """(m,) :func:`window_counts` of the windows of keys (m,), without making the windows."""
+    ii = np.ascontiguousarray(integral)
+    out = np.empty(len(key), ii.dtype)
+    _key_counts_kernel(ii, np.ascontiguousarray(key, np.int64), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _key_counts_kernel(ii, key, out):  # pragma: no cover - compiled
     mask = (1 << 16) - 1
-    return np.stack([(key >> 48) & mask, (key >> 32) & mask, (key >> 16) & mask, key & mask], axis=1).astype(
-        np.float64)
+    for i in range(len(key)):
+        k = key[i]
+        out[i] = _box_count(ii, float((k >> 48) & mask), float((k >> 32) & mask), float((k >> 16) & mask),
+                            float(k & mask))
+
+
+@numba.njit(cache=True, nogil=True)
+def _keys_kernel(key, out):  # pragma: no cover - compiled
+    mask = (1 << 16) - 1
+    for i in range(len(key)):
+        k = key[i]
+        out[i, 0] = (k >> 48) & mask
+        out[i, 1] = (k >> 32) & mask
+        out[i, 2] = (k >> 16) & mask
+        out[i, 3] = k & mask
 
 
