@@ -146,9 +146,9 @@ def test_compiled_edges_are_the_formula_snapped_half_up(level):
 
 def test_tiles_of_plans_on_grown_windows_a_chunk_at_a_time():
     """tiles_of grows the windows itself, a chunk at a time: the tiles of plan_tiles on the grown
-    windows, each with its grown windows, whatever the chunk."""
+    windows, each with its windows and their grown copies, whatever the chunk, from boxes or keys."""
     from slicetrack.detection.tiles import tiles_of
-    from slicetrack.detection.windows import grow_windows
+    from slicetrack.detection.windows import _window_keys, grow_windows, windows_of_keys
 
     rng = np.random.default_rng(4)
     img = plant_slice((600, 800), 4)
@@ -156,10 +156,18 @@ def test_tiles_of_plans_on_grown_windows_a_chunk_at_a_time():
     ch = channels(img)
     fw = grow_windows(w, 0.1)
     want = plan_tiles(fw, window_levels(fw, LAYOUT))
-    for chunk in (7, 1000, 1 << 16):
-        got = list(tiles_of(ch, w, LAYOUT, 15, context=0.1, chunk=chunk))
-        assert len(got) == len(want) > 3
-        for (level, idx), (i2, tw, tile) in zip(want, got):
-            np.testing.assert_array_equal(idx, i2)
-            np.testing.assert_array_equal(tw, fw[idx])
-            assert tile.level == level
+    w = np.floor(np.abs(w)) + 1                     # whole pixels: the windows keys can hold
+    fw = grow_windows(w, 0.1)
+    want = plan_tiles(fw, window_levels(fw, LAYOUT))
+    keys = _window_keys(w)                          # sorted: the windows in key order
+    w_sorted = windows_of_keys(keys)
+    want_sorted = plan_tiles(grow_windows(w_sorted, 0.1), window_levels(grow_windows(w_sorted, 0.1), LAYOUT))
+    for given, boxes, plan in ((w, w, want), (keys, w_sorted, want_sorted)):
+        for chunk in (7, 1000, 1 << 16):
+            got = list(tiles_of(ch, given, LAYOUT, 15, context=0.1, chunk=chunk))
+            assert len(got) == len(plan) > 3
+            for (level, idx), (i2, tw, tfw, tile) in zip(plan, got):
+                np.testing.assert_array_equal(idx, i2)
+                np.testing.assert_array_equal(tw, boxes[idx])
+                np.testing.assert_array_equal(tfw, grow_windows(boxes[idx], 0.1))
+                assert tile.level == level

@@ -29,7 +29,8 @@ from slicetrack.detection.shape import extend_arcs
 from slicetrack.detection.strips import StripStage
 from slicetrack.detection.tiles import tiles_of
 from slicetrack.detection.trees import BoostedTrees
-from slicetrack.detection.windows import WindowParams, occupancy_integral, occupied_windows, region_windows
+from slicetrack.detection.windows import WindowParams, occupancy_integral, occupied_windows, region_windows, \
+    windows_of_keys
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.boxes import iou_matrix, nms
 
@@ -213,32 +214,34 @@ class CascadeDetector:
         occ = occupancy_integral(img)
         scanned = occupied = 0
         stats: dict = {}
-        for (x0, y0, x1, y1), wins in region_windows(img, self.windows, stats=stats):
-            scanned += len(wins)
+        # each region's windows as packed keys (8 bytes a window; a rack region holds millions), made
+        # into boxes a tile at a time
+        for (x0, y0, x1, y1), keys in region_windows(img, self.windows, stats=stats, keys=True):
+            scanned += len(keys)
             if not keep_all:
                 edges = t.edge_support >= 0.5 and not self.windows.snap     # snapped windows touch all sides
-                level = occupied_windows(occ, wins, share=(t.occupancy_min, t.occupancy_max), edges=edges)
+                level = occupied_windows(occ, keys, share=(t.occupancy_min, t.occupancy_max), edges=edges)
                 occupied += int(np.count_nonzero(level))
-                wins = wins[level == (2 if edges else 1)]
+                keys = keys[level == (2 if edges else 1)]
                 del level
-                if not len(wins):
+                if not len(keys):
                     continue
             if near is not None:
                 if not len(near):
                     continue
-                wins = wins[iou_matrix(wins, near).max(axis=1) >= 0.5]
-                if not len(wins):
+                keys = keys[iou_matrix(windows_of_keys(keys), near).max(axis=1) >= 0.5]
+                if not len(keys):
                     continue
             ch = channels(img[y0:y1, x0:x1])
             # tile by tile, keeping with ``compact`` only what a decision reads: a rack's region holds
             # half a million windows, and their grown copies and five scores each were 120 MB a slice
             got_idx, got_val, rows, rows_of = [], {k: [] for k in outs if k != "windows"}, [], []
-            for index, fw, tile in tiles_of(ch, wins, L, self.ferns.patch_size, offset=(x0, y0),
-                                            context=self.windows.context):
+            for index, tw, fw, tile in tiles_of(ch, keys, L, self.ferns.patch_size, offset=(x0, y0),
+                                                context=self.windows.context):
                 for c in range(0, len(index), self.CHUNK):
                     ii = index[c:c + self.CHUNK]
-                    got, X = self._score_chunk(tile, wins[ii], fw[c:c + self.CHUNK], occ, keep_all=keep_all,
-                                               verify=verify)
+                    got, X = self._score_chunk(tile, tw[c:c + self.CHUNK], fw[c:c + self.CHUNK], occ,
+                                               keep_all=keep_all, verify=verify)
                     if features and X is not None:
                         rows.append(X)
                         rows_of.append(ii[got["reached"]])
@@ -250,16 +253,17 @@ class CascadeDetector:
                     got_idx.append(ii)
                     for k, v in got.items():
                         got_val[k].append(v if k == "reached" else np.asarray(v, np.float64))
-                del tile, fw                                # before the next tile's integrals are made
+                del tile, tw, fw                            # before the next tile's integrals are made
             idx = np.concatenate(got_idx)
             order = np.argsort(idx, kind="stable")          # the region's own order of windows
-            outs["windows"].append(wins[idx[order]])
+            outs["windows"].append(windows_of_keys(keys[idx[order]]))
             for k, v in got_val.items():
                 outs[k].append(np.concatenate(v)[order])
             if rows:                                   # the verifier's rows in the windows' order
                 feats_out.append(np.concatenate(rows)[np.argsort(np.concatenate(rows_of), kind="stable")])
-            del wins, ch                               # before the next region's are made
-        extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img}
+            del keys, ch                               # before the next region's are made
+        extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img,
+                 "occupancy": occ}
         if compact:
             extra["counts"] = counts
         if features:
@@ -387,7 +391,7 @@ class CascadeDetector:
         extra_counts = {}
         if self.strips is not None and s.get("image") is not None:
             boxes, scores, part_scores, orient, bands, extra_counts = self.merge_strips(
-                s["image"], boxes, scores, part_scores, orient, bands=bands,
+                s["image"], boxes, scores, part_scores, orient, bands=bands, occupancy=s.get("occupancy"),
                 cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor))
         if self.rings is not None and s.get("image") is not None:
             boxes, scores, part_scores, orient, bands, ring_counts = self.merge_rings(
@@ -428,13 +432,15 @@ class CascadeDetector:
         return onto_threshold(probability, float(self.thresholds.strips), self.final_threshold)
 
     def merge_strips(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
-                    orient: tuple[str, ...], *, cut: float, bands: np.ndarray | None = None):
+                    orient: tuple[str, ...], *, cut: float, bands: np.ndarray | None = None,
+                     occupancy: np.ndarray | None = None):
         """The cascade's proposals (boxes (n, 4), scores, part scores and labels, best first) and the
         strips whose score (:meth:`strip_scores`) is at least ``cut``, suppressed together (best
         score first; a strip's part score is NaN, its band -1), with the strip counts of the stage
         table (``strips``: candidates, ``strips kept``: above the cut, ``proposals``: after the last
-        NMS): ``(boxes, scores, part_scores, labels, bands, counts)``."""
-        sb, sp = self.strips.score(image, occupancy_integral(image))
+        NMS): ``(boxes, scores, part_scores, labels, bands, counts)``. ``occupancy`` is the slice's
+        :func:`~slicetrack.detection.windows.occupancy_integral` when the caller has it."""
+        sb, sp = self.strips.score(image, occupancy_integral(image) if occupancy is None else occupancy)
         ss = self.strip_scores(sp)
         up = ss >= cut
         counts = {"strips": int(len(up)), "strips kept": int(up.sum())}

@@ -182,15 +182,23 @@ def _fragments(points: np.ndarray, degrees: float, p: StripParams, pixel: float)
     (fragment index, rows / cols, along, across) with the frame, for :func:`_pieces`, and the
     occupied pixels in that frame (rows across, columns along)."""
     u, v, frame = _rotated(points, degrees)
-    mask = np.zeros((int(v.max()) + 1, int(u.max()) + 1), np.float32)
+    # a byte a pixel of the rotated frame (a 45-degree frame of a 3400 x 2600 px slice is 4300 px
+    # square), each image let go once read: the counts are exact integers in 16 bits
+    mask = np.zeros((int(v.max()) + 1, int(u.max()) + 1), np.uint8)
     mask[v, u] = 1
     along = max(1, int(round(p.along / pixel)) | 1)
-    count = cv2.boxFilter(mask, -1, (along, p.across), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    depth = cv2.CV_16U if along * p.across < 1 << 16 else cv2.CV_32S
+    count = cv2.boxFilter(mask, depth, (along, p.across), normalize=False, borderType=cv2.BORDER_CONSTANT)
     line = (count >= p.min_count - 0.5).astype(np.uint8)
+    del count
+    if not p.split_at_flanges:          # the collars read the mask; nothing else does
+        mask = None
     length = max(2, int(round(p.min_length / pixel)))
     line = cv2.morphologyEx(line, cv2.MORPH_OPEN, np.ones((1, length), np.uint8))
     k, lab = cv2.connectedComponents(line, connectivity=8)
+    del line
     label = lab[v, u] - 1
+    del lab
     on = label >= 0
     label, pts, u, v = label[on], points[on], u[on], v[on]
     if len(label) and p.trim > 0:      # leave out the sparse rows at a fragment's sides
@@ -449,10 +457,12 @@ def strip_features(image: np.ndarray, boxes: np.ndarray, shape: np.ndarray, inte
     b = np.asarray(boxes, float).reshape(-1, 4)
     s = np.array(shape, float).reshape(len(b), N_SHAPE)
     if len(b):
-        grey = cv2.integral(np.asarray(image), sdepth=cv2.CV_64F)
+        img = np.asarray(image)
+        # exact integer sums: in 32 bits while they fit (half the memory of float64)
+        grey = cv2.integral(img, sdepth=cv2.CV_32S if img.size * 255 < 2**31 else cv2.CV_64F)
         x0, y0 = (b[:, 0] - 1).astype(np.int64), (b[:, 1] - 1).astype(np.int64)
         x1, y1 = x0 + b[:, 2].astype(np.int64), y0 + b[:, 3].astype(np.int64)
-        total = grey[y1, x1] - grey[y0, x1] - grey[y1, x0] + grey[y0, x0]
+        total = (grey[y1, x1].astype(np.float64) - grey[y0, x1] - grey[y1, x0] + grey[y0, x0])
         occupied = (integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]).astype(float)
         s[:, -1] = total / np.maximum(occupied, 1)
     return np.concatenate([s, context_features(integral, b)], axis=1)

@@ -23,7 +23,7 @@ import numpy as np
 
 from slicetrack.detection.hog import CHANNELS, Channels, grid_edges, grids_at
 from slicetrack.detection.parts import PartLayout
-from slicetrack.detection.windows import grow_windows
+from slicetrack.detection.windows import grow_windows, windows_of_keys
 
 __all__ = ["LEVEL_SPAN", "TILE", "window_levels", "plan_tiles", "TileFeatures", "window_descriptors"]
 
@@ -184,22 +184,26 @@ class TileFeatures:
 
 def tiles_of(channels: Channels, windows: np.ndarray, layout: PartLayout, patch_size: int, *,
              offset: tuple[int, int] = (0, 0), context: float = 0.0, chunk: int = 1 << 16
-             ) -> Iterator[tuple[np.ndarray, np.ndarray, TileFeatures]]:
-    """``(index, fw, TileFeatures)`` of every tile of ``windows``, one tile's integrals alive at a time.
+             ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, TileFeatures]]:
+    """``(index, w, fw, TileFeatures)`` of every tile of ``windows``, one tile's integrals alive at
+    a time: the tile's windows' indices, the windows (MOT boxes in the slice) and those windows as
+    the features see them, grown by ``context`` (:func:`~slicetrack.detection.windows.grow_windows`).
 
-    ``windows`` (n, 4) are MOT boxes in the slice; the features see them grown by ``context``
-    (:func:`~slicetrack.detection.windows.grow_windows`), and ``fw`` is the tile's windows so grown.
-    Only a tile's grown windows are held: the plan is made ``chunk`` windows at a time, so a region
-    of a million windows costs 8 bytes a window here, not the 56 of their grown copies and keys.
+    ``windows`` are MOT boxes (n, 4), or the (n,) int64 keys of
+    :func:`~slicetrack.detection.windows.region_windows` with ``keys=True``. Only a tile's boxes are
+    held: the plan is made ``chunk`` windows at a time, so a region of millions of windows costs 8
+    bytes a window here (16 with its keys), not the 64 of its boxes and their grown copies.
     """
-    w = np.asarray(windows, float).reshape(-1, 4)
+    w = np.asarray(windows)
+    boxes = windows_of_keys if w.ndim == 1 else (lambda x: np.asarray(x, float).reshape(-1, 4))
     key = np.empty(len(w), np.int64)
     for a in range(0, len(w), chunk):
-        fw = grow_windows(w[a:a + chunk], context)
+        fw = grow_windows(boxes(w[a:a + chunk]), context)
         key[a:a + chunk] = _tile_keys(fw, window_levels(fw, layout), offset)
     for level, idx in _split_tiles(key):
-        fw = grow_windows(w[idx], context)
-        yield idx, fw, TileFeatures(channels, fw, level, layout, patch_size, offset=offset)
+        tw = boxes(w[idx])
+        fw = grow_windows(tw, context)
+        yield idx, tw, fw, TileFeatures(channels, fw, level, layout, patch_size, offset=offset)
 
 
 def window_descriptors(channels: Channels, fw: np.ndarray, layout: PartLayout, patch_size: int, *,
@@ -222,6 +226,6 @@ def window_descriptors(channels: Channels, fw: np.ndarray, layout: PartLayout, p
     root = np.zeros((len(fw), *layout.root, CHANNELS), np.float32)
     fine = np.zeros((len(fw), fr + 2 * s, fc + 2 * s, CHANNELS), np.float32)
     patch = np.zeros((len(fw), patch_size, patch_size), np.float32)
-    for idx, tw, t in tiles_of(channels, fw, layout, patch_size, offset=offset):
+    for idx, _, tw, t in tiles_of(channels, fw, layout, patch_size, offset=offset):
         root[idx], fine[idx], patch[idx] = t.root(tw), t.fine(tw), t.patches(tw)
     return root, fine, patch

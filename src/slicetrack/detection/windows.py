@@ -31,8 +31,8 @@ from slicetrack.detection.components import label_components, pixel_boxes
 from slicetrack.errors import ParameterError
 
 __all__ = ["WindowParams", "scan_windows", "region_windows", "candidate_regions", "occupancy_integral",
-           "window_counts", "edge_support", "occupied_windows", "clean_occupancy", "snap_windows", "grow_windows",
-           "feature_crop", "dedupe_windows", "FAITHFUL_WINDOWS", "STRIP_ASPECTS"]
+           "window_counts", "edge_support", "occupied_windows", "windows_of_keys", "clean_occupancy", "snap_windows",
+           "grow_windows", "feature_crop", "dedupe_windows", "FAITHFUL_WINDOWS", "STRIP_ASPECTS"]
 
 #: the narrowest window side, pixels (an ingredient under 3 px across does not count)
 MIN_SIDE = 3.0
@@ -238,6 +238,30 @@ def feature_crop(windows: np.ndarray, shape: tuple[int, int], *, pad: float) -> 
     return x0, y0, x1, y1
 
 
+def _key_crop(keys: np.ndarray, shape: tuple[int, int], *, pad: float) -> tuple[int, int, int, int]:
+    """:func:`feature_crop` of the windows of ``keys`` (n,), without making them."""
+    x_min, y_min, x_max, y_max, pw, ph = _key_extremes(np.ascontiguousarray(keys, np.int64), float(pad))
+    h, wd = shape
+    px, py = int(np.ceil(pw)) + 2, int(np.ceil(ph)) + 2
+    x0, y0 = max(0, int(np.floor(x_min)) - 1 - px), max(0, int(np.floor(y_min)) - 1 - py)
+    return x0, y0, min(wd, int(np.ceil(x_max)) + px), min(h, int(np.ceil(y_max)) + py)
+
+
+@numba.njit(cache=True, nogil=True)
+def _key_extremes(key, pad):  # pragma: no cover - compiled
+    """Smallest left and top, largest right and bottom edge, largest padding across and down."""
+    mask = (1 << 16) - 1
+    x_min = y_min = np.inf
+    x_max = y_max = pw = ph = -np.inf
+    for i in range(len(key)):
+        k = key[i]
+        x, y, ww, wh = float((k >> 48) & mask), float((k >> 32) & mask), float((k >> 16) & mask), float(k & mask)
+        x_min, y_min = min(x_min, x), min(y_min, y)
+        x_max, y_max = max(x_max, x + ww), max(y_max, y + wh)
+        pw, ph = max(pw, ww * pad), max(ph, wh * pad)
+    return x_min, y_min, x_max, y_max, pw, ph
+
+
 def occupancy_integral(image: np.ndarray) -> np.ndarray:
     """(h + 1, w + 1) int32 integral image of the occupied (non-zero) pixels."""
     return cv2.integral((np.asarray(image) > 0).astype(np.uint8), sdepth=cv2.CV_32S)
@@ -277,14 +301,26 @@ def occupied_windows(integral: np.ndarray, windows: np.ndarray, *, share: tuple[
     inside, 2 inside and, with ``edges``, each edge band holds a pixel (:func:`edge_support`; 1 stays
     1 without ``edges``).
 
-    One compiled pass without temporaries (the regions of a pipe-rack slice test over a million
-    windows, and the array-at-a-time tests held about 100 bytes a window).
+    ``windows`` are MOT boxes (n, 4), or the (n,) int64 keys :func:`region_windows` gives with
+    ``keys=True``. One compiled pass without temporaries (the regions of a pipe-rack slice test
+    millions of windows, and the array-at-a-time tests held about 100 bytes a window).
     """
-    w = np.ascontiguousarray(np.asarray(windows, np.float64).reshape(-1, 4))
+    ii = np.ascontiguousarray(integral)
+    lo, hi = float(share[0]), float(share[1])
+    w = np.asarray(windows)
+    if w.ndim == 1:
+        out = np.empty(len(w), np.uint8)
+        _occupied_keys_kernel(ii, np.ascontiguousarray(w, np.int64), lo, hi, bool(edges), float(band), out)
+        return out
+    w = np.ascontiguousarray(w, np.float64).reshape(-1, 4)
     out = np.empty(len(w), np.uint8)
-    _occupied_kernel(np.ascontiguousarray(integral), w, float(share[0]), float(share[1]), bool(edges),
-                     float(band), out)
+    _occupied_kernel(ii, w, lo, hi, bool(edges), float(band), out)
     return out
+
+
+def windows_of_keys(keys: np.ndarray) -> np.ndarray:
+    """(n, 4) float64 MOT boxes of the (n,) int64 keys :func:`region_windows` gives with ``keys=True``."""
+    return _from_keys(np.asarray(keys, np.int64))
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -298,18 +334,32 @@ def _box_count(ii, x, y, ww, wh):  # pragma: no cover - compiled
     return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _occupied_one(ii, x, y, ww, wh, lo, hi, edges, band):  # pragma: no cover - compiled
+    """:func:`occupied_windows` of one window."""
+    frac = _box_count(ii, x, y, ww, wh) / (ww * wh)
+    level = 1 if frac >= lo and frac <= hi else 0
+    if level and edges:
+        bw, bh = max(1.0, np.rint(ww * band)), max(1.0, np.rint(wh * band))
+        if (_box_count(ii, x, y, bw, wh) > 0 and _box_count(ii, x + ww - bw, y, bw, wh) > 0
+                and _box_count(ii, x, y, ww, bh) > 0 and _box_count(ii, x, y + wh - bh, ww, bh) > 0):
+            level = 2
+    return level
+
+
 @numba.njit(cache=True, nogil=True)
 def _occupied_kernel(ii, w, lo, hi, edges, band, out):  # pragma: no cover - compiled
     for i in range(w.shape[0]):
-        x, y, ww, wh = w[i, 0], w[i, 1], w[i, 2], w[i, 3]
-        frac = _box_count(ii, x, y, ww, wh) / (ww * wh)
-        level = 1 if frac >= lo and frac <= hi else 0
-        if level and edges:
-            bw, bh = max(1.0, np.rint(ww * band)), max(1.0, np.rint(wh * band))
-            if (_box_count(ii, x, y, bw, wh) > 0 and _box_count(ii, x + ww - bw, y, bw, wh) > 0
-                    and _box_count(ii, x, y, ww, bh) > 0 and _box_count(ii, x, y + wh - bh, ww, bh) > 0):
-                level = 2
-        out[i] = level
+        out[i] = _occupied_one(ii, w[i, 0], w[i, 1], w[i, 2], w[i, 3], lo, hi, edges, band)
+
+
+@numba.njit(cache=True, nogil=True)
+def _occupied_keys_kernel(ii, key, lo, hi, edges, band, out):  # pragma: no cover - compiled
+    mask = (1 << 16) - 1
+    for i in range(len(key)):
+        k = key[i]
+        out[i] = _occupied_one(ii, float((k >> 48) & mask), float((k >> 32) & mask), float((k >> 16) & mask),
+                               float(k & mask), lo, hi, edges, band)
 
 
 def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min_pixels: int = 3,
@@ -443,10 +493,12 @@ def _job_batches(jobs: np.ndarray, limit: int) -> list[np.ndarray]:
     return out
 
 
-def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None
+def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None, keys: bool = False
                    ) -> Iterator[tuple[tuple[int, int, int, int], np.ndarray]]:
     """Windows grouped by the crop their features are computed on: ``((x0, y0, x1, y1), windows)``
-    per crop, made as they are asked for (one crop's windows alive at a time; a rack's are tens of MB).
+    per crop, made as they are asked for (one crop's windows alive at a time; a rack's are up to
+    200 MB as (n, 4) float64, so with ``keys`` they come as (n,) int64 packed keys, 8 bytes a
+    window, in the same order: :func:`windows_of_keys` makes the boxes).
 
     ``stats["placed"]`` (when given) adds up the windows placed (before the occupancy test,
     snapping and deduplication; a window placed twice counts twice).
@@ -463,11 +515,11 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
                 ww, wh = s * math.sqrt(a), s / math.sqrt(a)
                 if ww <= w and wh <= h and min(ww, wh) >= MIN_SIDE:
                     parts.append(_place(0, 0, w, h, ww, wh, params.shift))
-        wins = dedupe_windows(np.concatenate(parts)) if parts else np.zeros((0, 4))
+        found = _window_keys(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
         if stats is not None:
-            stats["placed"] = stats.get("placed", 0) + len(wins)
-        if len(wins):
-            yield (0, 0, w, h), wins
+            stats["placed"] = stats.get("placed", 0) + len(found)
+        if len(found):
+            yield (0, 0, w, h), (found if keys else _from_keys(found))
         return
     m = params.margin
     mask = clean_occupancy(img, neighbours=params.clean)
@@ -519,20 +571,20 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
             stats["placed"] = stats.get("placed", 0) + placed
         if not parts:
             continue
-        keys = _distinct_keys(np.concatenate(parts))
+        found = _distinct_keys(np.concatenate(parts))
         del parts
         side = (1 << 16) - 1
-        keys = keys[np.minimum((keys >> 16) & side, keys & side) >= min(MIN_SIDE, params.min_size)]
-        if params.snap and len(keys) and params.min_occupied > 0:
-            keys = keys[_key_counts(occ, keys) >= params.min_occupied]
-        if not len(keys):
+        found = found[np.minimum((found >> 16) & side, found & side) >= min(MIN_SIDE, params.min_size)]
+        if params.snap and len(found) and params.min_occupied > 0:
+            found = found[_key_counts(occ, found) >= params.min_occupied]
+        if not len(found):
             continue
-        wins = [_from_keys(keys)]
-        del keys
         # the crop: every window, its context and the parts' padding (a third of its size) on each
         # side; the windows handed over (popped: this frame keeps no reference while the caller
         # filters them)
-        yield feature_crop(wins[0], (h, w), pad=params.context + 1 / 3), wins.pop()
+        crop = _key_crop(found, (h, w), pad=params.context + 1 / 3)
+        found = [found if keys else _from_keys(found)]
+        yield crop, found.pop()
 
 
 def _merge_boxes(boxes: np.ndarray) -> np.ndarray:
