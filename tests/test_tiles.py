@@ -152,11 +152,8 @@ def test_tiles_of_plans_on_grown_windows_a_chunk_at_a_time():
 
     rng = np.random.default_rng(4)
     img = plant_slice((600, 800), 4)
-    w = random_windows(rng, 2500, img.shape, sizes=(4, 900))
+    w = np.floor(np.abs(random_windows(rng, 2500, img.shape, sizes=(4, 900)))) + 1    # whole pixels, as keys hold
     ch = channels(img)
-    fw = grow_windows(w, 0.1)
-    want = plan_tiles(fw, window_levels(fw, LAYOUT))
-    w = np.floor(np.abs(w)) + 1                     # whole pixels: the windows keys can hold
     fw = grow_windows(w, 0.1)
     want = plan_tiles(fw, window_levels(fw, LAYOUT))
     keys = _window_keys(w)                          # sorted: the windows in key order

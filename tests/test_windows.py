@@ -202,3 +202,29 @@ def test_region_windows_are_made_one_crop_at_a_time():
     crops = list(region_windows(img, WindowParams(), stats=stats))
     assert len(crops) == 2 and stats["placed"] >= sum(len(w) for _, w in crops)
     np.testing.assert_array_equal(np.concatenate([w for _, w in crops]), np.concatenate([w for _, w in gen]))
+
+
+def test_region_windows_as_keys_are_the_windows():
+    """keys=True hands the same windows over as packed keys (8 bytes a window), with the same
+    crops; the occupancy tests give the same levels on keys as on boxes, and the crop found from
+    the keys is feature_crop's."""
+    from slicetrack.detection.windows import _key_crop, feature_crop, occupied_windows, region_windows, \
+        windows_of_keys
+
+    img = np.zeros((300, 600), np.uint8)
+    ring(img, 60, 60, 20)
+    ring(img, 450, 200, 30)
+    img[250:253, 20:580] = 120
+    occ = occupancy_integral(img)
+    for params in (WindowParams(), FAITHFUL_WINDOWS):
+        boxes = list(region_windows(img, params))
+        keys = list(region_windows(img, params, keys=True))
+        assert len(boxes) == len(keys) >= 1
+        for (crop_b, b), (crop_k, k) in zip(boxes, keys):
+            assert crop_b == crop_k and k.dtype == np.int64 and k.ndim == 1
+            np.testing.assert_array_equal(windows_of_keys(k), b)
+            for edges in (False, True):
+                np.testing.assert_array_equal(occupied_windows(occ, k, share=(0.02, 0.6), edges=edges),
+                                              occupied_windows(occ, b, share=(0.02, 0.6), edges=edges))
+            for pad in (0.0, 0.1 + 1 / 3):
+                assert _key_crop(k, img.shape, pad=pad) == feature_crop(b, img.shape, pad=pad)

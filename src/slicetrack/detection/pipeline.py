@@ -151,7 +151,10 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         t = time.perf_counter()
         seq_path, result = slice_file(cloud_path, out / f"seq-{name}", params=sp, cloud=cloud, progress=progress)
         timings[f"slice {name}"] = time.perf_counter() - t
-        m = result.mapping
+        # the slices' points are all the rest reads; their pixels (4 bytes an in-slice point, a
+        # quarter of the xyz array) only made the images
+        m, offsets, indices = result.mapping, result.offsets, result.indices
+        del result
         if m.frames < params.min_frames:
             raise EmptyCloudError(f"{cloud_path}: {m.frames} frames of {sp.interval} m along {name} "
                                   f"(the cloud spans {m.c_max - m.c_min:.3f} m): too small to slice")
@@ -165,7 +168,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         res = MDPTracker(tracker_model).track(folder.read_image, folder.frames, props, progress=progress)
         timings[f"tracking {name}"] = time.perf_counter() - t
         t = time.perf_counter()
-        good, bad = recover_sequence(res.tracks, cloud.xyz, m, result.offsets, result.indices,
+        good, bad = recover_sequence(res.tracks, cloud.xyz, m, offsets, indices,
                                      params=params.recovery, sequence=name, progress=progress)
         timings[f"recovery {name}"] = time.perf_counter() - t
         recovered += good
