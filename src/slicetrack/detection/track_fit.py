@@ -143,16 +143,17 @@ class FramePoints:
         return cand[(np.abs(cc - col) <= reach) & (np.abs(rr - row) <= reach)]
 
     def get(self, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(indices, col, row)`` of frame ``frame``'s points: (n,) int64 and two (n,) int32.
+        """``(indices, col, row)`` of frame ``frame``'s points: (n,) of the index's dtype (int32 for
+        a cloud under 2**31 points; a view of it, not a copy) and two (n,) int32.
 
-        Kept for the :attr:`KEEP_FRAMES` frames read last (16 bytes a point). A track, its trims,
+        Kept for the :attr:`KEEP_FRAMES` frames read last (8 bytes a point). A track, its trims,
         the runs followed past it and the strips joined read the same frames again and again: with
         the oldest frame going first instead of the least recently read one, the large plant's
         frames were computed 58 times each, 83 of its 384 s of recovery.
         """
         hit = self._cache.pop(frame, None)
         if hit is None:
-            idx = np.asarray(self.indices[self.offsets[frame - 1]:self.offsets[frame]], dtype=np.int64)
+            idx = self.indices[self.offsets[frame - 1]:self.offsets[frame]]
             m = self.mapping
             p = np.asarray(self.xyz[idx], dtype=np.float64)    # relative to the cloud's origin, as slicing saw them
             col = np.floor((p @ m.u - m.a_min) / m.pixel).astype(np.int32)
@@ -188,7 +189,7 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
         fr.append(np.full(int(inside.sum()), int(f), np.int64))
     if not out:
         return (np.zeros(0, np.int64), np.zeros(0, np.int64)) if frames else np.zeros(0, np.int64)
-    idx, first = unique_indices(np.concatenate(out), return_index=True)
+    idx, first = unique_indices(np.concatenate(out).astype(np.int64, copy=False), return_index=True)
     return (idx, np.concatenate(fr)[first]) if frames else idx
 
 
