@@ -45,10 +45,13 @@ def scene(preset: str, seed: int, noise: float, density: float = 1.0) -> Path:
 
 
 class PeakRSS:
-    """Samples this process's resident set every 20 ms (``/proc/self/status``)."""
+    """Samples this process's resident set every 20 ms (``/proc/self/status``): the peak, and the
+    peak while each ``stage`` lasted (set it from a progress callback)."""
 
     def __init__(self) -> None:
         self.peak = self.now()
+        self.stage = "start"
+        self.stage_peaks: dict[str, int] = {}
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
 
@@ -61,7 +64,9 @@ class PeakRSS:
 
     def _run(self) -> None:
         while not self._stop.wait(0.02):
-            self.peak = max(self.peak, self.now())
+            now, stage = self.now(), self.stage
+            self.peak = max(self.peak, now)
+            self.stage_peaks[stage] = max(self.stage_peaks.get(stage, 0), now)
 
     def __enter__(self) -> "PeakRSS":
         self._t.start()
@@ -92,9 +97,14 @@ def run_detect(cloud: Path, out: Path, axes: tuple[str, ...], *, model: str | No
     trim_heap()
     base = PeakRSS.now()
     with PeakRSS() as rss:
-        run = detect_cloud(cloud, out, model=model, params=DetectParams(axes=axes, workers=workers))
+        def progress(stage: str, done: int, total: int) -> None:
+            rss.stage = stage
+
+        run = detect_cloud(cloud, out, model=model, params=DetectParams(axes=axes, workers=workers),
+                           progress=progress)
     return {"cylinders": run.cylinders, "timings": run.timings, "points": run.run["input"]["points"],
-            "peak_over_base": rss.peak - base}
+            "peak_over_base": rss.peak - base,
+            "stage_peaks_over_base": {k: v - base for k, v in rss.stage_peaks.items()}}
 
 
 def evaluate(det, truth_path: Path, axes) -> dict:
@@ -177,8 +187,12 @@ def speed(args) -> None:
     print(f"  peak resident set over the {'warm' if args.warm else 'freshly imported'} interpreter "
           f"{res['peak_over_base'] / 2**20:,.0f} MiB = {res['peak_over_base'] / xyz_bytes:.2f} x the xyz array "
           f"(target < 2)")
+    # a stage runs from its first progress report to the next stage's: "write" holds the model's
+    # loading and the first slices' proposals, "proposals" the rest of them
+    print("  peak by stage: " + ", ".join(f"{k} {v / xyz_bytes:.2f}x" for k, v in res["stage_peaks_over_base"].items()))
     write(f"speed-{args.preset}", {"points": n, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
-                                   "peak_over_base": res["peak_over_base"], "warm": args.warm,
+                                   "peak_over_base": res["peak_over_base"],
+                                   "stage_peaks_over_base": res["stage_peaks_over_base"], "warm": args.warm,
                                    "workers": args.workers, "xyz_bytes": xyz_bytes})
 
 
