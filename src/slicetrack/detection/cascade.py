@@ -233,8 +233,8 @@ class CascadeDetector:
                 if not len(keys):
                     continue
             ch = channels(img[y0:y1, x0:x1])
-            # tile by tile, keeping with ``compact`` only what a decision reads: a rack's region holds
-            # half a million windows, and their grown copies and five scores each were 120 MB a slice
+            # tile by tile, keeping with ``compact`` only what a decision reads: a rack region holds
+            # millions of windows, and their grown copies and five scores each were 120 MB and more
             got_idx, got_val, rows, rows_of = [], {k: [] for k in outs if k != "windows"}, [], []
             for index, tw, fw, tile in tiles_of(ch, keys, L, self.ferns.patch_size, offset=(x0, y0),
                                                 context=self.windows.context):
@@ -432,7 +432,7 @@ class CascadeDetector:
         return onto_threshold(probability, float(self.thresholds.strips), self.final_threshold)
 
     def merge_strips(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
-                    orient: tuple[str, ...], *, cut: float, bands: np.ndarray | None = None,
+                     orient: tuple[str, ...], *, cut: float, bands: np.ndarray | None = None,
                      occupancy: np.ndarray | None = None):
         """The cascade's proposals (boxes (n, 4), scores, part scores and labels, best first) and the
         strips whose score (:meth:`strip_scores`) is at least ``cut``, suppressed together (best
