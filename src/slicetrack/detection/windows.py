@@ -250,12 +250,10 @@ def _key_crop(keys: np.ndarray, shape: tuple[int, int], *, pad: float) -> tuple[
 @numba.njit(cache=True, nogil=True)
 def _key_extremes(key, pad):  # pragma: no cover - compiled
     """Smallest left and top, largest right and bottom edge, largest padding across and down."""
-    mask = (1 << 16) - 1
     x_min = y_min = np.inf
     x_max = y_max = pw = ph = -np.inf
     for i in range(len(key)):
-        k = key[i]
-        x, y, ww, wh = float((k >> 48) & mask), float((k >> 32) & mask), float((k >> 16) & mask), float(k & mask)
+        x, y, ww, wh = _key_box(key[i])
         x_min, y_min = min(x_min, x), min(y_min, y)
         x_max, y_max = max(x_max, x + ww), max(y_max, y + wh)
         pw, ph = max(pw, ww * pad), max(ph, wh * pad)
@@ -324,6 +322,13 @@ def windows_of_keys(keys: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _key_box(k):  # pragma: no cover - compiled
+    """The window (left, top, width, height) of one key of :func:`_window_keys`, as floats."""
+    mask = (1 << 16) - 1
+    return float((k >> 48) & mask), float((k >> 32) & mask), float((k >> 16) & mask), float(k & mask)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _box_count(ii, x, y, ww, wh):  # pragma: no cover - compiled
     """:func:`window_counts` of one window, clipped the same way."""
     hmax, wmax = ii.shape[0] - 1, ii.shape[1] - 1
@@ -355,11 +360,9 @@ def _occupied_kernel(ii, w, lo, hi, edges, band, out):  # pragma: no cover - com
 
 @numba.njit(cache=True, nogil=True)
 def _occupied_keys_kernel(ii, key, lo, hi, edges, band, out):  # pragma: no cover - compiled
-    mask = (1 << 16) - 1
     for i in range(len(key)):
-        k = key[i]
-        out[i] = _occupied_one(ii, float((k >> 48) & mask), float((k >> 32) & mask), float((k >> 16) & mask),
-                               float(k & mask), lo, hi, edges, band)
+        x, y, ww, wh = _key_box(key[i])
+        out[i] = _occupied_one(ii, x, y, ww, wh, lo, hi, edges, band)
 
 
 def candidate_regions(image: np.ndarray, *, link: int | tuple[int, int] = 3, min_pixels: int = 3,
@@ -658,21 +661,14 @@ def _key_counts(integral: np.ndarray, key: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def _key_counts_kernel(ii, key, out):  # pragma: no cover - compiled
-    mask = (1 << 16) - 1
     for i in range(len(key)):
-        k = key[i]
-        out[i] = _box_count(ii, float((k >> 48) & mask), float((k >> 32) & mask), float((k >> 16) & mask),
-                            float(k & mask))
+        x, y, ww, wh = _key_box(key[i])
+        out[i] = _box_count(ii, x, y, ww, wh)
 
 
 @numba.njit(cache=True, nogil=True)
 def _keys_kernel(key, out):  # pragma: no cover - compiled
-    mask = (1 << 16) - 1
     for i in range(len(key)):
-        k = key[i]
-        out[i, 0] = (k >> 48) & mask
-        out[i, 1] = (k >> 32) & mask
-        out[i, 2] = (k >> 16) & mask
-        out[i, 3] = k & mask
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = _key_box(key[i])
 
 
