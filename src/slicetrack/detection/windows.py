@@ -229,20 +229,20 @@ def feature_crop(windows: np.ndarray, shape: tuple[int, int], *, pad: float) -> 
     """(x0, y0, x1, y1) 0-based crop of a slice of ``shape`` holding every window plus ``pad`` of its
     size on every side."""
     w = np.asarray(windows, float)
-    h, wd = shape
-    px = int(np.ceil((w[:, 2] * pad).max())) + 2
-    py = int(np.ceil((w[:, 3] * pad).max())) + 2
-    x0, y0 = max(0, int(np.floor(w[:, 0].min())) - 1 - px), max(0, int(np.floor(w[:, 1].min())) - 1 - py)
-    x1 = min(wd, int(np.ceil((w[:, 0] + w[:, 2]).max())) + px)
-    y1 = min(h, int(np.ceil((w[:, 1] + w[:, 3]).max())) + py)
-    return x0, y0, x1, y1
+    return _crop(shape, w[:, 0].min(), w[:, 1].min(), (w[:, 0] + w[:, 2]).max(), (w[:, 1] + w[:, 3]).max(),
+                 (w[:, 2] * pad).max(), (w[:, 3] * pad).max())
 
 
 def _key_crop(keys: np.ndarray, shape: tuple[int, int], *, pad: float) -> tuple[int, int, int, int]:
     """:func:`feature_crop` of the windows of ``keys`` (n,), without making them."""
-    x_min, y_min, x_max, y_max, pw, ph = _key_extremes(np.ascontiguousarray(keys, np.int64), float(pad))
+    return _crop(shape, *_key_extremes(np.ascontiguousarray(keys, np.int64), float(pad)))
+
+
+def _crop(shape: tuple[int, int], x_min, y_min, x_max, y_max, pad_x, pad_y) -> tuple[int, int, int, int]:
+    """The crop of :func:`feature_crop` from the windows' extremes: smallest left and top, largest
+    right and bottom edge, largest padding across and down."""
     h, wd = shape
-    px, py = int(np.ceil(pw)) + 2, int(np.ceil(ph)) + 2
+    px, py = int(np.ceil(pad_x)) + 2, int(np.ceil(pad_y)) + 2
     x0, y0 = max(0, int(np.floor(x_min)) - 1 - px), max(0, int(np.floor(y_min)) - 1 - py)
     return x0, y0, min(wd, int(np.ceil(x_max)) + px), min(h, int(np.ceil(y_max)) + py)
 
