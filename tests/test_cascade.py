@@ -5,11 +5,14 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from slicetrack.detection.cascade import Thresholds
 from slicetrack.detection.detector_files import load_detector, save_detector
 from slicetrack.detection.parts import PartLayout
 from slicetrack.detection.windows import WindowParams
+from slicetrack.errors import ParameterError
+from slicetrack.geometry.boxes import suppress_contained
 from slicetrack.trainer.detector import DetectorTrainingParams, _calibrate, _fit, _mine, calibrate_final, validate
 from slicetrack.trainer.examples import Examples, frame_examples, window_crop_features
 
@@ -83,6 +86,26 @@ def test_cascade_fit_calibrate_mine_save_load(tmp_path):
     np.testing.assert_array_equal(a.scores, b.scores)
     assert isinstance(again.thresholds, Thresholds) and doc["provenance"]["test"] is True
     assert again.extend and doc["params"]["extend_arcs"] is True
+    # boxes inside better ones dropped after the last NMS: a subset of the proposals, none held by a
+    # better one, and the share saved with the model; a model saved before it has it off
+    assert again.thresholds.contained == 0
+    loose = mined.with_thresholds(provisional)                       # many boxes, some inside others
+    held_in = loose.with_thresholds(replace(provisional, contained=0.5))
+    dropped = 0
+    for img, _ in held:
+        plain, fewer = loose.detect(img), held_in.detect(img)
+        assert {tuple(b) for b in fewer.boxes.tolist()} <= {tuple(b) for b in plain.boxes.tolist()}
+        keep = suppress_contained(plain.boxes, plain.scores, share=0.5)
+        np.testing.assert_array_equal(fewer.boxes, plain.boxes[keep])
+        np.testing.assert_array_equal(fewer.scores, plain.scores[keep])
+        assert fewer.stages["merged"] == len(plain.boxes) and fewer.stages["proposals"] == len(fewer.boxes)
+        dropped += len(plain.boxes) - len(fewer.boxes)
+    assert dropped > 0
+    save_detector(tmp_path / "held", held_in, pixel=0.01, render={"mode": "log", "saturate": 16, "floor_level": 64},
+                  provenance={})
+    assert load_detector(tmp_path / "held")[0].thresholds.contained == 0.5
+    with pytest.raises(ParameterError, match="contained"):
+        Thresholds(contained=1.5)
 
 
 def _vessel_slice():

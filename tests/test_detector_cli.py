@@ -13,6 +13,7 @@ import pytest
 
 from slicetrack.cli import main
 from slicetrack.datasets.sequence import SequenceFolder
+from slicetrack.errors import ParameterError
 from slicetrack.evaluation.proposals import evaluate_sequence, sequence_truth
 
 
@@ -186,6 +187,10 @@ def test_faithful_training_is_the_papers_cascade(tmp_path, capsys, recorded_dete
     assert ours["params"].verifier and ours["params"].extend_arcs and ours["windows"] is None
     assert not paper["params"].verifier and not paper["params"].extend_arcs and paper["windows"] == FAITHFUL_WINDOWS
     assert trainer.faithful(ours["params"]) == (paper["params"], FAITHFUL_WINDOWS)
+    # the paper's NMS alone; ours drops boxes inside better ones too
+    assert ours["params"].contained == 0.8 and paper["params"].contained == 0
+    with pytest.raises(ParameterError, match="contained"):
+        trainer.DetectorTrainingParams(contained=1.2)
 
 
 def test_the_strip_stage_adds_variant_ingredients_and_fits_afterwards_the_same(data, tmp_path):

@@ -236,7 +236,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         progress = _Progress(not args.quiet)
         try:
             prov = train_strips(args.output, sequences=args.sequences, verifier_sequences=args.verifier_sequences,
-                                params=DetectorTrainingParams(seed=args.seed, strip_flanges=args.strip_flanges),
+                                params=DetectorTrainingParams(seed=args.seed, strip_flanges=args.strip_flanges,
+                                                              contained=args.contained),
                                 progress=progress)
         finally:
             progress.close()
@@ -255,7 +256,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
                                     negatives_per_frame=args.negatives_per_frame,
                                     max_false_per_frame=args.max_false_per_frame, profiles=args.profiles,
-                                    strip_flanges=args.strip_flanges)
+                                    strip_flanges=args.strip_flanges, contained=args.contained)
     windows = None
     if args.faithful:
         params, windows = faithful(params)
@@ -348,9 +349,10 @@ def _stage_table(stages: dict, frames: int) -> str:
              "edges": "edge support", "root": "root filter", "parts": "part-based score",
              "ferns": "fern ensemble", "verifier": "verifier", "nms": "after NMS",
              "strips": "strip candidates", "strips kept": "strips kept", "rings": "rings found",
-             "proposals": "proposals"}
-    # the strips and rings are found apart from the windows: no share rejected
-    fresh = {"strips", "rings", "proposals"}
+             "merged": "after last NMS", "proposals": "proposals"}
+    # the strips and rings are found apart from the windows: no share rejected (the proposals
+    # are a share of the merged ones where boxes inside better ones are dropped)
+    fresh = {"strips", "rings", "merged"} | (set() if "merged" in stages else {"proposals"})
     gt = stages.get("gt")
     lines = [f"{'stage':<18}{'windows':>14}{'per frame':>12}{'rejected':>10}"
              + (f"{'gt still covered':>18}" if gt else "")]
@@ -531,6 +533,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "and --verifier-sequences it was trained on (the result is the model trained whole)")
     p.add_argument("--strip-flanges", action="store_true",
                    help="cut strip candidates at flange collars too (not yet in the shipped model)")
+    p.add_argument("--contained", type=float, default=0.8, metavar="SHARE",
+                   help="drop a proposal with this share of its box inside a larger, better one (default 0.8; 0: off)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_train_detector)
 

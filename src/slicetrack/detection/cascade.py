@@ -32,7 +32,7 @@ from slicetrack.detection.trees import BoostedTrees
 from slicetrack.detection.windows import WindowParams, occupancy_integral, occupied_windows, region_windows, \
     windows_of_keys
 from slicetrack.errors import ParameterError
-from slicetrack.geometry.boxes import iou_matrix, nms
+from slicetrack.geometry.boxes import iou_matrix, nms, suppress_contained
 
 __all__ = ["Thresholds", "Detections", "CascadeDetector", "orientation_features", "verifier_features"]
 
@@ -51,6 +51,12 @@ class Thresholds:
     in px of its longest side; one more threshold than edges; empty: ``verifier`` for every
     window). Each band's probability is mapped onto ``verifier``
     (:func:`~slicetrack.detection.score_maps.onto_threshold`), which stays the one cut.
+
+    ``contained`` (0: off, models before it) drops, after the last NMS, a proposal with at least
+    that share of its box inside a larger (1.2x the area), better-scoring one
+    (:func:`~slicetrack.geometry.boxes.suppress_contained`): one side line of a wide pipe's strip,
+    or an arc of a ring, inside the proposal of the whole ingredient, whose IoU with it is too low
+    for NMS.
     """
 
     occupancy_min: float = 0.0
@@ -65,8 +71,11 @@ class Thresholds:
     strips: float = 0.5
     bands: tuple[float, ...] = ()
     verifier_bands: tuple[float, ...] = ()
+    contained: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.contained <= 1:
+            raise ParameterError(f"contained is a share of a box, in [0, 1] (0: off), not {self.contained}")
         object.__setattr__(self, "bands", band_edges(self.bands))
         object.__setattr__(self, "verifier_bands", tuple(float(v) for v in self.verifier_bands))
         if (self.bands or self.verifier_bands) and len(self.verifier_bands) != len(self.bands) + 1:
@@ -397,6 +406,10 @@ class CascadeDetector:
             boxes, scores, part_scores, orient, bands, ring_counts = self.merge_rings(
                 s["image"], boxes, scores, part_scores, orient, bands=bands)
             extra_counts.update(ring_counts)
+        if t.contained > 0:
+            boxes, scores, part_scores, orient, bands, held_counts = self.drop_contained(
+                boxes, scores, part_scores, orient, bands)
+            extra_counts.update(held_counts)
         counts = s.get("counts", {"edges": n, "root": int(pass_root.sum())})    # compact scores count apart
         stages = {"windows": int(s["scanned"]), "occupancy": int(s["occupied"]), "edges": counts["edges"],
                   "root": counts["root"], "parts": int(pass_parts.sum()),
@@ -460,6 +473,19 @@ class CascadeDetector:
                              np.full(len(extra_scores), band, np.int64)])
         counts["proposals"] = int(len(keep))
         return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), bd[keep], counts
+
+    def drop_contained(self, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
+                           orient: tuple[str, ...], bands: np.ndarray | None = None):
+        """The proposals (boxes (n, 4), scores, part scores, labels and bands) without those held in
+        better ones (``thresholds.contained``; best first), with the counts of the stage table
+        (``merged``: before, ``proposals``: after): ``(boxes, scores, part_scores, labels, bands,
+        counts)``."""
+        boxes = np.asarray(boxes, float).reshape(-1, 4)
+        keep = suppress_contained(boxes, scores, share=self.thresholds.contained)
+        bd = np.zeros(len(boxes), np.int64) if bands is None else np.asarray(bands, np.int64)
+        counts = {"merged": int(len(boxes)), "proposals": int(len(keep))}
+        return (boxes[keep], np.asarray(scores, float)[keep], np.asarray(part_scores, float)[keep],
+                tuple(orient[i] for i in keep), bd[keep], counts)
 
     def ring_scores(self, quality: np.ndarray) -> np.ndarray:
         """(n,) proposal scores of rings of ``quality`` (n,) in 0..1: from the final threshold up to

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["intersection_matrix", "iou_matrix", "iou", "nms"]
+__all__ = ["intersection_matrix", "iou_matrix", "iou", "nms", "suppress_contained"]
 
 
 def intersection_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -88,3 +88,45 @@ def nms(boxes: np.ndarray, scores: np.ndarray, *, threshold: float = 0.5, max_ke
         overlap = np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
         order = rest[overlap <= threshold]
     return np.asarray(keep, dtype=np.int64)
+
+
+def suppress_contained(boxes: np.ndarray, scores: np.ndarray, *, share: float, area_ratio: float = 1.2) -> np.ndarray:
+    """Greedy suppression of boxes held inside better ones (after NMS, which lets a box through
+    whatever share of it lies inside another as long as their IoU is low).
+
+    Best score first, a box is dropped when at least ``share`` of its area lies inside a box kept
+    before it (as good or better) of at least ``area_ratio`` times its area. Like :func:`nms` the boxes kept
+    above a score are the same whatever the lowest score given: a box's fate depends on better ones
+    only.
+
+    Parameters
+    ----------
+    boxes : (n, 4)
+    scores : (n,)
+    share : float
+        In (0, 1]: the share of a box inside the other for it to be dropped.
+    area_ratio : float
+
+    Returns
+    -------
+    (k,) int64
+        Indices of the kept boxes, best score first.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    if not 0 < share <= 1:
+        raise ValueError(f"share must be in (0, 1], not {share}")
+    order = np.argsort(-scores, kind="stable")
+    if len(order) < 2:
+        return order.astype(np.int64)
+    inside = intersection_matrix(boxes, boxes) / np.maximum(boxes[:, 2] * boxes[:, 3], 1e-12)[:, None]
+    area = boxes[:, 2] * boxes[:, 3]
+    # holds[i, j]: box j holds box i
+    holds = (inside >= share) & (area[None, :] >= area_ratio * area[:, None])
+    kept = np.zeros(len(boxes), bool)
+    out = []
+    for i in order:
+        if not (holds[i] & kept).any():
+            kept[i] = True
+            out.append(i)
+    return np.asarray(out, dtype=np.int64)

@@ -105,6 +105,10 @@ class DetectorTrainingParams:
         Edges (px, the window's longest side) of the size bands that each get their own verifier
         threshold, calibrated together for the most held-back hits at ``max_false_per_frame``
         (:func:`~slicetrack.trainer.band_thresholds.calibrate_bands`); empty: one threshold.
+    contained : float
+        The model's :attr:`~slicetrack.detection.cascade.Thresholds.contained`: a proposal with this
+        share of its box inside a larger, better one is dropped after the last NMS (0: off; the
+        faithful version has it off). Set before the final thresholds are calibrated, which see it.
     n_ferns, n_comparisons : int
         Base classifiers E and pixel comparisons Q of the ensemble (TLD: 10 and 13, for a tracker
         that learns online from thousands of patches; a detector trained once on ~10^4 windows fills
@@ -134,8 +138,11 @@ class DetectorTrainingParams:
     strip_context: bool = True
     strip_flanges: bool = False
     verifier_bands: tuple[float, ...] = (10.0, 30.0, 100.0)
+    contained: float = 0.8
 
     def __post_init__(self) -> None:
+        if not 0 <= self.contained <= 1:
+            raise ParameterError(f"contained is a share of a box in [0, 1] (0: off), not {self.contained}")
         if self.negatives_per_frame < 1 or self.mining_rounds < 0 or self.held_out_every < 2:
             raise ParameterError("negatives-per-frame >= 1, mining rounds >= 0, held-out-every >= 2")
         if not all(0 < r <= 1 for r in self.stage_recall):
@@ -148,7 +155,8 @@ class DetectorTrainingParams:
 def faithful(params: DetectorTrainingParams) -> tuple[DetectorTrainingParams, WindowParams]:
     """The paper's cascade as it is, for the side-by-side comparison: ``params`` without our verifier,
     growing arcs, strips and rings, and the 7.1 windows (square, >= 40 px, exhaustive)."""
-    return replace(params, verifier=False, extend_arcs=False, strips=False, rings=False), FAITHFUL_WINDOWS
+    return (replace(params, verifier=False, extend_arcs=False, strips=False, rings=False, contained=0.0),
+            FAITHFUL_WINDOWS)
 
 
 def _fit(ex: Examples, layout: PartLayout, params: DetectorTrainingParams,
@@ -476,7 +484,8 @@ def train_detector(
     if held:
         if progress:
             progress("calibrating", 0, 1)
-        detector.thresholds = _calibrate(detector, held, params.stage_recall, ferns=params.verifier)
+        detector.thresholds = replace(_calibrate(detector, held, params.stage_recall, ferns=params.verifier),
+                                      contained=params.contained)
         if progress:
             progress("calibrating", 1, 1)
         if params.verifier:
@@ -570,6 +579,7 @@ def train_strips(
     p = doc["params"]
     prov = dict(doc.get("provenance", {}))
     validation = dict(prov.get("validation", {}))
+    detector = detector.with_thresholds(replace(detector.thresholds, contained=params.contained))
     if params.verifier_bands:
         # the verifier's band thresholds first, as train_detector sets them before the strips
         if progress:
@@ -583,7 +593,7 @@ def train_strips(
     prov["training"] = {**prov.get("training", {}), **{k: getattr(params, k) for k in
                                                         ("strips", "strip_trees", "strip_false_per_frame",
                                                          "strip_frame_step", "strip_context", "strip_flanges",
-                                                         "verifier_bands", "max_false_per_frame")}}
+                                                         "verifier_bands", "max_false_per_frame", "contained")}}
     prov["thresholds"] = asdict(detector.thresholds)
     prov["strips_seconds"] = round(time.perf_counter() - t0, 1)
     prov["summary"] = _summary(prov["validation"])

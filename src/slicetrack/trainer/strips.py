@@ -79,6 +79,15 @@ def _context_trees(frames: list, groups: np.ndarray, trees: int, seed: int) -> t
     return _fit(rows, trees, seed), ""
 
 
+def _contained(detector: CascadeDetector, merged: tuple) -> tuple:
+    """The output of ``detector.merge_strips`` without the proposals held in better ones, as the
+    detector's :meth:`~slicetrack.detection.cascade.CascadeDetector.decide` drops them (greedy in
+    score order, so the cut found on them holds)."""
+    if detector.thresholds.contained <= 0:
+        return merged
+    return detector.drop_contained(*merged[:5])
+
+
 def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel: float,
                     params: StripParams | None = None, trees: int = 200, seed: int = 0,
                     max_added_false: float = 1.2, context: bool = True,
@@ -147,8 +156,8 @@ def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel
         img = image() if callable(image) else image
         det = detector.detect(img)
         held_props.append((det, FrameTruth(*truth)))
-        boxes, scores, part_scores, _, _, _ = out.merge_strips(img, det.boxes, det.scores, det.part_scores,
-                                                            det.orientation, cut=0.0)
+        merged = out.merge_strips(img, det.boxes, det.scores, det.part_scores, det.orientation, cut=0.0)
+        boxes, scores, part_scores = _contained(out, merged)[:3]
         m = match_frame(held_props[-1][1], boxes, scores)
         false_strip.append(scores[(m.kind == 0) & np.isnan(part_scores)])
         if progress:
@@ -160,8 +169,8 @@ def fit_strip_stage(detector: CascadeDetector, train: list, held: list, *, pixel
     matches = []
     for (image, _), (det, t) in zip(held, held_props):
         img = image() if callable(image) else image
-        boxes, scores = out.merge_strips(img, det.boxes, det.scores, det.part_scores, det.orientation,
-                                         cut=final)[:2]
+        boxes, scores = _contained(out, out.merge_strips(img, det.boxes, det.scores, det.part_scores,
+                                                         det.orientation, cut=final))[:2]
         matches.append((t, match_frame(t, boxes, scores)))
     ev = evaluate(matches).at()
     figures = {"examples": examples, "threshold": cut, "max_added_false": max_added_false,
