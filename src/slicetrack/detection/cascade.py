@@ -475,7 +475,7 @@ class CascadeDetector:
         return allb[keep], alls[keep], ps[keep], tuple(labels[i] for i in keep), bd[keep], counts
 
     def drop_contained(self, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
-                           orient: tuple[str, ...], bands: np.ndarray | None = None):
+                       orient: tuple[str, ...], bands: np.ndarray | None = None):
         """The proposals (boxes (n, 4), scores, part scores, labels and bands) without those held in
         better ones (``thresholds.contained``; best first), with the counts of the stage table
         (``merged``: before, ``proposals``: after): ``(boxes, scores, part_scores, labels, bands,

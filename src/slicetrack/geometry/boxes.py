@@ -52,6 +52,13 @@ def iou(a, b) -> float:
     return float(iou_matrix(np.asarray(a)[None], np.asarray(b)[None])[0, 0])
 
 
+def _best_first(boxes, scores) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boxes (n, 4) and scores (n,) as float64, and the order of the scores, best first (stable)."""
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    return boxes, scores, np.argsort(-scores, kind="stable")
+
+
 def nms(boxes: np.ndarray, scores: np.ndarray, *, threshold: float = 0.5, max_keep: int | None = None) -> np.ndarray:
     """Greedy non-maximum suppression.
 
@@ -68,9 +75,7 @@ def nms(boxes: np.ndarray, scores: np.ndarray, *, threshold: float = 0.5, max_ke
     (k,) int64
         Indices of the kept boxes, best score first.
     """
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
-    order = np.argsort(-scores, kind="stable")
+    boxes, scores, order = _best_first(boxes, scores)
     x0, y0 = boxes[:, 0], boxes[:, 1]
     x1, y1 = x0 + boxes[:, 2], y0 + boxes[:, 3]
     area = boxes[:, 2] * boxes[:, 3]
@@ -112,11 +117,9 @@ def suppress_contained(boxes: np.ndarray, scores: np.ndarray, *, share: float, a
     (k,) int64
         Indices of the kept boxes, best score first.
     """
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
     if not 0 < share <= 1:
         raise ValueError(f"share must be in (0, 1], not {share}")
-    order = np.argsort(-scores, kind="stable")
+    boxes, scores, order = _best_first(boxes, scores)
     if len(order) < 2:
         return order.astype(np.int64)
     inside = intersection_matrix(boxes, boxes) / np.maximum(boxes[:, 2] * boxes[:, 3], 1e-12)[:, None]

@@ -82,7 +82,9 @@ def _context_trees(frames: list, groups: np.ndarray, trees: int, seed: int) -> t
 def _contained(detector: CascadeDetector, merged: tuple) -> tuple:
     """The output of ``detector.merge_strips`` without the proposals held in better ones, as the
     detector's :meth:`~slicetrack.detection.cascade.CascadeDetector.decide` drops them (greedy in
-    score order, so the cut found on them holds)."""
+    score order, so the cut found on them holds). The cascade's own proposals it merges were
+    dropped among themselves already, and, as for the rings left out here, a box whose holder the
+    strips' NMS takes away is kept by ``decide`` but not here: the calibration's approximation."""
     if detector.thresholds.contained <= 0:
         return merged
     return detector.drop_contained(*merged[:5])
