@@ -954,6 +954,50 @@ def test_a_second_fit_of_one_pipe_at_another_radius_is_refused():
     assert reject_coaxial_duplicates([twice, pipe], RecoveryParams(coaxial_duplicates=False)) == ([twice, pipe], [])
 
 
+def test_a_fit_through_points_another_cylinder_explains_is_refused():
+    """Medium plant 12 at 3 % noise: a 0.8 m fit of r 0.25 m lay across a horizontal 0.25 m pipe,
+    through points of that pipe's surface (0.56 of them); a neighbouring pipe, and a pipe that tees
+    off the first, share almost none and stay."""
+    from slicetrack.detection.misfits import on_surface, reject_shared_support
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    rng = np.random.default_rng(1)
+
+    def surface(p0, p1, r, n):
+        p0, p1 = np.array(p0, float), np.array(p1, float)
+        a = (p1 - p0) / np.linalg.norm(p1 - p0)
+        u = np.cross(a, [0, 0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0, 0])
+        u /= np.linalg.norm(u)
+        v = np.cross(a, u)
+        t, phi = rng.uniform(0, 1, n), rng.uniform(0, 2 * np.pi, n)
+        return p0 + np.outer(t, p1 - p0) + r * (np.outer(np.cos(phi), u) + np.outer(np.sin(phi), v))
+
+    pipe_pts = surface((0, 0, 3), (10, 0, 3), 0.25, 6000)
+    beside_pts = surface((0, 0.7, 3), (10, 0.7, 3), 0.2, 4000)
+    tee_pts = surface((5, 0.25, 3), (5, 3, 3), 0.1, 2000)                       # starts on the pipe's side
+    # the false fit: tilted across the pipe, its inliers half the pipe's points near x = 5, half clutter
+    near = pipe_pts[np.abs(pipe_pts[:, 0] - 5) < 0.4][:300]
+    clutter = rng.uniform([4.6, -0.6, 2.6], [5.4, 0.6, 3.4], (250, 3))
+    xyz = np.concatenate([pipe_pts, beside_pts, tee_pts, near, clutter]).astype(np.float32)
+    first = np.cumsum([0, len(pipe_pts), len(beside_pts), len(tee_pts), len(near) + len(clutter)])
+
+    def rec(tid, k, p0, p1, r):
+        idx = np.arange(first[k], first[k + 1])
+        fit = CylinderFit(True, "", np.array(p0, float), np.array(p1, float), r, np.ones(len(idx), bool), 0.004,
+                          len(idx))
+        return Recovered((("z", tid),), fit, idx, orientation="invariant")
+
+    pipe, beside = rec(1, 0, (0, 0, 3), (10, 0, 3), 0.25), rec(2, 1, (0, 0.7, 3), (10, 0.7, 3), 0.2)
+    tee = rec(3, 2, (5, 0.25, 3), (5, 3, 3), 0.1)
+    across = rec(4, 3, (4.7, -0.3, 2.7), (5.3, 0.3, 3.3), 0.25)
+    assert on_surface(pipe.fit, xyz[pipe.points]).mean() > 0.99
+    assert on_surface(pipe.fit, xyz[across.points]).mean() > 0.5
+    kept, refused = reject_shared_support([across, tee, beside, pipe], xyz)
+    assert kept == [tee, beside, pipe] and [r.tracks for r in refused] == [across.tracks]
+    assert "another cylinder explains" in refused[0].reason
+    assert reject_shared_support([across, pipe], xyz, RecoveryParams(max_shared_support=0.0)) == ([across, pipe], [])
+
+
 def test_index_sets_are_numpys_unique_and_union():
     """The recovery's sets of point indices, by a sort instead of numpy's hashing (slow on millions)."""
     from slicetrack.detection.track_fit import union_indices, unique_indices

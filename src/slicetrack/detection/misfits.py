@@ -1,6 +1,6 @@
 """The scene-wide checks of the fused fits (:func:`refuse_misfits`): an rms far above the scene's,
 a surface that is not round (unless the run's straight part is: it went on into a bend), a circle
-that holds points deep inside, a second fit of one object."""
+that holds points deep inside, a second fit of one object, a fit whose points are another's."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from slicetrack.detection.track_fit import fit_points
 from slicetrack.geometry.cylinder_fit import CylinderFit
 from slicetrack.geometry.orientation import axis_angle_deg
 
-__all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "reject_coaxial_duplicates", "refuse_misfits"]
+__all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "reject_coaxial_duplicates",
+           "reject_shared_support", "refuse_misfits"]
 
 
 def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None
@@ -217,12 +218,74 @@ def _coaxial_overlap(a: CylinderFit, b: CylinderFit) -> bool:
     return min(long_.length, t[1]) - max(0.0, t[0]) >= 0.5 * short_.length
 
 
+#: most inliers of a fit looked at by :func:`reject_shared_support` (a seeded sample beyond)
+SHARED_SAMPLE = 5000
+
+
+def on_surface(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
+    """(n,) bool: which of ``pts`` (n, 3) lie on the surface of ``fit`` within its length (radial
+    distance from its circle at most max(1 cm, 0.1 radii))."""
+    v = np.asarray(pts, float) - fit.p0
+    t = v @ fit.axis
+    d = np.linalg.norm(v - np.outer(t, fit.axis), axis=1)
+    return (np.abs(d - fit.radius) <= max(0.01, 0.1 * fit.radius)) & (t >= 0) & (t <= fit.length)
+
+
+def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                          ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose inliers lie on the surface of a kept fit with more inliers, by
+    more than ``max_shared_support`` of them (most inliers first, as for coaxial duplicates).
+
+    A strip box that pairs the side lines of two neighbouring pipes, or a short piece across a pipe,
+    is fitted through points another fit already explains, on another axis (coaxial duplicates are
+    :func:`reject_coaxial_duplicates`'). On the outputs of medium plants 12 (0-10 % noise) and 777
+    (10 %), every true cylinder had at most 0.04 of its points on another's surface; a 0.8 m piece
+    across a 0.25 m pipe had 0.56, and two false fits at 10 % 0.81 and 0.21.
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+    xyz : (N, 3) float32
+        The cloud the fits' point indices refer to.
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    good = [r for r in recovered if r.ok]
+    if rp.max_shared_support <= 0:
+        return good, []
+    order = sorted(range(len(good)), key=lambda i: -good[i].fit.n_inliers)
+    rng = np.random.default_rng(0)
+    kept_idx: list[int] = []
+    refused = {}
+    for i in order:
+        r = good[i]
+        idx = r.points[r.fit.inliers]
+        if len(idx) > SHARED_SAMPLE:
+            idx = np.sort(rng.choice(idx, SHARED_SAMPLE, replace=False))
+        pts = np.asarray(xyz[idx], float)
+        best, by = 0.0, None
+        for j in kept_idx:
+            share = float(on_surface(good[j].fit, pts).mean()) if len(pts) else 0.0
+            if share > best:
+                best, by = share, j
+        if best > rp.max_shared_support:
+            o = good[by].fit
+            refused[i] = (f"{best:.2f} of its inliers lie on the surface of a fit of {o.n_inliers} inliers "
+                          f"(r {o.radius:.3f} m): points another cylinder explains")
+        else:
+            kept_idx.append(i)
+    kept = [r for i, r in enumerate(good) if i not in refused]
+    return kept, [replace(good[i], reason=why) for i, why in sorted(refused.items())]
+
+
 def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
                    ) -> tuple[list[Recovered], list[Recovered]]:
     """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`,
-    :func:`reject_out_of_round`, :func:`reject_filled` and :func:`reject_coaxial_duplicates`."""
+    :func:`reject_out_of_round`, :func:`reject_filled`, :func:`reject_coaxial_duplicates` and
+    :func:`reject_shared_support`."""
     kept, refused = reject_rms_outliers(recovered, params)
     kept, round_refused = reject_out_of_round(kept, xyz, params)
     kept, filled = reject_filled(kept, xyz, params)
     kept, twice = reject_coaxial_duplicates(kept, params)
-    return kept, refused + round_refused + filled + twice
+    kept, shared = reject_shared_support(kept, xyz, params)
+    return kept, refused + round_refused + filled + twice + shared

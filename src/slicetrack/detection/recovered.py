@@ -81,6 +81,9 @@ class RecoveryParams:
     coaxial_duplicates : bool
         Of two fits on one axis that overlap along it, the one with fewer inliers is refused
         (:func:`.reject_coaxial_duplicates`).
+    max_shared_support : float
+        A fit with more than this share of its inliers on the surface of a fit with more inliers
+        is refused (:func:`.reject_shared_support`; 0: off).
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -149,6 +152,7 @@ class RecoveryParams:
     end_trims: tuple[float, ...] = (0.1, 0.2)
     max_interior_share: float = 0.08
     coaxial_duplicates: bool = True
+    max_shared_support: float = 0.2
     fuse: bool = True
     max_gap: float = 8.0
     split_at_flanges: bool = True
