@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from slicetrack.detection.cylinder_checks import interior_share, out_of_round
+from slicetrack.detection.cylinder_checks import axial_radial, interior_share, out_of_round
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.detection.track_fit import fit_points
 from slicetrack.geometry.cylinder_fit import CylinderFit
@@ -225,9 +225,7 @@ SHARED_SAMPLE = 5000
 def on_surface(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
     """(n,) bool: which of ``pts`` (n, 3) lie on the surface of ``fit`` within its length (radial
     distance from its circle at most max(1 cm, 0.1 radii))."""
-    v = np.asarray(pts, float) - fit.p0
-    t = v @ fit.axis
-    d = np.linalg.norm(v - np.outer(t, fit.axis), axis=1)
+    t, d, _ = axial_radial(np.asarray(pts, float), fit)
     return (np.abs(d - fit.radius) <= max(0.01, 0.1 * fit.radius)) & (t >= 0) & (t <= fit.length)
 
 
