@@ -136,3 +136,39 @@ def test_bad_input_fails_in_one_line(out, tmp_path):
         assert len(err) == 1 and err[0].startswith("slicetrack: error:"), p.stderr
     assert "too small" in cases[0].stderr and "tracker" in cases[1].stderr
     assert "arrays.npz" in cases[2].stderr and "truth.json" in cases[3].stderr
+
+
+def test_the_cloud_let_go_and_read_again_gives_the_same_cylinders(out, tmp_path):
+    """By default the cloud is let go after slicing and read again for the recovery; keeping it
+    gives the same output, byte for byte."""
+    from slicetrack.detection.pipeline import DetectParams, detect_cloud
+
+    stages = []
+    run_ = detect_cloud(out / "scene" / "cloud.ply", tmp_path / "kept", params=DetectParams(keep_cloud=True),
+                        progress=lambda stage, done, total: stages.append(stage))
+    assert "read" not in stages                     # read once, before any progress report
+    for name in ("cylinders.csv", "labels.ply", "seq-z/det/det.txt"):
+        assert (tmp_path / "kept" / name).read_bytes() == (out / "out" / name).read_bytes(), name
+    once = json.loads((out / "out" / "run.json").read_text())
+    assert run_.run["input"] == once["input"]
+
+
+def test_a_cloud_changed_before_it_is_read_again_is_refused(out, tmp_path):
+    import os
+
+    from slicetrack.detection.pipeline import DetectParams, detect_cloud
+    from slicetrack.errors import CloudFormatError
+
+    cloud = tmp_path / "cloud.ply"
+    shutil.copy(out / "scene" / "cloud.ply", cloud)
+
+    touched = []
+
+    def touch(stage, done, total):              # between the first read and the second
+        if stage == "tracking" and not touched:
+            st = cloud.stat()
+            os.utime(cloud, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+            touched.append(stage)
+
+    with pytest.raises(CloudFormatError, match="changed while"):
+        detect_cloud(cloud, tmp_path / "out", params=DetectParams(), progress=touch)

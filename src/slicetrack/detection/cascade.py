@@ -404,7 +404,7 @@ class CascadeDetector:
                 cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor))
         if self.rings is not None and s.get("image") is not None:
             boxes, scores, part_scores, orient, bands, ring_counts = self.merge_rings(
-                s["image"], boxes, scores, part_scores, orient, bands=bands)
+                s["image"], boxes, scores, part_scores, orient, bands=bands, occupancy=s.get("occupancy"))
             extra_counts.update(ring_counts)
         if t.contained > 0:
             boxes, scores, part_scores, orient, bands, held_counts = self.drop_contained(
@@ -495,11 +495,13 @@ class CascadeDetector:
         return t + (1 - t) * 0.5 * np.clip(np.asarray(quality, float), 0, 1)
 
     def merge_rings(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
-                    orient: tuple[str, ...], *, bands: np.ndarray | None = None):
+                    orient: tuple[str, ...], *, bands: np.ndarray | None = None,
+                    occupancy: np.ndarray | None = None):
         """The proposals so far (boxes (n, 4), scores, part scores, labels and bands, best first) and
         the rings of the slice, suppressed together (best score first; a ring's part score is NaN,
         its band -2), with the ring counts of the stage table (``rings``: found, ``proposals``:
-        after this NMS): ``(boxes, scores, part_scores, labels, bands, counts)``."""
-        rb, quality = self.rings.find(image)
+        after this NMS): ``(boxes, scores, part_scores, labels, bands, counts)``. ``occupancy`` is the
+        slice's :func:`~slicetrack.detection.windows.occupancy_integral` when the caller has it."""
+        rb, quality = self.rings.find(image, occupancy=occupancy)
         return self._suppress_with(boxes, scores, part_scores, orient, bands, rb, self.ring_scores(quality),
                                    "invariant", -2, {"rings": int(len(rb))})

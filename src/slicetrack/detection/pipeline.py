@@ -29,7 +29,9 @@ from slicetrack.detection.proposals import default_model_dir, propose_sequence, 
 from slicetrack.detection.recovery import (Recovered, RecoveryParams, assemble, fuse, recover_sequence,
                                           refuse_misfits)
 from slicetrack.detection.tracker_files import load_tracker
-from slicetrack.errors import EmptyCloudError, ParameterError
+from slicetrack.datasets.pointcloud import PointCloud
+from slicetrack.detection.heap import give_back
+from slicetrack.errors import CloudFormatError, EmptyCloudError, ParameterError
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.params import SliceParams, parse_axis
 
@@ -52,6 +54,11 @@ class DetectParams:
     workers : int, optional
         Slices scored at once by the proposal stage (threads; the same proposals whatever the
         number). Default: the machine's cores, at most 2; 1 uses least memory.
+    keep_cloud : bool
+        Keep the cloud in memory from slicing to recovery. By default it is let go once sliced
+        (the proposals and the tracking read only the images) and read again for the recovery: one
+        more read of the file (0.7 s of the medium plant's 120 s) for the xyz array's worth of
+        memory at the proposals' peak.
     """
 
     axes: tuple[str, ...] = ("z",)
@@ -59,6 +66,7 @@ class DetectParams:
     recovery: RecoveryParams = field(default_factory=RecoveryParams)
     min_frames: int = 2
     workers: int | None = None
+    keep_cloud: bool = False
 
     def __post_init__(self) -> None:
         if not self.axes:
@@ -116,7 +124,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
     params : DetectParams, optional
     progress : callable, optional
         ``progress(stage, done, total)`` for the stages read, slicing, proposals, tracking, recovery,
-        write.
+        write (read again before the recovery unless ``params.keep_cloud``).
 
     Returns
     -------
@@ -136,10 +144,28 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     reader = open_cloud(cloud_path)
+    stamp = _stamp(cloud_path)
     cloud = reader.read_xyz()
-    if len(cloud) == 0:
+    n_points = len(cloud)
+    if n_points == 0:
         raise EmptyCloudError(f"{cloud_path}: no points")
     timings["read"] = time.perf_counter() - t0
+
+    def read_again() -> PointCloud:
+        """The cloud read again for the recovery, refused when the file changed meanwhile."""
+        t = time.perf_counter()
+        if progress:
+            progress("read", 0, 1)
+        if _stamp(cloud_path) != stamp:
+            raise CloudFormatError(f"{cloud_path}: the file changed while it was being detected on")
+        again = open_cloud(cloud_path).read_xyz()
+        if len(again) != n_points:           # pragma: no cover - caught by the stamp
+            raise CloudFormatError(f"{cloud_path}: {len(again):,} points read again, {n_points:,} before")
+        timings["read"] += time.perf_counter() - t
+        if progress:
+            progress("read", 1, 1)
+        return again
+
     out.mkdir(parents=True, exist_ok=True)
     recovered: list[Recovered] = []
     failures: list[Recovered] = []
@@ -149,6 +175,8 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         name = axis_name(axis)
         sp = replace(params.slicing, axis=parse_axis(axis))
         t = time.perf_counter()
+        if cloud is None:
+            cloud = read_again()
         seq_path, result = slice_file(cloud_path, out / f"seq-{name}", params=sp, cloud=cloud, progress=progress)
         timings[f"slice {name}"] = time.perf_counter() - t
         # the slices' points are all the rest reads; their pixels (4 bytes an in-slice point, a
@@ -160,13 +188,19 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
                                   f"(the cloud spans {m.c_max - m.c_min:.3f} m): too small to slice")
         folder = SequenceFolder(seq_path)
         detector, _ = sequence_detector(folder, model_dir)
+        if not params.keep_cloud:
+            cloud = None                        # the proposals and the tracking read only the images
+        give_back()
         t = time.perf_counter()
         props, stages = propose_sequence(folder, detector, progress=progress, workers=params.workers)
         folder.write_det(props)
         timings[f"proposals {name}"] = time.perf_counter() - t
+        give_back()                             # the threads' arenas, before the tracking's own peak
         t = time.perf_counter()
         res = MDPTracker(tracker_model).track(folder.read_image, folder.frames, props, progress=progress)
         timings[f"tracking {name}"] = time.perf_counter() - t
+        if cloud is None:
+            cloud = read_again()
         t = time.perf_counter()
         good, bad = recover_sequence(res.tracks, cloud.xyz, m, offsets, indices,
                                      params=params.recovery, sequence=name, progress=progress)
@@ -186,7 +220,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
     t = time.perf_counter()
     for name, (folder, res) in sequences.items():
         write_results(folder, res, cylinder_of={tid: cid for (seq, tid), cid in cyl_of.items() if seq == name})
-    source = {"path": str(Path(cloud_path).resolve()), "format": reader.format, "points": int(len(cloud)),
+    source = {"path": str(Path(cloud_path).resolve()), "format": reader.format, "points": int(n_points),
               "dropped": int(cloud.dropped), "hash": file_hash(cloud_path)}
     write_cylinders_json(out / "cylinders.json", cylinders, meta={"units": "m", "source": source})
     write_cylinders_csv(out / "cylinders.csv", cylinders)
@@ -201,7 +235,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
                        if hasattr(params.slicing, "to_json") else _plain(asdict(params.slicing)),
                        "recovery": _plain(asdict(params.recovery))},
         "timings_s": {k: round(v, 3) for k, v in timings.items()},
-        "seconds_per_1e5_points": round(timings["total"] / max(len(cloud), 1) * 1e5, 4),
+        "seconds_per_1e5_points": round(timings["total"] / n_points * 1e5, 4),
         "sequences": counts, "cylinders": len(cylinders),
         "not_fitted": [{"sequence": r.sequence, "tracks": list(r.tracks), "reason": r.reason} for r in failures],
         "versions": _versions(),
@@ -212,6 +246,12 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
     write_report(out / "report.png", cloud.xyz, cloud.origin, labels, cylinders, timings,
                  title=f"{Path(cloud_path).name}: {len(cylinders)} cylinders")
     return DetectionRun(cylinders, labels, timings, out, run)
+
+
+def _stamp(path: str | Path) -> tuple[int, int]:
+    """What tells a file changed: its size and modification time (ns)."""
+    st = Path(path).stat()
+    return st.st_size, st.st_mtime_ns
 
 
 def _plain(x):

@@ -377,7 +377,8 @@ def _interior(mask_int: np.ndarray, cx: float, cy: float, radius: float) -> int:
     return int(mask_int[y1, x1] - mask_int[y0, x1] - mask_int[y1, x0] + mask_int[y0, x0])
 
 
-def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = None) -> list[Ring]:
+def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = None,
+               occupancy: np.ndarray | None = None) -> list[Ring]:
     """The rings of one slice image.
 
     Parameters
@@ -387,6 +388,9 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
     pixel : float
         Its pixel size, m.
     params : RingParams, optional
+    occupancy : (h + 1, w + 1) int32, optional
+        The slice's :func:`~slicetrack.detection.windows.occupancy_integral`, when the caller has it
+        (the cascade made it for its windows; a slice's is 4 bytes a pixel).
 
     Returns
     -------
@@ -401,15 +405,18 @@ def find_rings(image: np.ndarray, *, pixel: float, params: RingParams | None = N
         return []
     r_lo, r_hi = p.min_radius / pixel, p.max_radius / pixel
     link = int(round(p.link / pixel))
-    joined = cv2.dilate(mask.astype(np.uint8), np.ones((2 * link + 1,) * 2, np.uint8)) if link else mask.astype(
-        np.uint8)
+    binary = mask.view(np.uint8)
+    joined = cv2.dilate(binary, np.ones((2 * link + 1,) * 2, np.uint8)) if link else binary
     n_lab, labels, stats = label_components(joined)
-    integral = occupancy_integral(mask)
+    del joined
+    ys_all, xs_all = np.nonzero(mask)
+    lab_all = labels[ys_all, xs_all]
+    del labels                              # whole-slice arrays, let go before the integral is made
+    integral = occupancy_integral(mask) if occupancy is None else occupancy
+    del mask, binary
     rng = np.random.default_rng(p.seed)
     # the ellipses draw from their own stream: turning them on leaves every circle's draws as they were
     erng = np.random.default_rng([p.seed, 1])
-    ys_all, xs_all = np.nonzero(mask)
-    lab_all = labels[ys_all, xs_all]
     order = np.argsort(lab_all, kind="stable")
     starts = np.searchsorted(lab_all[order], np.arange(n_lab + 1))
     used = np.zeros(len(xs_all), bool)      # pixels of a ring found already
@@ -563,8 +570,9 @@ class RingStage:
         self.params = params
         self.pixel = float(pixel)
 
-    def find(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(boxes (n, 4) MOT, quality (n,) in 0..1)`` of the rings of one slice image."""
-        rings = find_rings(image, pixel=self.pixel, params=self.params)
+    def find(self, image: np.ndarray, *, occupancy: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(boxes (n, 4) MOT, quality (n,) in 0..1)`` of the rings of one slice image (``occupancy``:
+        its occupancy integral, when the caller has it)."""
+        rings = find_rings(image, pixel=self.pixel, params=self.params, occupancy=occupancy)
         return (np.array([r.box for r in rings], float).reshape(-1, 4),
                 np.array([r.quality for r in rings], float))
