@@ -228,3 +228,28 @@ def test_region_windows_as_keys_are_the_windows():
                                               occupied_windows(occ, b, share=(0.02, 0.6), edges=edges))
             for pad in (0.0, 0.1 + 1 / 3):
                 assert _key_crop(k, img.shape, pad=pad) == feature_crop(b, img.shape, pad=pad)
+
+
+def test_region_windows_read_the_callers_occupancy_integral_only_of_the_same_occupancy():
+    """The cascade hands its occupancy integral over (the windows are placed on the same one
+    without cleaning): the same windows; with cleaning the windows' own integral is made, whatever
+    is handed over."""
+    from slicetrack.detection.windows import region_windows
+
+    img = np.zeros((300, 600), np.uint8)
+    ring(img, 60, 60, 20)
+    ring(img, 450, 200, 30)
+    img[250:253, 20:580] = 120
+    img[10, 300] = img[290, 590] = 90                    # isolated points: cleaning drops them
+    occ = occupancy_integral(img)
+    wrong = np.zeros_like(occ)
+    for params in (WindowParams(), WindowParams(clean=1)):
+        own = [(c, k.copy()) for c, k in region_windows(img, params, keys=True)]
+        given = [(c, k.copy()) for c, k in region_windows(img, params, keys=True, occupancy=occ)]
+        assert len(own) == len(given) >= 2
+        for (ca, a), (cb, b) in zip(own, given):
+            assert ca == cb
+            np.testing.assert_array_equal(a, b)
+    assert list(region_windows(img, WindowParams(), keys=True, occupancy=wrong)) == []   # it is read
+    cleaned = [k for _, k in region_windows(img, WindowParams(clean=1), keys=True, occupancy=wrong)]
+    assert sum(len(k) for k in cleaned) > 0                                              # it is not

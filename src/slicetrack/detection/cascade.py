@@ -225,7 +225,7 @@ class CascadeDetector:
         stats: dict = {}
         # each region's windows as packed keys (8 bytes a window; a rack region holds millions), made
         # into boxes a tile at a time
-        for (x0, y0, x1, y1), keys in region_windows(img, self.windows, stats=stats, keys=True):
+        for (x0, y0, x1, y1), keys in region_windows(img, self.windows, stats=stats, keys=True, occupancy=occ):
             scanned += len(keys)
             if not keep_all:
                 edges = t.edge_support >= 0.5 and not self.windows.snap     # snapped windows touch all sides

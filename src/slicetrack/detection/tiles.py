@@ -200,7 +200,9 @@ def tiles_of(channels: Channels, windows: np.ndarray, layout: PartLayout, patch_
     for a in range(0, len(w), chunk):
         fw = grow_windows(boxes(w[a:a + chunk]), context)
         key[a:a + chunk] = _tile_keys(fw, window_levels(fw, layout), offset)
-    for level, idx in _split_tiles(key):
+    plan = _split_tiles(key)
+    del key                                 # the plan holds the windows' order: 8 bytes a window
+    for level, idx in plan:
         tw = boxes(w[idx])
         fw = grow_windows(tw, context)
         yield idx, tw, fw, TileFeatures(channels, fw, level, layout, patch_size, offset=offset)

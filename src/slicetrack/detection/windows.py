@@ -496,8 +496,8 @@ def _job_batches(jobs: np.ndarray, limit: int) -> list[np.ndarray]:
     return out
 
 
-def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None, keys: bool = False
-                   ) -> Iterator[tuple[tuple[int, int, int, int], np.ndarray]]:
+def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | None = None, keys: bool = False,
+                   occupancy: np.ndarray | None = None) -> Iterator[tuple[tuple[int, int, int, int], np.ndarray]]:
     """Windows grouped by the crop their features are computed on: ``((x0, y0, x1, y1), windows)``
     per crop, made as they are asked for (one crop's windows alive at a time; a rack's are up to
     200 MB as (n, 4) float64, so with ``keys`` they come as (n,) int64 packed keys, 8 bytes a
@@ -507,7 +507,9 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
     snapping and deduplication; a window placed twice counts twice).
 
     The exhaustive mode gives one crop, the whole slice; the region mode one crop per candidate
-    region, grown so every window and its part padding fit.
+    region, grown so every window and its part padding fit. ``occupancy`` is the slice's
+    :func:`occupancy_integral` when the caller has it (read only when ``params.clean`` is 0: then
+    it is that of the occupancy the windows are placed on; a slice's is 4 bytes a pixel).
     """
     img = np.asarray(image)
     h, w = img.shape[:2]
@@ -526,7 +528,7 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
         return
     m = params.margin
     mask = clean_occupancy(img, neighbours=params.clean)
-    occ = occupancy_integral(mask)
+    occ = occupancy_integral(mask) if occupancy is None or params.clean > 0 else occupancy
     pixels = np.nonzero(mask)
     inner = candidate_regions(mask, link=params.link, min_pixels=params.min_occupied, pixels=pixels)
     # groups of joined boxes at every link; the widest links give the crops features are computed on
@@ -563,6 +565,7 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
             got, n = place_occupied(batch, occ, params.min_occupied)
             placed += n
             parts.append(distinct(got))
+        got = batch = None                  # not held while the caller scores this region
         c = comps[within(comps)]
         if len(c):   # the joined groups' own boxes are windows too
             own_boxes = np.stack([c[:, 0] + 1, c[:, 1] + 1, c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]], axis=1)
