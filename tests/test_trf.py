@@ -19,14 +19,25 @@ def _problem(rng):
     return xy, start, max(rng.uniform(0.3, 5), 0.5)
 
 
+def _huber_cost(p, xy, fs):
+    z = ((np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]) - p[2]) / fs) ** 2
+    return 0.5 * fs**2 * np.where(z <= 1, z, 2 * np.sqrt(z) - 1).sum()
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_huber_circle_is_scipys_least_squares(seed):
+    # Step for step: the same cost to 1e-9 and the same circle to 1e-5 (relative). Not to the last
+    # bit: the SVD here is of R (J = QR) through numba's LAPACK, SciPy's of J through its own build,
+    # and rounding that differs between LAPACK builds grows over 50 steps along the flat direction
+    # of a near-straight arc (radius 2e4 pixels: 1.5e-6 with SciPy 1.17's OpenBLAS). A step taken
+    # otherwise than SciPy's moves the circle by far more than that.
     rng = np.random.default_rng(seed)
     for _ in range(40):
         xy, start, fs = _problem(rng)
         want = geometric_circle_2d(xy, start, loss="huber", f_scale=fs, max_nfev=50)
         got = huber_circle(xy, start, f_scale=fs, max_nfev=50)
-        assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-9)
+        assert _huber_cost(got, xy, fs) == pytest.approx(_huber_cost(want, xy, fs), rel=1e-9)
 
 
 def test_huber_circle_finds_the_circle_through_clutter():
