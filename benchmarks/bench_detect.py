@@ -91,7 +91,7 @@ def trim_heap() -> None:
 
 
 def run_detect(cloud: Path, out: Path, axes: tuple[str, ...], *, model: str | None = None,
-               workers: int | None = None) -> dict:
+               workers: int | None = None, proposal_memory: float | None | str = "default") -> dict:
     from slicetrack.detection.pipeline import DetectParams, detect_cloud
 
     trim_heap()
@@ -100,7 +100,8 @@ def run_detect(cloud: Path, out: Path, axes: tuple[str, ...], *, model: str | No
         def progress(stage: str, done: int, total: int) -> None:
             rss.stage = stage
 
-        run = detect_cloud(cloud, out, model=model, params=DetectParams(axes=axes, workers=workers),
+        extra = {} if proposal_memory == "default" else {"proposal_memory": proposal_memory}
+        run = detect_cloud(cloud, out, model=model, params=DetectParams(axes=axes, workers=workers, **extra),
                            progress=progress)
     return {"cylinders": run.cylinders, "timings": run.timings, "points": run.run["input"]["points"],
             "peak_over_base": rss.peak - base,
@@ -174,9 +175,11 @@ def speed(args) -> None:
         # the loaded interpreter: slicetrack's compiled kernels and the model in memory, from a
         # detection on the small plant (its freed heap given back before the measured run)
         w = scene("small", args.seed, 1.0)
-        run_detect(w / "cloud.ply", w / "detect-z", ("z",), model=args.model, workers=args.workers)
+        run_detect(w / "cloud.ply", w / "detect-z", ("z",), model=args.model, workers=args.workers,
+                   proposal_memory=args.proposal_memory)
         print(f"  warm-up on the small plant: +{(PeakRSS.now() - cold) / 2**20:,.0f} MiB resident after it")
-    res = run_detect(d / "cloud.ply", d / "detect-z", ("z",), model=args.model, workers=args.workers)
+    res = run_detect(d / "cloud.ply", d / "detect-z", ("z",), model=args.model, workers=args.workers,
+                     proposal_memory=args.proposal_memory)
     n = res["points"]
     xyz_bytes = n * 3 * 4
     print(f"{args.preset} seed {args.seed}: {n:,} points")
@@ -193,7 +196,8 @@ def speed(args) -> None:
     write(f"speed-{args.preset}", {"points": n, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
                                    "peak_over_base": res["peak_over_base"],
                                    "stage_peaks_over_base": res["stage_peaks_over_base"], "warm": args.warm,
-                                   "workers": args.workers, "xyz_bytes": xyz_bytes})
+                                   "workers": args.workers, "proposal_memory": args.proposal_memory,
+                                   "xyz_bytes": xyz_bytes})
 
 
 def density(args) -> None:
@@ -216,6 +220,10 @@ def write(name: str, doc) -> None:
     (OUT / f"detect-{name}.json").write_text(json.dumps(doc, indent=1, default=str))
 
 
+def _budget(v: str):
+    return v if v == "default" else None if v == "none" else float(v)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -227,6 +235,9 @@ def main() -> int:
     p.add_argument("--preset", default="large")
     p.add_argument("--seed", type=int, default=12)
     p.add_argument("--workers", type=int, default=None, help="proposal threads (default: up to 2)")
+    p.add_argument("--proposal-memory", type=_budget, default="default",
+                   help="the proposals' memory budget, times the xyz array ('none': no limit; default: "
+                        "DetectParams')")
     p.add_argument("--cold", dest="warm", action="store_false",
                    help="measure memory over the freshly imported interpreter, without a warm-up run")
     p = sub.add_parser("density")

@@ -22,6 +22,7 @@ import numpy as np
 from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.hog import CHANNELS, channels
+from slicetrack.detection.memory_gate import MemoryGate, region_working_set
 from slicetrack.detection.parts import PartModel
 from slicetrack.detection.rings import RingStage
 from slicetrack.detection.score_maps import band_edges, onto_threshold, size_bands
@@ -124,6 +125,10 @@ def orientation_features(root: np.ndarray, windows: np.ndarray) -> np.ndarray:
     return np.concatenate([root.reshape(len(w), -1), shape], axis=1)
 
 
+#: the gate of a detector scoring on its own (no budget: every region at once)
+_NO_GATE = MemoryGate(None)
+
+
 class CascadeDetector:
     """Proposals by the cascade of 5.2.2.
 
@@ -182,7 +187,7 @@ class CascadeDetector:
     FINE_BLOCK = 512
 
     def score_windows(self, image: np.ndarray, *, keep_all: bool = False, near: np.ndarray | None = None,
-                      features: bool = False, compact: bool = False) -> dict:
+                      features: bool = False, compact: bool = False, gate: MemoryGate | None = None) -> dict:
         """The stage scores of every window, or with ``compact`` of those a decision reads (for
         calibration, the stage table and :meth:`decide`).
 
@@ -202,6 +207,10 @@ class CascadeDetector:
             have no fern score), and count the rest in ``counts`` (``edges``, ``root``): a pipe-rack
             slice places half a million windows, and their scores would otherwise be held until the
             slice is decided. Not with ``keep_all`` or ``features``.
+        gate : MemoryGate, optional
+            Shared by threads scoring other slices: each region is scored once its estimated
+            working set (:func:`~slicetrack.detection.memory_gate.region_working_set`) fits beside
+            theirs.
 
         Returns
         -------
@@ -215,7 +224,6 @@ class CascadeDetector:
                                  "not with keep_all or features")
         img = np.asarray(image)
         t = self.thresholds
-        L = self.parts.layout
         counts = {"edges": 0, "root": 0}
         outs = {k: [] for k in ("windows", "root", "parts", "ferns", "verifier", "variant", "reached")}
         feats_out = []
@@ -241,36 +249,10 @@ class CascadeDetector:
                 keys = keys[iou_matrix(windows_of_keys(keys), near).max(axis=1) >= 0.5]
                 if not len(keys):
                     continue
-            ch = channels(img[y0:y1, x0:x1])
-            # tile by tile, keeping with ``compact`` only what a decision reads: a rack region holds
-            # millions of windows, and their grown copies and five scores each were 120 MB and more
-            got_idx, got_val, rows, rows_of = [], {k: [] for k in outs if k != "windows"}, [], []
-            for index, tw, fw, tile in tiles_of(ch, keys, L, self.ferns.patch_size, offset=(x0, y0),
-                                                context=self.windows.context):
-                for c in range(0, len(index), self.CHUNK):
-                    ii = index[c:c + self.CHUNK]
-                    got, X = self._score_chunk(tile, tw[c:c + self.CHUNK], fw[c:c + self.CHUNK], occ,
-                                               keep_all=keep_all, verify=verify)
-                    if features and X is not None:
-                        rows.append(X)
-                        rows_of.append(ii[got["reached"]])
-                    if compact:
-                        counts["edges"] += len(ii)
-                        counts["root"] += int((got["root"] >= t.root).sum())
-                        kept = ~np.isnan(got["ferns"])
-                        ii, got = ii[kept], {k: v[kept] for k, v in got.items()}
-                    got_idx.append(ii)
-                    for k, v in got.items():
-                        got_val[k].append(v if k == "reached" else np.asarray(v, np.float64))
-                del tile, tw, fw                            # before the next tile's integrals are made
-            idx = np.concatenate(got_idx)
-            order = np.argsort(idx, kind="stable")          # the region's own order of windows
-            outs["windows"].append(windows_of_keys(keys[idx[order]]))
-            for k, v in got_val.items():
-                outs[k].append(np.concatenate(v)[order])
-            if rows:                                   # the verifier's rows in the windows' order
-                feats_out.append(np.concatenate(rows)[np.argsort(np.concatenate(rows_of), kind="stable")])
-            del keys, ch                               # before the next region's are made
+            with (gate or _NO_GATE).hold(region_working_set((y1 - y0, x1 - x0), len(keys))):
+                self._score_region(img[y0:y1, x0:x1], keys, (x0, y0), occ, outs, feats_out, counts, keep_all=keep_all,
+                                   verify=verify, features=features, compact=compact)
+            del keys                                   # before the next region's are made
         extra = {"scanned": scanned, "occupied": occupied, "placed": stats.get("placed", scanned), "image": img,
                  "occupancy": occ}
         if compact:
@@ -281,6 +263,44 @@ class CascadeDetector:
             return {"windows": np.zeros((0, 4)), "reached": np.zeros(0, bool), **extra,
                     **{k: np.zeros(0) for k in ("root", "parts", "ferns", "verifier", "variant")}}
         return {**{k: np.concatenate(v) for k, v in outs.items()}, **extra}
+
+    def _score_region(self, crop: np.ndarray, keys: np.ndarray, offset: tuple[int, int], occ: np.ndarray,
+                      outs: dict, feats_out: list, counts: dict, *, keep_all: bool, verify: bool, features: bool,
+                      compact: bool) -> None:
+        """Score one region's windows (keys) on its crop, from ``offset`` = (x0, y0) in the slice,
+        appending to ``outs`` and ``feats_out`` and adding to ``counts`` (:meth:`score_windows`)."""
+        t = self.thresholds
+        L = self.parts.layout
+        x0, y0 = offset
+        ch = channels(crop)
+        # tile by tile, keeping with ``compact`` only what a decision reads: a rack region holds
+        # millions of windows, and their grown copies and five scores each were 120 MB and more
+        got_idx, got_val, rows, rows_of = [], {k: [] for k in outs if k != "windows"}, [], []
+        for index, tw, fw, tile in tiles_of(ch, keys, L, self.ferns.patch_size, offset=(x0, y0),
+                                            context=self.windows.context):
+            for c in range(0, len(index), self.CHUNK):
+                ii = index[c:c + self.CHUNK]
+                got, X = self._score_chunk(tile, tw[c:c + self.CHUNK], fw[c:c + self.CHUNK], occ,
+                                           keep_all=keep_all, verify=verify)
+                if features and X is not None:
+                    rows.append(X)
+                    rows_of.append(ii[got["reached"]])
+                if compact:
+                    counts["edges"] += len(ii)
+                    counts["root"] += int((got["root"] >= t.root).sum())
+                    kept = ~np.isnan(got["ferns"])
+                    ii, got = ii[kept], {k: v[kept] for k, v in got.items()}
+                got_idx.append(ii)
+                for k, v in got.items():
+                    got_val[k].append(v if k == "reached" else np.asarray(v, np.float64))
+            del tile, tw, fw                            # before the next tile's integrals are made
+        idx = np.concatenate(got_idx)
+        order = np.argsort(idx, kind="stable")          # the region's own order of windows
+        outs["windows"].append(windows_of_keys(keys[idx[order]]))
+        for k, v in got_val.items():
+            outs[k].append(np.concatenate(v)[order])
+        if rows:                                   # the verifier's rows in the windows' order
+            feats_out.append(np.concatenate(rows)[np.argsort(np.concatenate(rows_of), kind="stable")])
 
     def _score_chunk(self, tile, w: np.ndarray, fw: np.ndarray, occ: np.ndarray, *, keep_all: bool,
                      verify: bool) -> tuple[dict, np.ndarray | None]:
@@ -342,10 +362,11 @@ class CascadeDetector:
         return self.decide(self.score_windows(image, compact=True), ferns_floor=ferns_floor)
 
     def detect_with_scores(self, image: np.ndarray, *, ferns_floor: float | None = None,
-                           compact: bool = False) -> tuple[Detections, dict]:
+                           compact: bool = False, gate: MemoryGate | None = None) -> tuple[Detections, dict]:
         """:meth:`detect` and the stage scores it decided on (every scored window, for stage-by-stage
-        evaluation; with ``compact`` only those :meth:`decide` reads)."""
-        s = self.score_windows(image, compact=compact)
+        evaluation; with ``compact`` only those :meth:`decide` reads); ``gate`` as
+        :meth:`score_windows`'."""
+        s = self.score_windows(image, compact=compact, gate=gate)
         return self.decide(s, ferns_floor=ferns_floor), s
 
     def score(self, s: dict) -> np.ndarray:

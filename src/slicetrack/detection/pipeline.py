@@ -54,6 +54,12 @@ class DetectParams:
     workers : int, optional
         Slices scored at once by the proposal stage (threads; the same proposals whatever the
         number). Default: the machine's cores, at most 2; 1 uses least memory.
+    proposal_memory : float, optional
+        Bytes the proposals' threads may hold at once in the regions they score, as a multiple of
+        the xyz array (12 bytes a point), by :func:`~slicetrack.detection.memory_gate.region_working_set`'s
+        estimate: a region waits while it would not fit beside the other threads' (one always runs;
+        the proposals are the same). Keeps the peak under 2x the xyz array on a 10 M point plant;
+        None: no limit (fastest).
     keep_cloud : bool
         Keep the cloud in memory from slicing to recovery. By default it is let go once sliced
         (the proposals and the tracking read only the images) and read again for the recovery: one
@@ -66,9 +72,12 @@ class DetectParams:
     recovery: RecoveryParams = field(default_factory=RecoveryParams)
     min_frames: int = 2
     workers: int | None = None
+    proposal_memory: float | None = 0.75
     keep_cloud: bool = False
 
     def __post_init__(self) -> None:
+        if self.proposal_memory is not None and not self.proposal_memory > 0:
+            raise ParameterError(f"proposal memory {self.proposal_memory}: must be positive (or None: no limit)")
         if not self.axes:
             raise ParameterError("detect needs at least one slicing axis")
         if self.workers is not None and self.workers < 1:
@@ -192,7 +201,8 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
             cloud = None                        # the proposals and the tracking read only the images
         give_back()
         t = time.perf_counter()
-        props, stages = propose_sequence(folder, detector, progress=progress, workers=params.workers)
+        budget = None if params.proposal_memory is None else params.proposal_memory * 12.0 * n_points
+        props, stages = propose_sequence(folder, detector, progress=progress, workers=params.workers, memory=budget)
         folder.write_det(props)
         timings[f"proposals {name}"] = time.perf_counter() - t
         give_back()                             # the threads' arenas, before the tracking's own peak
@@ -200,11 +210,14 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         res = MDPTracker(tracker_model).track(folder.read_image, folder.frames, props, progress=progress)
         timings[f"tracking {name}"] = time.perf_counter() - t
         if cloud is None:
+            give_back()
             cloud = read_again()
         t = time.perf_counter()
         good, bad = recover_sequence(res.tracks, cloud.xyz, m, offsets, indices,
                                      params=params.recovery, sequence=name, progress=progress)
         timings[f"recovery {name}"] = time.perf_counter() - t
+        del offsets, indices                    # the slices' index (a third of the xyz array): read no more
+        give_back()
         recovered += good
         failures += bad
         sequences[name] = (folder, res)

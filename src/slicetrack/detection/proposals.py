@@ -19,6 +19,7 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.datasets.sidecars import Proposals
 from slicetrack.detection.cascade import CascadeDetector
 from slicetrack.detection.detector_files import check_rendering, load_detector
+from slicetrack.detection.memory_gate import MemoryGate
 from slicetrack.errors import ModelError, ParameterError, SequenceError
 from slicetrack.geometry.boxes import iou_matrix
 from slicetrack.slicing.mapping import SliceMapping
@@ -46,7 +47,7 @@ def sequence_detector(folder: SequenceFolder, model: str | Path | None = None) -
 def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns_floor: float | None = None,
                      frames: list[int] | None = None, truth: dict[int, np.ndarray] | None = None,
                      progress: Callable[[str, int, int], None] | None = None,
-                     workers: int | None = None) -> tuple[Proposals, dict]:
+                     workers: int | None = None, memory: float | None = None) -> tuple[Proposals, dict]:
     """Run the detector on every frame.
 
     Parameters
@@ -54,6 +55,11 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
     workers : int, optional
         Frames scored at once on threads (the compiled stages release the GIL; the results are the
         same as one at a time, in frame order). Default: the machine's cores, at most 2.
+    memory : float, optional
+        Bytes the regions scored at once on the threads may hold together, by the estimate of
+        :func:`~slicetrack.detection.memory_gate.region_working_set`: a region waits for the
+        others while it would not fit beside them (one always runs; the proposals are the same).
+        None: no limit.
     truth : dict of int to (k, 4) arrays, optional
         Counting gt boxes per frame: ``stages`` then also counts, per stage, the gt boxes that a
         window surviving it still covers at IoU >= 0.5 (keys ``covered_<stage>``).
@@ -71,11 +77,13 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
     if workers < 1:
         raise ParameterError(f"workers {workers}: must be at least 1")
 
+    gate = MemoryGate(memory if workers > 1 else None)
+
     def score(f: int):
         # all the windows' scores only for the stage table against the gt; else only those a
         # decision reads (the frames in flight on the threads hold them until they are decided)
         return detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor,
-                                           compact=truth is None)
+                                           compact=truth is None, gate=gate)
 
     for k, (f, (det, s)) in enumerate(_in_order(score, frames, workers)):
         # the stage table is the detector's at its own thresholds, whatever the floor
