@@ -1102,3 +1102,42 @@ def test_trimming_an_end_does_not_make_a_box_round():
     assert rec.ok                                           # a circle through its four faces
     kept, refused = reject_out_of_round([rec], xyz, rp)
     assert not kept and len(refused) == 1
+
+
+def _track_points_reference(track, fp, margin, grow):
+    """track_points as it was: every frame's box, numpy's unique, each point's first frame in the track."""
+    out, fr = [], []
+    for f, (left, top, w, h) in zip(track.frames.tolist(), track.boxes):
+        idx, col, row = fp.get(int(f))
+        mx, my = margin + grow * w, margin + grow * h
+        inside = (col >= left - 1 - mx) & (col < left - 1 + w + mx) & (row >= top - 1 - my) & (row < top - 1 + h + my)
+        out.append(idx[inside].astype(np.int64))
+        fr.append(np.full(int(inside.sum()), int(f), np.int64))
+    idx, first = np.unique(np.concatenate(out), return_index=True)
+    return idx, np.concatenate(fr)[first]
+
+
+def test_track_points_are_each_point_once_with_its_first_frame():
+    """One sort of indices that carry their frame: the points in a track's boxes, each once, with the
+    first of its frames in the track's order, also where a joined track repeats frames."""
+    from slicetrack.detection.track_fit import FramePoints, track_points
+
+    pts = cylinder_surface((0, 0, 0), (0, 0, 2), 0.2, 16000, np.random.default_rng(3))
+    pts = np.r_[pts, np.random.default_rng(4).uniform(-1, 1, (20000, 3)) + (0, 0, 1)]
+    cloud = PointCloud(pts.astype(np.float32), np.zeros(3))
+    result = slice_cloud(cloud, params=SliceParams())
+    m = result.mapping
+    fp = FramePoints(cloud.xyz, m, result.offsets, result.indices)
+    frames = np.arange(3, m.frames - 2)
+    boxes = np.tile([m.width / 2 - 30, m.height / 2 - 30, 60.0, 60.0], (len(frames), 1))
+    for fr, bx in ((frames, boxes), (np.r_[frames, frames[2:6]], np.r_[boxes, boxes[2:6] + 7])):
+        t = Track(1, False, fr, bx, np.ones(len(fr)), np.ones(len(fr), bool), None)
+        for margin, grow in ((1, 0.0), (2, 1.0)):
+            want_idx, want_fr = _track_points_reference(t, fp, margin, grow)
+            idx, pf = track_points(t, fp, margin=margin, grow=grow, frames=True)
+            assert len(idx) > 1000 and idx.dtype == np.int64 and pf.dtype == np.int64
+            np.testing.assert_array_equal(idx, want_idx)
+            np.testing.assert_array_equal(pf, want_fr)
+            np.testing.assert_array_equal(track_points(t, fp, margin=margin, grow=grow), want_idx)
+        if len(fr) > len(frames):                          # the repeated frames' points, at their first
+            assert np.isin(pf, frames[2:6]).sum() > 100

@@ -11,7 +11,7 @@ from __future__ import annotations
 import ctypes
 import gc
 
-__all__ = ["give_back"]
+__all__ = ["give_back", "trim_heap"]
 
 _libc: ctypes.CDLL | None | bool = None
 
@@ -24,8 +24,20 @@ def give_back() -> bool:
     bool
         True when the C library trimmed its heap (glibc), False where it cannot (another libc).
     """
-    global _libc
     gc.collect()
+    return trim_heap()
+
+
+def trim_heap() -> bool:
+    """Return the free heap pages of every arena to the system, without collecting garbage (a few
+    milliseconds: cheap enough after every slice of a stage running on threads).
+
+    Returns
+    -------
+    bool
+        As :func:`give_back`.
+    """
+    global _libc
     if _libc is None:
         try:
             lib = ctypes.CDLL("libc.so.6")

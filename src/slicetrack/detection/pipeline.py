@@ -171,6 +171,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         if len(again) != n_points:           # pragma: no cover - caught by the stamp
             raise CloudFormatError(f"{cloud_path}: {len(again):,} points read again, {n_points:,} before")
         timings["read"] += time.perf_counter() - t
+        give_back()                          # the read's chunk buffers (a quarter of the xyz array)
         if progress:
             progress("read", 1, 1)
         return again

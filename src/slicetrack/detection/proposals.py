@@ -19,6 +19,7 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.datasets.sidecars import Proposals
 from slicetrack.detection.cascade import CascadeDetector
 from slicetrack.detection.detector_files import check_rendering, load_detector
+from slicetrack.detection.heap import trim_heap
 from slicetrack.detection.memory_gate import MemoryGate
 from slicetrack.errors import ModelError, ParameterError, SequenceError
 from slicetrack.geometry.boxes import iou_matrix
@@ -81,13 +82,19 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
 
     def score(f: int):
         # all the windows' scores only for the stage table against the gt; else only those a
-        # decision reads (the frames in flight on the threads hold them until they are decided)
-        return detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor,
-                                           compact=truth is None, gate=gate)
-
-    for k, (f, (det, s)) in enumerate(_in_order(score, frames, workers)):
+        # decision reads, and once decided not even those: a finished frame waiting for the one
+        # before it held its image, its occupancy integral and its scores (20-40 MB a slice)
+        det, s = detector.detect_with_scores(folder.read_image(f), ferns_floor=ferns_floor,
+                                             compact=truth is None, gate=gate)
         # the stage table is the detector's at its own thresholds, whatever the floor
         at_t = det if ferns_floor is None else detector.decide(s)
+        if truth is None:
+            s = None
+        if workers > 1:
+            trim_heap()            # this thread's arena keeps no slice's freed pages for the next
+        return det, at_t, s
+
+    for k, (f, (det, at_t, s)) in enumerate(_in_order(score, frames, workers)):
         gt = None if truth is None else truth.get(f)
         if gt is not None and len(gt):
             stages["gt"] = stages.get("gt", 0) + len(gt)

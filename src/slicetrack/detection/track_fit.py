@@ -47,8 +47,22 @@ def unique_indices(a: np.ndarray, *, return_index: bool = False) -> np.ndarray |
 
 
 def union_indices(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The sorted union of two index arrays (:func:`numpy.union1d`, by :func:`unique_indices`)."""
-    return unique_indices(np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]))
+    """The sorted union of two index arrays (:func:`numpy.union1d`, by a sort of their concatenation
+    in place and a comparison of neighbours)."""
+    return _distinct_in_place(np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()]))
+
+
+def _distinct_in_place(a: np.ndarray) -> np.ndarray:
+    """The distinct values of ``a`` (which it sorts: an array of the caller's own), increasing."""
+    a.sort(kind="stable")                  # timsort: the runs of sorted indices are merged, not sorted again
+    if len(a) < 2:
+        return a
+    same = a[1:] == a[:-1]
+    if not same.any():
+        return a
+    keep = np.ones(len(a), bool)
+    keep[1:] = ~same
+    return a[keep]
 
 
 def axis_pixel(fit: CylinderFit, mapping: SliceMapping, c: float) -> tuple[float, float]:
@@ -179,18 +193,34 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
     frames : bool
         Also return the frame of each point ((n,) int64; a slab holds each point once).
     """
-    out, fr = [], []
-    for f, (left, top, w, h) in zip(track.frames.tolist(), track.boxes):
+    track_frames = np.asarray(track.frames, np.int64)
+    if not len(track_frames):
+        return (np.zeros(0, np.int64), np.zeros(0, np.int64)) if frames else np.zeros(0, np.int64)
+    # with ``frames`` each index carries its frame's place in the track in its low bits, so one
+    # sort of one array orders both (a track over the floor or a tank holds a million points: the
+    # sorts of indices and of an order, and their copies, were 90 MB of the recovery's peak)
+    bits = int(len(track_frames)).bit_length() if frames else 0
+    out = []
+    for slot, (f, (left, top, w, h)) in enumerate(zip(track_frames.tolist(), track.boxes)):
         idx, col, row = frame_points.get(int(f))
         mx, my = margin + grow * w, margin + grow * h
         c0, r0 = left - 1 - mx, top - 1 - my
         inside = (col >= c0) & (col < left - 1 + w + mx) & (row >= r0) & (row < top - 1 + h + my)
-        out.append(idx[inside])
-        fr.append(np.full(int(inside.sum()), int(f), np.int64))
-    if not out:
-        return (np.zeros(0, np.int64), np.zeros(0, np.int64)) if frames else np.zeros(0, np.int64)
-    idx, first = unique_indices(np.concatenate(out).astype(np.int64, copy=False), return_index=True)
-    return (idx, np.concatenate(fr)[first]) if frames else idx
+        got = idx[inside]
+        out.append((got.astype(np.int64) << bits) | slot if frames else got)
+    a = np.concatenate(out)
+    del out
+    if not frames:
+        return _distinct_in_place(a).astype(np.int64, copy=False)
+    a.sort(kind="stable")
+    point = a >> bits
+    if len(a) > 1:
+        same = point[1:] == point[:-1]              # a point in two slabs (slabs that overlap)
+        if same.any():
+            keep = np.ones(len(a), bool)
+            keep[1:] = ~same                        # its first frame in the track's order, as before
+            a, point = a[keep], point[keep]
+    return point, track_frames[a & ((1 << bits) - 1)]
 
 
 def end_frames_off(frames: np.ndarray, point_frames: np.ndarray, inlier: np.ndarray, min_share: float,
