@@ -183,3 +183,29 @@ def test_flat_cloud_has_no_frame():
         slice_cloud(pts)
     with pytest.raises(EmptyCloudError):
         slice_cloud(np.full((3, 3), np.nan))
+
+
+@pytest.mark.parametrize("axis", ["z", "x", "1,2,3"])
+def test_point_pixels_are_the_pixels_the_slicer_wrote(axis):
+    """The recovery's pixel of a point (FramePoints.get) is the one the slices were rendered from."""
+    from slicetrack.detection.track_fit import FramePoints
+    from slicetrack.slicing.kernels import point_pixels
+
+    rng = np.random.default_rng(5)
+    xyz = (rng.uniform(-3, 3, (200_000, 3)) * (1, 0.5, 2)).astype(np.float32)
+    result = slice_cloud(PointCloud(xyz, np.zeros(3)), params=SliceParams(axis=parse_axis(axis), pixel=0.013))
+    m = result.mapping
+    idx = result.indices
+    col, row = np.empty(len(idx), np.int32), np.empty(len(idx), np.int32)
+    point_pixels(xyz, idx, np.stack([m.u, m.v, m.axis]).astype(np.float64), m.a_min, m.b_max, m.pixel, col, row)
+    assert len(idx) > 50_000
+    assert col.min() >= 0 and row.min() >= 0 and col.max() < m.width + 1 and row.max() < m.height + 1
+    flat = np.clip(row, 0, m.height - 1).astype(np.int64) * m.width + np.clip(col, 0, m.width - 1)
+    np.testing.assert_array_equal(flat, result.pixels)
+    fp = FramePoints(xyz, m, result.offsets, result.indices)
+    f = int(np.argmax(np.diff(result.offsets))) + 1
+    got_idx, got_col, got_row = fp.get(f)
+    span = slice(result.offsets[f - 1], result.offsets[f])
+    np.testing.assert_array_equal(got_idx, idx[span])
+    np.testing.assert_array_equal(got_col, col[span])
+    np.testing.assert_array_equal(got_row, row[span])

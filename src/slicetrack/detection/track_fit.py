@@ -25,6 +25,7 @@ from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_
 from slicetrack.detection.mdp import Track
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
+from slicetrack.slicing.kernels import point_pixels
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["FramePoints", "track_points", "end_frames_off", "recover_track", "extend_run", "fit_points",
@@ -83,6 +84,7 @@ class FramePoints:
     def __init__(self, xyz: np.ndarray, mapping: SliceMapping, offsets: np.ndarray, indices: np.ndarray, *,
                  between: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.xyz, self.mapping, self.offsets, self.indices = xyz, mapping, offsets, indices
+        self._basis = np.stack([mapping.u, mapping.v, mapping.axis]).astype(np.float64)
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._cells: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         #: the points between the slabs (``offsets, indices`` of
@@ -169,9 +171,12 @@ class FramePoints:
         if hit is None:
             idx = self.indices[self.offsets[frame - 1]:self.offsets[frame]]
             m = self.mapping
-            p = np.asarray(self.xyz[idx], dtype=np.float64)    # relative to the cloud's origin, as slicing saw them
-            col = np.floor((p @ m.u - m.a_min) / m.pixel).astype(np.int32)
-            row = np.floor((m.b_max - p @ m.v) / m.pixel).astype(np.int32)
+            # the slicer's own pixels of the points, in one compiled pass (no (n, 3) float64 copy):
+            # a track's passes sweep more frames than are kept, so frames are computed again and
+            # again (medium plant 12: 32 times each)
+            col = np.empty(len(idx), np.int32)
+            row = np.empty(len(idx), np.int32)
+            point_pixels(np.asarray(self.xyz), idx, self._basis, float(m.a_min), float(m.b_max), float(m.pixel), col, row)
             hit = (idx, col, row)
             if len(self._cache) >= self.KEEP_FRAMES:
                 self._cache.pop(next(iter(self._cache)))

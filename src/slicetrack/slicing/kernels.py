@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["abc_bounds", "frame_counts", "fill_frames", "render_counts", "n_blocks"]
+__all__ = ["abc_bounds", "frame_counts", "fill_frames", "render_counts", "point_pixels", "n_blocks"]
 
 
 def n_blocks(n: int) -> int:
@@ -134,6 +134,31 @@ def fill_frames(xyz, basis, c_min, interval, half_width, n_frames, a_min, b_max,
             out_index[q] = p + index_offset
             out_pixel[q] = row * width + col
             pos[k - 1] = q + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def point_pixels(xyz, idx, basis, a_min, b_max, pixel, col, row):  # pragma: no cover - compiled
+    """The column and row of some points as :func:`fill_frames` computes them, not clipped.
+
+    Parameters
+    ----------
+    xyz : (N, 3) float32 or float64
+    idx : (n,) int
+        The points, indices into ``xyz``.
+    basis : (3, 3) float64
+        Rows u, v and the slicing axis.
+    col, row : (n,) int32
+        Filled.
+    """
+    for i in range(idx.shape[0]):
+        p = idx[i]
+        x = np.float64(xyz[p, 0])
+        y = np.float64(xyz[p, 1])
+        z = np.float64(xyz[p, 2])
+        a = x * basis[0, 0] + y * basis[0, 1] + z * basis[0, 2]
+        b = x * basis[1, 0] + y * basis[1, 1] + z * basis[1, 2]
+        col[i] = np.int32(np.floor((a - a_min) / pixel))
+        row[i] = np.int32(np.floor((b_max - b) / pixel))
 
 
 @numba.njit(cache=True, nogil=True)
