@@ -176,7 +176,8 @@ class FramePoints:
             # again (medium plant 12: 32 times each)
             col = np.empty(len(idx), np.int32)
             row = np.empty(len(idx), np.int32)
-            point_pixels(np.asarray(self.xyz), idx, self._basis, float(m.a_min), float(m.b_max), float(m.pixel), col, row)
+            point_pixels(np.asarray(self.xyz), idx, self._basis, float(m.a_min), float(m.b_max), float(m.pixel),
+                         col, row)
             hit = (idx, col, row)
             if len(self._cache) >= self.KEEP_FRAMES:
                 self._cache.pop(next(iter(self._cache)))
