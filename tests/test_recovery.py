@@ -1141,3 +1141,12 @@ def test_track_points_are_each_point_once_with_its_first_frame():
             np.testing.assert_array_equal(track_points(t, fp, margin=margin, grow=grow), want_idx)
         if len(fr) > len(frames):                          # the repeated frames' points, at their first
             assert np.isin(pf, frames[2:6]).sum() > 100
+
+
+def test_recovered_points_are_kept_in_32_bits_when_every_index_fits():
+    key = (("z", 1),)
+    r = Recovered(key, None, np.array([5, 2**31 - 1], np.int64), "why")
+    assert r.points.dtype == np.int32 and r.points.tolist() == [5, 2**31 - 1]
+    assert Recovered(key, None, np.array([3, 2**31], np.int64), "why").points.dtype == np.int64
+    assert Recovered(key, None, np.zeros(0, np.int64), "why").points.dtype == np.int32
+    assert Recovered(key, None, np.array([1, 2], np.int32), "why").points.dtype == np.int32

@@ -191,8 +191,10 @@ class Recovered:
     tracks : tuple of (str, int)
         ``(sequence, track id)`` of the tracks behind it.
     fit : CylinderFit or None
-    points : (n,) int64
-        Indices into the cloud of the points the fit saw (its inliers are ``points[fit.inliers]``).
+    points : (n,) int32 or int64
+        Indices into the cloud of the points the fit saw (its inliers are ``points[fit.inliers]``);
+        int32 when every index fits, as in the slices' own index (a large plant's fits hold tens of
+        millions of points, kept to the end of the detection).
     reason : str
         Why there is no cylinder ("" when there is one).
     orientation : str
@@ -210,6 +212,11 @@ class Recovered:
     orientation: str = ""
     score: float = 0.0
     breaks: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.points)
+        if p.dtype.itemsize > 4 and np.issubdtype(p.dtype, np.integer) and (not len(p) or p.max() < 2**31):
+            object.__setattr__(self, "points", p.astype(np.int32))
 
     @property
     def ok(self) -> bool:
