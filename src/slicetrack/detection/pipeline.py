@@ -162,6 +162,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
 
     def read_again() -> PointCloud:
         """The cloud read again for the recovery, refused when the file changed meanwhile."""
+        give_back()                          # what the stage before freed, before the xyz array is made
         t = time.perf_counter()
         if progress:
             progress("read", 0, 1)
@@ -211,7 +212,6 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         res = MDPTracker(tracker_model).track(folder.read_image, folder.frames, props, progress=progress)
         timings[f"tracking {name}"] = time.perf_counter() - t
         if cloud is None:
-            give_back()
             cloud = read_again()
         t = time.perf_counter()
         good, bad = recover_sequence(res.tracks, cloud.xyz, m, offsets, indices,

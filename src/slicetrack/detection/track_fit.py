@@ -37,14 +37,13 @@ def unique_indices(a: np.ndarray, *, return_index: bool = False) -> np.ndarray |
     as :func:`numpy.unique` gives them, by a sort and a comparison of neighbours: numpy's own hashes
     integers, which took 38 of the large plant's 384 s of recovery on millions of point indices."""
     a = np.asarray(a).ravel()
-    if return_index:
-        order = np.argsort(a, kind="stable")
-        s = a[order]
-    else:
-        s = np.sort(a)
+    if not return_index:
+        return _distinct_in_place(a.copy())
+    order = np.argsort(a, kind="stable")
+    s = a[order]
     keep = np.ones(len(s), bool)
     keep[1:] = s[1:] != s[:-1]
-    return (s[keep], order[keep]) if return_index else s[keep]
+    return s[keep], order[keep]
 
 
 def union_indices(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -221,7 +220,7 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
     a.sort(kind="stable")
     point = a >> bits
     if len(a) > 1:
-        same = point[1:] == point[:-1]              # a point in two slabs (slabs that overlap)
+        same = point[1:] == point[:-1]              # a point of a frame a joined track holds twice
         if same.any():
             keep = np.ones(len(a), bool)
             keep[1:] = ~same                        # its first frame in the track's order, as before

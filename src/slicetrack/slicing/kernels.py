@@ -27,6 +27,15 @@ def _frame(x, y, z, d0, d1, d2, c_min, interval, half_width, n_frames):  # pragm
     return k
 
 
+@numba.njit(inline="always")
+def _pixel(x, y, z, basis, a_min, b_max, pixel):  # pragma: no cover - compiled
+    """Column and row (floored, not clipped) of a point relative to the mapping's origin: the one
+    formula of :func:`fill_frames` and :func:`point_pixels`."""
+    a = x * basis[0, 0] + y * basis[0, 1] + z * basis[0, 2]
+    b = x * basis[1, 0] + y * basis[1, 1] + z * basis[1, 2]
+    return np.int64(np.floor((a - a_min) / pixel)), np.int64(np.floor((b_max - b) / pixel))
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
 def abc_bounds(xyz, basis, blocks):  # pragma: no cover - compiled
     """Min and max of (a, b, c) over the points.
@@ -124,10 +133,7 @@ def fill_frames(xyz, basis, c_min, interval, half_width, n_frames, a_min, b_max,
             k = _frame(x, y, z, d0, d1, d2, c_min, interval, half_width, n_frames)
             if k == 0:
                 continue
-            a = x * basis[0, 0] + y * basis[0, 1] + z * basis[0, 2]
-            b = x * basis[1, 0] + y * basis[1, 1] + z * basis[1, 2]
-            col = np.int64(np.floor((a - a_min) / pixel))
-            row = np.int64(np.floor((b_max - b) / pixel))
+            col, row = _pixel(x, y, z, basis, a_min, b_max, pixel)
             col = min(max(col, 0), width - 1)
             row = min(max(row, 0), height - 1)
             q = pos[k - 1]
@@ -152,13 +158,10 @@ def point_pixels(xyz, idx, basis, a_min, b_max, pixel, col, row):  # pragma: no 
     """
     for i in range(idx.shape[0]):
         p = idx[i]
-        x = np.float64(xyz[p, 0])
-        y = np.float64(xyz[p, 1])
-        z = np.float64(xyz[p, 2])
-        a = x * basis[0, 0] + y * basis[0, 1] + z * basis[0, 2]
-        b = x * basis[1, 0] + y * basis[1, 1] + z * basis[1, 2]
-        col[i] = np.int32(np.floor((a - a_min) / pixel))
-        row[i] = np.int32(np.floor((b_max - b) / pixel))
+        c, r = _pixel(np.float64(xyz[p, 0]), np.float64(xyz[p, 1]), np.float64(xyz[p, 2]), basis, a_min, b_max,
+                      pixel)
+        col[i] = c
+        row[i] = r
 
 
 @numba.njit(cache=True, nogil=True)
