@@ -74,3 +74,12 @@ def test_window_grids_are_normalised_cell_means(image):
     # areas from other pixel positions than the lookups: the same cells, halved areas, same grid
     # (each window's grid is normalised by its own energy)
     np.testing.assert_allclose(grids_at(channel_integrals(image), ys, xs, ys, xs * 2 - xs[:, :1]), grids, rtol=1e-5)
+
+
+def test_window_grids_refuse_edges_outside_the_integral(image):
+    # the compiled gather reads without bounds checks, so a bad lookup is refused before it
+    integ = channel_integrals(image)
+    ys, xs = grid_edges(np.array([[30, 15, 61, 61]], float), (6, 6), shape=image.shape)
+    for bad_ys, bad_xs in ((ys - ys.min() - 1, xs), (ys, xs + integ.shape[1])):
+        with pytest.raises(ValueError, match="outside the integral"):
+            grids_at(integ, bad_ys, bad_xs)

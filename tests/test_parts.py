@@ -8,7 +8,7 @@ import pytest
 
 from slicetrack.detection.hog import CHANNELS, channels
 from slicetrack.detection.model_files import read_part, write_part
-from slicetrack.detection.parts import PartLayout, PartModel, _responses
+from slicetrack.detection.parts import _LANES, PartLayout, PartModel, _responses
 from slicetrack.detection.tiles import window_descriptors
 from slicetrack.detection.windows import WindowParams, scan_windows
 from slicetrack.geometry.boxes import iou_matrix
@@ -95,7 +95,7 @@ def _one_at_a_time(fine, filters, anchors, s, cost):
     return out
 
 
-@pytest.mark.parametrize("n", [1, 7, 8, 9, 61])
+@pytest.mark.parametrize("n", [1, 7, 31, 32, 33, 61])
 def test_part_responses_in_lanes_are_the_one_window_sums_bit_for_bit(n):
     rng = np.random.default_rng(n)
     layout = PartLayout()
@@ -105,7 +105,7 @@ def test_part_responses_in_lanes_are_the_one_window_sums_bit_for_bit(n):
     filters = rng.standard_normal((len(layout.parts), layout.part_size, layout.part_size, CHANNELS)).astype(np.float32)
     anchors = np.asarray(layout.parts, np.int64)
     cost = rng.random((len(layout.parts), (2 * s + 1) ** 2))
-    got = _responses(fine, filters, anchors, s, cost)
+    got = _responses(fine, filters, anchors, s, cost, _LANES)
     assert np.array_equal(got, _one_at_a_time(fine, filters, anchors, s, cost))
     # and the responses are the correlations themselves
     blocks = np.stack([fine[:, r + dy:r + dy + 4, c + dx:c + dx + 4] for r, c in layout.parts

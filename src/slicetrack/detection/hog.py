@@ -256,17 +256,22 @@ def grids_at(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarr
     ys, xs = np.ascontiguousarray(ys, np.int64), np.ascontiguousarray(xs, np.int64)
     py = ys if py is None else np.ascontiguousarray(py, np.int64)
     px = xs if px is None else np.ascontiguousarray(px, np.int64)
-    return _grids(np.ascontiguousarray(integrals), ys, xs, py, px)
+    integrals = np.ascontiguousarray(integrals)
+    for e, n in ((ys, integrals.shape[0]), (xs, integrals.shape[1])):
+        if e.size and (e.min() < 0 or e.max() >= n):     # the compiled reads are not bounds-checked
+            raise ValueError("a grid edge outside the integral image")
+    return _grids(integrals, ys, xs, py, px)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray, px: np.ndarray) -> np.ndarray:
     """The cell means of every window from its cell edges, normalised per window (one compiled
     pass: the numpy gather of the same was 5x slower and held the whole (n, R, C, ch) corner array).
 
     Each window's (R + 1) x (C + 1) cell corners are read from the integral once and shared by the
     up to four cells that meet there (a quarter of the scattered reads of four per cell); a cell's
-    area comes from its edges' pixel positions ``py``, ``px``."""
+    area comes from its edges' pixel positions ``py``, ``px``. The corners are read through unsigned
+    indices (no wrap-around test: the channels' copy is a vector one; 1.3-1.4x faster)."""
     n, nr1 = ys.shape
     nc1 = xs.shape[1]
     ch = integ.shape[2]
@@ -274,11 +279,11 @@ def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray, px
     corner = np.empty((nr1, nc1, ch))
     for i in range(n):
         for r in range(nr1):
-            y = ys[i, r]
+            y = np.uintp(ys[i, r])
             for c in range(nc1):
-                x = xs[i, c]
+                x = np.uintp(xs[i, c])
                 for k in range(ch):
-                    corner[r, c, k] = integ[y, x, k]
+                    corner[r, c, k] = integ[y, x, np.uintp(k)]
         total = 0.0
         for r in range(nr1 - 1):
             h = py[i, r + 1] - py[i, r]

@@ -79,59 +79,53 @@ def _part_blocks(fine: np.ndarray, layout: PartLayout, m: int) -> np.ndarray:
     return view.reshape(n, (2 * s + 1) ** 2, ps, ps, fine.shape[-1])
 
 
-#: windows whose part responses are computed side by side (eight float64 sums in registers)
-_LANES = 8
+#: windows whose part responses are computed side by side
+_LANES = 32
 
 
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _lanes(fine, i0, nb, out):  # pragma: no cover - compiled
-    """Windows i0 .. i0 + nb of ``fine`` (n, R, C, ch) into ``out`` (R, C, ch, _LANES), window last."""
-    R, C, ch = fine.shape[1], fine.shape[2], fine.shape[3]
-    for j in range(nb):
-        for r in range(R):
-            for c in range(C):
-                for k in range(ch):
-                    out[r, c, k, j] = fine[i0 + j, r, c, k]
-
-
-@numba.njit(cache=True, nogil=True, boundscheck=False)
-def _responses(fine: np.ndarray, filters: np.ndarray, anchors: np.ndarray, s: int, cost: np.ndarray) -> np.ndarray:
+@numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
+def _responses(fine: np.ndarray, filters: np.ndarray, anchors: np.ndarray, s: int, cost: np.ndarray,
+               ln: int) -> np.ndarray:
     """(n, n_parts, D) filter response of every part at every displacement minus its cost; the
     displacements in :attr:`PartLayout.shifts` order (dy major).
 
-    Each response is a float64 sum of float32 products in (row, column, channel) order. Eight
-    windows are summed side by side, each in that order, so the sums are those of one window at a
-    time bit for bit, without one chain of dependent additions per response (2.2x faster)."""
-    n = fine.shape[0]
-    P, ps, _, ch = filters.shape
+    Each response is a float64 sum of float32 products in (row, column, channel) order, bit for bit
+    that of one window at a time. ``ln`` windows (:data:`_LANES`; an argument, not a constant, so
+    that the compiler vectorises the runs rather than unrolling them) are laid side by side, window last, in rows of
+    (grid row, channel, grid column), so that for one filter value the products of all windows at
+    all ``2 s + 1`` column shifts are one contiguous run the compiler turns into vector
+    instructions; each response still adds its products in its own order, so nothing is
+    reassociated (the indices are unsigned: a signed one's wrap-around test kept the loop scalar).
+    1.6-2x faster than eight windows in scalar registers."""
+    n, R, C, ch = fine.shape
+    P, ps = filters.shape[0], filters.shape[1]
     side = 2 * s + 1
+    span = side * ln                                    # one row of products: every dx, every window
     out = np.empty((n, P, side * side))
-    lanes = np.zeros((fine.shape[1], fine.shape[2], ch, _LANES), np.float32)
-    for i0 in range(0, n, _LANES):
-        nb = min(_LANES, n - i0)
-        _lanes(fine, i0, nb, lanes)
+    lanes = np.zeros(R * ch * C * ln, np.float32)      # (R, ch, C, ln)
+    acc = np.empty(side * span)                         # (dy, dx, window)
+    for i0 in range(0, n, ln):
+        nb = min(ln, n - i0)
+        for j in range(nb):
+            for r in range(R):
+                for c in range(C):
+                    for k in range(ch):
+                        lanes[np.uintp(((r * ch + k) * C + c) * ln + j)] = fine[i0 + j, r, c, k]
         for m in range(P):
             r0, c0 = anchors[m, 0], anchors[m, 1]
-            for dy in range(side):
-                for dx in range(side):
-                    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
-                    for a in range(ps):
-                        for b in range(ps):
-                            for k in range(ch):
-                                f = filters[m, a, b, k]
-                                t = lanes[r0 + dy + a, c0 + dx + b, k]
-                                a0 += t[0] * f
-                                a1 += t[1] * f
-                                a2 += t[2] * f
-                                a3 += t[3] * f
-                                a4 += t[4] * f
-                                a5 += t[5] * f
-                                a6 += t[6] * f
-                                a7 += t[7] * f
-                    d = dy * side + dx
-                    sums = (a0, a1, a2, a3, a4, a5, a6, a7)
-                    for j in range(nb):
-                        out[i0 + j, m, d] = sums[j] - cost[m, d]
+            acc[:] = 0.0
+            for a in range(ps):
+                for b in range(ps):
+                    for k in range(ch):
+                        f = filters[m, a, b, k]
+                        for dy in range(side):
+                            src = ((r0 + dy + a) * ch + k) * C * ln + (c0 + b) * ln
+                            dst = dy * span
+                            for t in range(span):
+                                acc[np.uintp(dst + t)] += lanes[np.uintp(src + t)] * f
+            for d in range(side * side):
+                for j in range(nb):
+                    out[i0 + j, m, d] = acc[np.uintp(d * ln + j)] - cost[m, d]
     return out
 
 
@@ -175,7 +169,7 @@ class PartModel:
         L = self.layout
         anchors = np.asarray(L.parts, np.int64)
         return _responses(np.ascontiguousarray(fine, np.float32), np.ascontiguousarray(self.parts_, np.float32),
-                          anchors, L.max_shift, self._deform())
+                          anchors, L.max_shift, self._deform(), _LANES)
 
     def root_scores(self, root: np.ndarray) -> np.ndarray:
         """(n,) root filter response plus bias (the cheap first test of the cascade)."""
