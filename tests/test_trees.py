@@ -32,3 +32,18 @@ def test_flat_trees_predict_like_scikit_learn_and_survive_a_round_trip():
     bad["left"] = bad["left"] + 10 ** 6
     with pytest.raises(ParameterError):
         BoostedTrees.from_arrays(ours.get_params(), bad)
+
+
+@pytest.mark.parametrize("key", ["left", "right", "roots", "feature"])
+def test_trees_with_a_negative_or_too_large_index_are_refused(key):
+    # the compiled predictor reads nodes and features unchecked, so a bad index never reaches it
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(300, 4))
+    trees = BoostedTrees(max_iter=5, random_state=0).fit(X, (X[:, 0] > 0).astype(int))
+    for shift in (-(10 ** 6), 10 ** 6):
+        bad = trees.get_arrays()
+        inner = np.flatnonzero(~bad["leaf"]) if key != "roots" else np.arange(len(bad["roots"]))
+        bad[key] = bad[key].copy()
+        bad[key][inner[0]] += shift
+        with pytest.raises(ParameterError, match="inconsistent"):
+            BoostedTrees.from_arrays(trees.get_params(), bad)
