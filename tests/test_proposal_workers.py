@@ -58,3 +58,29 @@ def test_compact_scores_decide_as_all_scores(demo_slices):
     assert seen > 1000                                      # the compact scores did drop windows
     with pytest.raises(ParameterError, match="compact"):
         det.score_windows(img, compact=True, keep_all=True)
+
+
+def test_slices_are_scored_with_blas_on_one_thread_and_the_limit_is_lifted_after(demo_slices):
+    # idle BLAS threads spin for work and took the cores from the scoring threads
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads() -> list[int]:
+        return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+
+    det, _ = sequence_detector(demo_slices, None)
+    seen = []
+    score = det.detect_with_scores
+
+    def spy(*args, **kwargs):
+        seen.append(blas_threads())
+        return score(*args, **kwargs)
+
+    det.detect_with_scores = spy
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        props, _ = propose_sequence(demo_slices, det, frames=[1, 2, 3], workers=2)
+        after = blas_threads()
+    assert before and set(before) == {2} and after == before
+    assert len(seen) == 3 and all(set(s) == {1} for s in seen)
+    ref, _ = propose_sequence(demo_slices, sequence_detector(demo_slices, None)[0], frames=[1, 2, 3], workers=1)
+    np.testing.assert_array_equal(props.scores, ref.scores)

@@ -14,6 +14,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.datasets.sidecars import Proposals
@@ -55,7 +56,10 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
     ----------
     workers : int, optional
         Frames scored at once on threads (the compiled stages release the GIL; the results are the
-        same as one at a time, in frame order). Default: the machine's cores, at most 2.
+        same as one at a time, in frame order). Default: the machine's cores, at most 2. While the
+        frames are scored, BLAS runs on one thread: its products here are small (a chunk's root
+        scores), and its idle threads spinning for work took the cores from the scoring threads
+        (24 frames of a medium plant on 2 cores: 12.4 -> 9.3 s, 24 -> 17 s of CPU time).
     memory : float, optional
         Bytes the regions scored at once on the threads may hold together, by the estimate of
         :func:`~slicetrack.detection.memory_gate.region_working_set`: a region waits for the
@@ -94,28 +98,29 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
             trim_heap()            # this thread's arena keeps no slice's freed pages for the next
         return det, at_t, s
 
-    for k, (f, (det, at_t, s)) in enumerate(_in_order(score, frames, workers)):
-        gt = None if truth is None else truth.get(f)
-        if gt is not None and len(gt):
-            stages["gt"] = stages.get("gt", 0) + len(gt)
-            alive = detector.survivors(s)
-            # after NMS: the cascade's own proposals (a strip's part score is NaN); then all of them
-            final = {"nms": np.isfinite(at_t.part_scores)}
-            if detector.strips is not None:
-                final["proposals"] = np.ones(len(at_t.boxes), bool)
-            for name, mask in [*alive.items(), *final.items()]:
-                w = at_t.boxes[mask] if name in final else s["windows"][mask]
-                n = int((iou_matrix(gt, w).max(axis=1) >= 0.5).sum()) if len(w) else 0
-                stages[f"covered_{name}"] = stages.get(f"covered_{name}", 0) + n
-        order = np.argsort(-det.scores, kind="stable")
-        fr.append(np.full(len(order), f, np.int64))
-        bx.append(det.boxes[order])
-        sc.append(det.scores[order])
-        orient += [det.orientation[i] for i in order]
-        for key, v in at_t.stages.items():
-            stages[key] = stages.get(key, 0) + v
-        if progress:
-            progress("proposals", k + 1, len(frames))
+    with threadpool_limits(limits=1, user_api="blas"):
+        for k, (f, (det, at_t, s)) in enumerate(_in_order(score, frames, workers)):
+            gt = None if truth is None else truth.get(f)
+            if gt is not None and len(gt):
+                stages["gt"] = stages.get("gt", 0) + len(gt)
+                alive = detector.survivors(s)
+                # after NMS: the cascade's own proposals (a strip's part score is NaN); then all of them
+                final = {"nms": np.isfinite(at_t.part_scores)}
+                if detector.strips is not None:
+                    final["proposals"] = np.ones(len(at_t.boxes), bool)
+                for name, mask in [*alive.items(), *final.items()]:
+                    w = at_t.boxes[mask] if name in final else s["windows"][mask]
+                    n = int((iou_matrix(gt, w).max(axis=1) >= 0.5).sum()) if len(w) else 0
+                    stages[f"covered_{name}"] = stages.get(f"covered_{name}", 0) + n
+            order = np.argsort(-det.scores, kind="stable")
+            fr.append(np.full(len(order), f, np.int64))
+            bx.append(det.boxes[order])
+            sc.append(det.scores[order])
+            orient += [det.orientation[i] for i in order]
+            for key, v in at_t.stages.items():
+                stages[key] = stages.get(key, 0) + v
+            if progress:
+                progress("proposals", k + 1, len(frames))
     if not frames:
         raise SequenceError(f"{folder.path}: no frames")
     props = Proposals(np.concatenate(fr), np.concatenate(bx).reshape(-1, 4), np.concatenate(sc), tuple(orient))
