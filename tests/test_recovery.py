@@ -1150,3 +1150,45 @@ def test_recovered_points_are_kept_in_32_bits_when_every_index_fits():
     assert Recovered(key, None, np.array([3, 2**31], np.int64), "why").points.dtype == np.int64
     assert Recovered(key, None, np.zeros(0, np.int64), "why").points.dtype == np.int32
     assert Recovered(key, None, np.array([1, 2], np.int32), "why").points.dtype == np.int32
+
+
+def test_frames_ordered_by_row_give_the_points_a_frame_read_whole_gives():
+    """The slicer orders each frame by pixel row, and the recovery reads a box's rows only; a
+    points.npz of frames in another order is read whole: the same points either way, also for
+    boxes and probes over the image's edges."""
+    from slicetrack.detection.track_fit import FramePoints, track_points
+
+    rng = np.random.default_rng(8)
+    pts = cylinder_surface((0, 0, 0), (0, 0, 2), 0.3, 20000, rng)
+    pts = np.r_[pts, rng.uniform(-1, 1, (30000, 3)) + (0, 0, 1)]
+    cloud = PointCloud(pts.astype(np.float32), np.zeros(3))
+    result = slice_cloud(cloud, params=SliceParams())
+    m = result.mapping
+    shuffled = result.indices.copy()
+    for f in range(1, m.frames + 1):
+        a, b = result.offsets[f - 1], result.offsets[f]
+        shuffled[a:b] = rng.permutation(shuffled[a:b])
+    ordered = FramePoints(cloud.xyz, m, result.offsets, result.indices)
+    whole = FramePoints(cloud.xyz, m, result.offsets, shuffled)
+    frames = np.arange(2, m.frames)
+    assert all(ordered.rows(int(f)) is not None for f in frames)
+    assert all(whole.rows(int(f)) is None for f in frames if result.offsets[f] - result.offsets[f - 1] > 1)
+    for box in ([m.width / 2 - 40, m.height / 2 - 25, 80.0, 50.0], [-5.0, -3.0, m.width + 10.0, 12.0],
+                [m.width - 6.0, m.height - 4.0, 20.0, 20.0], [3.0, 3.0, 1.0, 1.0]):
+        t = Track(1, False, frames, np.tile(box, (len(frames), 1)), np.ones(len(frames)),
+                  np.ones(len(frames), bool), None)
+        for margin, grow in ((1, 0.0), (2, 0.5)):
+            a, fa = track_points(t, ordered, margin=margin, grow=grow, frames=True)
+            b, fb = track_points(t, whole, margin=margin, grow=grow, frames=True)
+            np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(fa, fb)
+    assert len(track_points(Track(1, False, frames, np.tile([1.0, 1.0, m.width, m.height], (len(frames), 1)),
+                                  np.ones(len(frames)), np.ones(len(frames), bool), None), ordered)) > 10000
+    found = 0
+    for f in (2, m.frames // 2, m.frames - 1):
+        for col, row, reach in [(rng.uniform(-30, m.width + 30), rng.uniform(-30, m.height + 30), rng.uniform(0, 90))
+                                for _ in range(40)]:
+            got = ordered.near(f, col, row, reach)
+            np.testing.assert_array_equal(got, whole.near(f, col, row, reach))
+            found += len(got)
+    assert found > 1000

@@ -92,9 +92,15 @@ def test_matches_the_per_frame_mask_reading(axis):
     L, frames = mask_slicer(pts.astype(np.float32).astype(np.float64), params)
     assert res.frames == L
     for i, (idx, col, row) in enumerate(frames, start=1):
-        np.testing.assert_array_equal(res.frame_indices(i), idx)
+        got = res.frame_indices(i)
         c, r = res.frame_pixels(i)
-        assert (c == col).mean() > 0.999 and (r == row).mean() > 0.999
+        # a frame is ordered by pixel row, by point within a row (the recovery reads rows as runs)
+        assert (np.diff(r) >= 0).all()
+        same_row = np.diff(r) == 0
+        assert (np.diff(got.astype(np.int64))[same_row] > 0).all()
+        order = np.argsort(got, kind="stable")
+        np.testing.assert_array_equal(got[order], idx)
+        assert (c[order] == col).mean() > 0.999 and (r[order] == row).mean() > 0.999
     np.testing.assert_array_equal(res.counts, [len(f[0]) for f in frames])
 
 

@@ -74,7 +74,15 @@ def axis_pixel(fit: CylinderFit, mapping: SliceMapping, c: float) -> tuple[float
 
 
 class FramePoints:
-    """Per frame, the indices and pixel coordinates of its points (computed once per frame)."""
+    """Per frame, the indices and pixel coordinates of its points.
+
+    The slicer orders a frame's points by pixel row (:func:`~slicetrack.slicing.kernels.order_by_row`),
+    so the points of a box are those of one run of rows: :meth:`rows` finds where each row starts
+    (one pass over the frame, 8 bytes a row kept), and :func:`track_points` and :meth:`near` compute
+    the pixels of that run only. A frame that is not so ordered (a ``points.npz`` written before)
+    is read whole, through :meth:`get` and its cache. A track's passes sweep more frames than that
+    cache keeps, so on medium plant 12 every frame was computed 32 times over.
+    """
 
     CELL = 32           # pixels a side of the cells :meth:`near` indexes a frame's points by
     KEEP_FRAMES = 12    # frames whose points (:meth:`get`) are kept, the least recently read going first
@@ -86,6 +94,7 @@ class FramePoints:
         self._basis = np.stack([mapping.u, mapping.v, mapping.axis]).astype(np.float64)
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._cells: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._rows: dict[int, np.ndarray | None] = {}
         #: the points between the slabs (``offsets, indices`` of
         #: :func:`~slicetrack.slicing.slicer.between_slices`) as frames of their own: gap ``g`` lies
         #: between frames ``g`` and ``g + 1``
@@ -128,11 +137,15 @@ class FramePoints:
         """Indices of frame ``frame``'s points within ``reach`` pixels of (``col``, ``row``) in both
         directions, increasing.
 
-        The frame's points are sorted into cells of :attr:`CELL` pixels once (4 bytes a point), so
-        a probe reads only the cells it overlaps: the floor's frame holds millions of points.
+        A probe reads only the cells of :attr:`CELL` pixels it overlaps (the floor's frame holds
+        millions of points): in a frame ordered by row, the run of their rows; in another, its
+        points sorted into cells once (4 bytes a point, for the :attr:`KEEP_CELLS` frames read last).
         """
         m, c = self.mapping, self.CELL
         ncol = m.width // c + 1
+        starts = self.rows(frame)
+        if starts is not None:
+            return self._near_in_rows(frame, starts, col, row, reach)
         hit = self._cells.pop(frame, None)
         if hit is None:
             idx, cc, rr = self.get(frame)
@@ -152,10 +165,64 @@ class FramePoints:
         cand = np.sort(np.concatenate(parts).astype(np.int64)) if parts else np.zeros(0, np.int64)
         if not len(cand):
             return cand
+        return self._near_filter(cand, col, row, reach)
+
+    def _near_filter(self, cand: np.ndarray, col: float, row: float, reach: float) -> np.ndarray:
+        m = self.mapping
         p = np.asarray(self.xyz[cand], dtype=np.float64)
         cc = np.floor((p @ m.u - m.a_min) / m.pixel)
         rr = np.floor((m.b_max - p @ m.v) / m.pixel)
         return cand[(np.abs(cc - col) <= reach) & (np.abs(rr - row) <= reach)]
+
+    def _near_in_rows(self, frame: int, starts: np.ndarray, col: float, row: float, reach: float) -> np.ndarray:
+        """:meth:`near` of a frame ordered by row: the points of the cells it would read are those of
+        their rows (one run) whose clipped column falls in their columns; the same points."""
+        m, c = self.mapping, self.CELL
+        if col + reach < 0 or row + reach < 0 or col - reach > m.width or row - reach > m.height:
+            return np.zeros(0, np.int64)
+        c0, c1 = (int(np.clip(np.floor(v / c), 0, (m.width - 1) // c)) for v in (col - reach, col + reach))
+        r0, r1 = (int(np.clip(np.floor(v / c), 0, (m.height - 1) // c)) for v in (row - reach, row + reach))
+        idx = self.band(frame, starts, r0 * c, min((r1 + 1) * c, m.height) - 1)
+        cc, _ = self.pixels(idx)
+        np.clip(cc, 0, m.width - 1, out=cc)
+        cand = np.sort(idx[(cc >= c0 * c) & (cc < (c1 + 1) * c)].astype(np.int64))
+        if not len(cand):
+            return cand
+        return self._near_filter(cand, col, row, reach)
+
+    def rows(self, frame: int) -> np.ndarray | None:
+        """(height + 1,) int64: where each pixel row of frame ``frame`` starts among its points (rows
+        clipped to the image, as the slicer sorts them), or None when its points are not ordered by
+        row. Found once per frame (its pixels computed once) and kept (8 bytes a row)."""
+        if frame in self._rows:
+            return self._rows[frame]
+        idx = self.indices[self.offsets[frame - 1]:self.offsets[frame]]
+        h = self.mapping.height
+        _, row = self.pixels(idx)
+        np.clip(row, 0, h - 1, out=row)
+        ordered = len(row) < 2 or bool((row[1:] >= row[:-1]).all())
+        starts = np.searchsorted(row, np.arange(h + 1)) if ordered else None
+        del row
+        self._rows[frame] = starts
+        return starts
+
+    def band(self, frame: int, starts: np.ndarray, first: int, last: int) -> np.ndarray:
+        """The points of frame ``frame`` whose clipped row is ``first`` .. ``last`` (inclusive; rows
+        of :meth:`rows`): a view of the index."""
+        h = self.mapping.height
+        first, last = min(max(int(first), 0), h - 1), min(max(int(last), 0), h - 1)
+        if last < first:
+            return self.indices[:0]
+        a = self.offsets[frame - 1]
+        return self.indices[a + starts[first]:a + starts[last + 1]]
+
+    def pixels(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(col, row), (n,) int32 each: the slicer's pixels of the points ``idx`` (not clipped)."""
+        m = self.mapping
+        col = np.empty(len(idx), np.int32)
+        row = np.empty(len(idx), np.int32)
+        point_pixels(np.asarray(self.xyz), idx, self._basis, float(m.a_min), float(m.b_max), float(m.pixel), col, row)
+        return col, row
 
     def get(self, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(indices, col, row)`` of frame ``frame``'s points: (n,) of the index's dtype (int32 for
@@ -207,10 +274,15 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
     bits = int(len(track_frames)).bit_length() if frames else 0
     out = []
     for slot, (f, (left, top, w, h)) in enumerate(zip(track_frames.tolist(), track.boxes)):
-        idx, col, row = frame_points.get(int(f))
         mx, my = margin + grow * w, margin + grow * h
-        c0, r0 = left - 1 - mx, top - 1 - my
-        inside = (col >= c0) & (col < left - 1 + w + mx) & (row >= r0) & (row < top - 1 + h + my)
+        c0, r0, r1 = left - 1 - mx, top - 1 - my, top - 1 + h + my
+        starts = frame_points.rows(int(f))
+        if starts is None:
+            idx, col, row = frame_points.get(int(f))
+        else:                   # the rows the box holds (clipped, so off-image points are tested too)
+            idx = frame_points.band(int(f), starts, np.ceil(r0), np.ceil(r1) - 1)
+            col, row = frame_points.pixels(idx)
+        inside = (col >= c0) & (col < left - 1 + w + mx) & (row >= r0) & (row < r1)
         got = idx[inside]
         out.append((got.astype(np.int64) << bits) | slot if frames else got)
     a = np.concatenate(out)

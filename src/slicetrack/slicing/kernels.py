@@ -2,7 +2,9 @@
 
 Each loop reads the float32 xyz once, computes the (a, b, c) it needs in float64 and keeps no
 per-point temporary, so slicing costs the output arrays and nothing more. Work is split into blocks
-that run in parallel; blocks keep point order, so the indices of a frame come out ascending.
+that run in parallel; blocks keep point order, so the indices of a frame come out ascending, and
+:func:`order_by_row` then orders each frame by pixel row (ascending within a row): the recovery
+reads a box's points as one run of rows instead of testing every point of its frame.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["abc_bounds", "frame_counts", "fill_frames", "render_counts", "point_pixels", "n_blocks"]
+__all__ = ["abc_bounds", "frame_counts", "fill_frames", "order_by_row", "render_counts", "point_pixels", "n_blocks"]
 
 
 def n_blocks(n: int) -> int:
@@ -140,6 +142,38 @@ def fill_frames(xyz, basis, c_min, interval, half_width, n_frames, a_min, b_max,
             out_index[q] = p + index_offset
             out_pixel[q] = row * width + col
             pos[k - 1] = q + 1
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def order_by_row(offsets, indices, pixels, width, height):  # pragma: no cover - compiled
+    """Order each frame's entries by pixel row, in place, keeping their order within a row (a
+    counting sort per frame; the frames run in parallel).
+
+    Parameters
+    ----------
+    offsets : (L + 1,) int64
+        Frame ``k`` (1-based) owns entries ``offsets[k - 1]:offsets[k]``.
+    indices, pixels : (M,) int
+        Point indices and their ``row * width + col`` (clipped to the image), reordered together.
+    width, height : int
+    """
+    for k in numba.prange(offsets.shape[0] - 1):
+        a, b = offsets[k], offsets[k + 1]
+        if b - a < 2:
+            continue
+        starts = np.zeros(height + 1, np.int64)
+        for q in range(a, b):
+            starts[pixels[q] // width + 1] += 1
+        for r in range(height):
+            starts[r + 1] += starts[r]
+        idx = indices[a:b].copy()
+        pix = pixels[a:b].copy()
+        for q in range(b - a):
+            r = pix[q] // width
+            t = a + starts[r]
+            indices[t] = idx[q]
+            pixels[t] = pix[q]
+            starts[r] += 1
 
 
 @numba.njit(cache=True, nogil=True)

@@ -36,7 +36,8 @@ class SliceResult:
     offsets : (L + 1,) int64
         Frame ``i`` (1-based) owns entries ``offsets[i - 1]:offsets[i]``.
     indices : (M,) int32 or int64
-        Index of each in-frame point into the cloud as loaded (non-finite points dropped).
+        Index of each in-frame point into the cloud as loaded (non-finite points dropped); within a
+        frame by pixel row, ascending within a row.
     pixels : (M,) int32 or int64
         ``row * width + col`` of each in-frame point.
     """
@@ -62,7 +63,8 @@ class SliceResult:
         return slice(int(self.offsets[frame - 1]), int(self.offsets[frame]))
 
     def frame_indices(self, frame: int) -> np.ndarray:
-        """Cloud indices of the points of frame ``frame`` (1-based), ascending."""
+        """Cloud indices of the points of frame ``frame`` (1-based), by pixel row (ascending within a
+        row: :func:`~slicetrack.slicing.kernels.order_by_row`)."""
         return self.indices[self._span(frame)]
 
     def frame_pixels(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
@@ -179,6 +181,7 @@ def slice_chunks(
             progress("fill", done, n_total)
     if done != n_total:
         raise ParameterError(f"the chunk stream changed between passes ({n_total:,} then {done:,} points)")
+    kernels.order_by_row(offsets, indices, pixels, mapping.width, mapping.height)
     mapping = replace(mapping, counts=tuple(int(x) for x in counts))
     return SliceResult(mapping, offsets, indices, pixels)
 
@@ -237,7 +240,7 @@ def between_slices(xyz: np.ndarray, mapping: SliceMapping) -> tuple[np.ndarray, 
         up to where a frame ``L + 1`` would begin) owns entries ``offsets[g - 1]:offsets[g]``. The
         points below frame 1 and past gap ``L`` are in none. All empty when the slabs touch.
     indices : (M,) int32 or int64
-        Point indices into ``xyz``, ascending within a gap.
+        Point indices into ``xyz``, within a gap by pixel row (as a frame's), ascending within a row.
     """
     L = mapping.frames
     gap = mapping.interval / 2 - mapping.half_width
@@ -259,4 +262,5 @@ def between_slices(xyz: np.ndarray, mapping: SliceMapping) -> tuple[np.ndarray, 
     starts = offsets[:-1][None, :] + np.cumsum(bc, axis=0) - bc
     kernels.fill_frames(xyz, basis, c0, mapping.interval, half, L, mapping.a_min, mapping.b_max, mapping.pixel,
                         mapping.width, mapping.height, starts, 0, indices, pixels)
+    kernels.order_by_row(offsets, indices, pixels, mapping.width, mapping.height)
     return offsets, indices
