@@ -58,8 +58,11 @@ class DetectParams:
         Bytes the proposals' threads may hold at once in the regions they score, as a multiple of
         the xyz array (12 bytes a point), by :func:`~slicetrack.detection.memory_gate.region_working_set`'s
         estimate: a region waits while it would not fit beside the other threads' (one always runs;
-        the proposals are the same). On medium plant 12 (10 M points) it took the proposals' peak
-        from 3.04x to 1.76x the xyz array at the same speed; None: no limit.
+        the proposals are the same). On medium plant 12 (10 M points) a limit of 0.75 took the
+        proposals' peak from 3.04x to 1.76x the xyz array at the same speed. Measured on
+        2026-12-21 with the code of that day, whole detections: no limit 79 s at a peak of 2.04x,
+        1.25 82 s at 1.81x, 1.0 84 and 89 s at 1.73x and 1.76x, 0.75 93 s at 1.77x (a thread
+        waited 14 of 32 s of proposals on 60 frames); so 1.0. None: no limit.
     keep_cloud : bool
         Keep the cloud in memory from slicing to recovery. By default it is let go once sliced
         (the proposals and the tracking read only the images) and read again for the recovery: one
@@ -72,7 +75,7 @@ class DetectParams:
     recovery: RecoveryParams = field(default_factory=RecoveryParams)
     min_frames: int = 2
     workers: int | None = None
-    proposal_memory: float | None = 0.75
+    proposal_memory: float | None = 1.0
     keep_cloud: bool = False
 
     def __post_init__(self) -> None:
