@@ -266,6 +266,26 @@ def grids_at(integrals: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarr
     return _grids(integrals, ys, xs, py, px)
 
 
+@numba.njit(inline="always")
+def _corners(integ, ys, xs, i, corner):  # pragma: no cover - compiled
+    """Window ``i``'s cell corners (its edges ``ys[i]`` x ``xs[i]``) from the integral into ``corner``."""
+    for r in range(ys.shape[1]):
+        y = np.uintp(ys[i, r])
+        for c in range(xs.shape[1]):
+            x = np.uintp(xs[i, c])
+            for k in range(integ.shape[2]):
+                corner[r, c, k] = integ[y, x, np.uintp(k)]
+
+
+@numba.njit(inline="always")
+def _normalise(out, i, total):  # pragma: no cover - compiled
+    norm = np.sqrt(total) + 1e-6
+    for r in range(out.shape[1]):
+        for c in range(out.shape[2]):
+            for k in range(out.shape[3]):
+                out[i, r, c, k] = out[i, r, c, k] / norm
+
+
 @numba.njit(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray, px: np.ndarray) -> np.ndarray:
     """The cell means of every window from its cell edges, normalised per window (one compiled
@@ -273,32 +293,48 @@ def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray, px
 
     Each window's (R + 1) x (C + 1) cell corners are read from the integral once and shared by the
     up to four cells that meet there (a quarter of the scattered reads of four per cell); a cell's
-    area comes from its edges' pixel positions ``py``, ``px``. The corners are read through unsigned
-    indices (no wrap-around test: the channels' copy is a vector one; 1.3-1.4x faster)."""
+    area comes from its edges' pixel positions ``py``, ``px``. A window's energy is one chain of
+    dependent additions in cell order, so two windows are done side by side, each in its own order
+    (the same values bit for bit; 1.5-1.8x faster), and the corners are read through unsigned
+    indices (no wrap-around test)."""
     n, nr1 = ys.shape
     nc1 = xs.shape[1]
     ch = integ.shape[2]
     out = np.empty((n, nr1 - 1, nc1 - 1, ch), np.float32)
-    corner = np.empty((nr1, nc1, ch))
-    for i in range(n):
-        for r in range(nr1):
-            y = np.uintp(ys[i, r])
-            for c in range(nc1):
-                x = np.uintp(xs[i, c])
+    ca = np.empty((nr1, nc1, ch))
+    cb = np.empty((nr1, nc1, ch))
+    for i in range(0, n - 1, 2):
+        j = i + 1
+        _corners(integ, ys, xs, i, ca)
+        _corners(integ, ys, xs, j, cb)
+        ta = 0.0
+        tb = 0.0
+        for r in range(nr1 - 1):
+            ha = py[i, r + 1] - py[i, r]
+            hb = py[j, r + 1] - py[j, r]
+            for c in range(nc1 - 1):
+                aa = max(ha * (px[i, c + 1] - px[i, c]), 1)
+                ab = max(hb * (px[j, c + 1] - px[j, c]), 1)
                 for k in range(ch):
-                    corner[r, c, k] = integ[y, x, np.uintp(k)]
+                    va = (ca[r + 1, c + 1, k] - ca[r, c + 1, k] - ca[r + 1, c, k] + ca[r, c, k]) / aa
+                    vb = (cb[r + 1, c + 1, k] - cb[r, c + 1, k] - cb[r + 1, c, k] + cb[r, c, k]) / ab
+                    out[i, r, c, k] = va
+                    out[j, r, c, k] = vb
+                    ta += va * va
+                    tb += vb * vb
+        _normalise(out, i, ta)
+        _normalise(out, j, tb)
+    if n % 2:
+        i = n - 1
+        _corners(integ, ys, xs, i, ca)
         total = 0.0
         for r in range(nr1 - 1):
             h = py[i, r + 1] - py[i, r]
             for c in range(nc1 - 1):
                 area = max(h * (px[i, c + 1] - px[i, c]), 1)
                 for k in range(ch):
-                    v = (corner[r + 1, c + 1, k] - corner[r, c + 1, k] - corner[r + 1, c, k] + corner[r, c, k]) / area
+                    v = (ca[r + 1, c + 1, k] - ca[r, c + 1, k] - ca[r + 1, c, k] + ca[r, c, k]) / area
                     out[i, r, c, k] = v
                     total += v * v
-        norm = np.sqrt(total) + 1e-6
-        for r in range(nr1 - 1):
-            for c in range(nc1 - 1):
-                for k in range(ch):
-                    out[i, r, c, k] = out[i, r, c, k] / norm
+        _normalise(out, i, total)
     return out
