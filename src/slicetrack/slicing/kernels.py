@@ -1,9 +1,10 @@
 """Compiled loops of the slicer: bounds, per-frame counts, CSR fill and frame rendering.
 
 Each loop reads the float32 xyz once, computes the (a, b, c) it needs in float64 and keeps no
-per-point temporary, so slicing costs the output arrays and nothing more. Work is split into blocks
+per-point temporary, so slicing costs the output arrays and little more. Work is split into blocks
 that run in parallel; blocks keep point order, so the indices of a frame come out ascending, and
-:func:`order_by_row` then orders each frame by pixel row (ascending within a row): the recovery
+:func:`order_by_row` then orders each frame by pixel row (ascending within a row), holding a copy of
+the frames it is ordering (the slicer's peak growth 1.37x -> 1.42x the xyz array): the recovery
 reads a box's points as one run of rows instead of testing every point of its frame.
 """
 
