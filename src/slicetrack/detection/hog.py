@@ -278,6 +278,12 @@ def _corners(integ, ys, xs, i, corner):  # pragma: no cover - compiled
 
 
 @numba.njit(inline="always")
+def _cell_mean(corner, r, c, k, area):  # pragma: no cover - compiled
+    """Channel ``k``'s mean over cell (``r``, ``c``) from its four corners."""
+    return (corner[r + 1, c + 1, k] - corner[r, c + 1, k] - corner[r + 1, c, k] + corner[r, c, k]) / area
+
+
+@numba.njit(inline="always")
 def _normalise(out, i, total):  # pragma: no cover - compiled
     norm = np.sqrt(total) + 1e-6
     for r in range(out.shape[1]):
@@ -316,8 +322,8 @@ def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray, px
                 aa = max(ha * (px[i, c + 1] - px[i, c]), 1)
                 ab = max(hb * (px[j, c + 1] - px[j, c]), 1)
                 for k in range(ch):
-                    va = (ca[r + 1, c + 1, k] - ca[r, c + 1, k] - ca[r + 1, c, k] + ca[r, c, k]) / aa
-                    vb = (cb[r + 1, c + 1, k] - cb[r, c + 1, k] - cb[r + 1, c, k] + cb[r, c, k]) / ab
+                    va = _cell_mean(ca, r, c, k, aa)
+                    vb = _cell_mean(cb, r, c, k, ab)
                     out[i, r, c, k] = va
                     out[j, r, c, k] = vb
                     ta += va * va
@@ -333,7 +339,7 @@ def _grids(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, py: np.ndarray, px
             for c in range(nc1 - 1):
                 area = max(h * (px[i, c + 1] - px[i, c]), 1)
                 for k in range(ch):
-                    v = (ca[r + 1, c + 1, k] - ca[r, c + 1, k] - ca[r + 1, c, k] + ca[r, c, k]) / area
+                    v = _cell_mean(ca, r, c, k, area)
                     out[i, r, c, k] = v
                     total += v * v
         _normalise(out, i, total)

@@ -141,11 +141,11 @@ class FramePoints:
         millions of points): in a frame ordered by row, the run of their rows; in another, its
         points sorted into cells once (4 bytes a point, for the :attr:`KEEP_CELLS` frames read last).
         """
-        m, c = self.mapping, self.CELL
-        ncol = m.width // c + 1
         starts = self.rows(frame)
         if starts is not None:
             return self._near_in_rows(frame, starts, col, row, reach)
+        m, c = self.mapping, self.CELL
+        ncol = m.width // c + 1
         hit = self._cells.pop(frame, None)
         if hit is None:
             idx, cc, rr = self.get(frame)

@@ -130,13 +130,11 @@ class BoostedTrees:
         m.arrays_ = {k: np.asarray(arrays[k]) for k in need}
         n = len(m.arrays_["feature"])
         a = m.arrays_
-        inner = ~np.asarray(a["leaf"], np.bool_) if len(a["leaf"]) == n else np.zeros(0, bool)
-
         def out_of(x: np.ndarray, limit: int) -> bool:
             return bool(len(x)) and (x.min() < 0 or x.max() >= limit)
 
         if any(len(a[k]) != n for k in need[:7]) or out_of(a["left"], n) or out_of(a["right"], n) \
-                or out_of(a["roots"], n) or out_of(a["feature"][inner], n_features):
+                or out_of(a["roots"], n) or out_of(a["feature"][~a["leaf"].astype(np.bool_)], n_features):
             raise ParameterError("verifier arrays are inconsistent")
         m.arrays_["leaf"] = a["leaf"].astype(np.bool_)
         m.arrays_["missing_left"] = a["missing_left"].astype(np.bool_)
