@@ -15,7 +15,7 @@ from slicetrack.datasets.cylinders_file import (CSV_HEADER, CylinderFileError, r
                                                 write_cylinders_json)
 from slicetrack.errors import ParameterError, SlicetrackError
 from slicetrack.evaluation.cylinders import evaluate_cylinders, evaluate_files, format_report
-from slicetrack.geometry.cylinder_fit import CylinderFitParams, circle_fit_2d, fit_cylinder
+from slicetrack.geometry.cylinder_fit import CylinderFitParams, circle_along, circle_fit_2d, fit_cylinder
 from slicetrack.geometry.cylinders import (Cylinder, admissible_matrix, crosses_frames, crossing_extent,
                                            cylinders_match, match_cylinders)
 from slicetrack.geometry.sampling import orthonormal_frame
@@ -221,6 +221,22 @@ def test_bad_input_raises():
         CylinderFitParams(loss="l2")
     with pytest.raises(ParameterError, match="f-scale"):
         CylinderFitParams(f_scale=0.0)
+
+
+def test_circle_along_is_the_cross_section_seen_along_the_axis():
+    """A horizontal tank's side (r 0.9 m, a 90 degree arc, 3 % noise) seen along an axis a degree
+    off its own gives its circle; a plate and too few points give none."""
+    rng = np.random.default_rng(2)
+    phi = rng.uniform(np.radians(-30), np.radians(60), 20000)
+    x = rng.uniform(1.0, 3.0, 20000)
+    pts = np.c_[x, 5.0 - 0.9 * np.cos(phi), 1.5 + 0.9 * np.sin(phi)] + rng.normal(0, 0.027, (20000, 3))
+    centre, r = circle_along(pts, np.array([1.0, 0.017, 0.0]) * 3.0)      # not of unit length
+    assert r == pytest.approx(0.9, rel=0.03)
+    off = centre - np.array([0.0, 5.0, 1.5])
+    assert np.hypot(off[1], off[2]) < 0.05 and 1.0 < centre[0] < 3.0       # on the axis, among the points
+    plate = np.c_[rng.uniform(0, 2, 5000), rng.uniform(0, 1, 5000), rng.normal(0, 0.003, 5000)]
+    assert circle_along(plate, (1.0, 0.0, 0.0)) is None
+    assert circle_along(pts[:5], (1.0, 0.0, 0.0)) is None
 
 
 def test_circle_fit_2d_recovers_an_arc_and_refuses_a_line():

@@ -616,6 +616,64 @@ def test_a_fit_a_plane_explains_as_well_is_flat_whatever_its_arc():
     assert own.ok and shape_failure(own, pipe) == ""
 
 
+def test_a_narrow_arc_stands_when_round_and_not_when_its_circle_misses_the_points():
+    """A horizontal pipe in z slices is seen from one side: an arc of 80-140 degrees, which at 3 %
+    noise a plane fits only 3-4 times worse than the cylinder (medium plant 777's pipes of 0.2 and
+    0.3 m: 3.1 and 5.1). It stands when its surface is round with a margin; a circle whose sectors
+    miss the points does not."""
+    from slicetrack.detection.recovery import shape_failure
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    rng = np.random.default_rng(0)
+    r = 0.3
+    phi = rng.uniform(np.radians(40), np.radians(140), 8000)              # from above
+    pts = np.c_[rng.uniform(0, 3.0, 8000), r * np.cos(phi), r * np.sin(phi)] + rng.normal(0, 0.03 * r, (8000, 3))
+    fit = fit_cylinder(pts, axis=(1, 0, 0))
+    assert fit.ok and fit.radius == pytest.approx(r, rel=0.03)
+    assert shape_failure(fit, pts) == ""
+    assert "flat" in shape_failure(fit, pts, RecoveryParams(narrow_arc_round=0))   # the arc rule alone
+    # a circle 20 % too wide through the arc's crest: as close to the points on average, not round
+    wide = 1.2 * r
+    p0, p1 = np.array([0.0, 0.0, r - wide]), np.array([3.0, 0.0, r - wide])
+    t = np.hypot(pts[:, 1], pts[:, 2] - (r - wide))
+    inl = np.abs(t - wide) < 0.15 * wide
+    bad = CylinderFit(True, "", p0, p1, wide, inl, fit.rms, int(inl.sum()))
+    assert "flat" in shape_failure(bad, pts)
+    assert shape_failure(bad, pts, RecoveryParams(narrow_arc_round=100.0)) == ""   # refused for its roundness
+
+
+def test_a_horizontal_tank_seen_from_one_side_in_z_slices_is_recovered():
+    """Medium plant 777 at 3 % noise: a horizontal tank (r 0.9 m) seen from one side in 14 z
+    slices, as one variant track of strips 0.25 m across at most, was started at the radius of
+    those strips and fitted at r 0.57 m, then refused as flat. Started from the circle its points
+    make seen along the strips, judged round on its narrow arc and sized against the frames it was
+    seen in, it is found."""
+    rng = np.random.default_rng(7)
+    r = 0.9
+    p = cylinder_surface((0.0, 1.0, 1.5), (0.0, 3.0, 1.5), r, 8000.0, rng)
+    up = np.degrees(np.arctan2(p[:, 2] - 1.5, -p[:, 0]))                  # 0 towards the scanner at -x
+    p = p[(up > -30) & (up < 60)]
+    xyz = (p + rng.normal(0, 0.03 * r, p.shape)).astype(np.float32)
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    track = gt_track(result, xyz, np.ones(len(xyz), int), 1, variant=True)
+    assert track.boxes[:, 2:].min(axis=1).max() * result.mapping.pixel < 0.4     # strips, none near 2r across
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+    (c,) = recover_tracks([track], *args).cylinders
+    assert c.radius == pytest.approx(r, rel=0.05) and angle_deg(c.p1 - c.p0, (0, 1, 0)) < 1.0
+    mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
+    assert np.hypot(mid[0], mid[2] - 1.5) < 0.05
+    # each of the three changes is needed here
+    (old_start,) = recover_tracks([track], *args, params=RecoveryParams(variant_circle_start=False)).cylinders
+    assert abs(old_start.radius - r) > 0.05 * r
+    flat = recover_tracks([track], *args, params=RecoveryParams(narrow_arc_round=0))
+    assert flat.cylinders == [] and "flat" in flat.failures[0].reason
+    boxed = recover_tracks([track], *args, params=RecoveryParams(variant_span=False))
+    assert boxed.cylinders == [] and "wider than its boxes" in boxed.failures[0].reason
+    # the frames count only where the tracker saw the strip: bridged frames are guesses
+    seen = replace(track, online=np.arange(len(track.frames)) % 3 == 0)
+    assert recover_tracks([seen], *args).cylinders == []
+
+
 def test_the_edge_of_a_tees_branch_is_no_flange():
     """Medium plant 12 at 0 % noise: the run of pipe 103 (r 0.25 m) that begins at a tee. z slabs
     cut the tee's downward branch into rings at one distance from the pipe's axis, tight in four
@@ -823,19 +881,32 @@ def _strip_tank():
 def test_variant_tracks_of_one_pipe_that_fail_alone_are_fitted_as_one():
     """Medium plant 12 at 3 % noise: the tracker followed the horizontal tank 29 (r 0.697 m, along x)
     as four variant tracks, over the same frames and one after another, each holding a band of its
-    surface; each failed alone (flat, or tapering), and the tank was missed. Joined, they give it."""
+    surface; each failed alone (flat, or tapering), and the tank was missed. Joined, they give it.
+    (That was with the variant tracks' fits started at their strips' width, the arc rule alone and
+    the boxes' width alone; with the circle start, the narrow-arc roundness and the frames' span,
+    three of the four stand alone and are fused into the tank.)"""
     xyz, mapping, offsets, indices, tracks = _strip_tank()
     args = (xyz, np.zeros(3), mapping, offsets, indices)
-    alone = recover_tracks(tracks, *args, params=RecoveryParams(join_strips=False))
+    before = RecoveryParams(variant_circle_start=False, narrow_arc_round=0.0, variant_span=False)
+    alone = recover_tracks(tracks, *args, params=replace(before, join_strips=False))
     assert alone.cylinders == [] and len(alone.failures) == len(tracks) == 4
     truth_mid = np.array([(6.59 + 12.26) / 2, 2.38, 1.30]) - mapping.origin
-    rec = recover_tracks(tracks, *args)
-    assert len(rec.cylinders) == 1 and rec.failures == []
-    c = rec.cylinders[0]
-    assert abs(c.radius - 0.697) < 0.15 * 0.697 and angle_deg(c.p1 - c.p0, (1, 0, 0)) < 2.0, c
-    assert c.orientation == "variant" and set(rec.cylinder_of_track) == {t.id for t in tracks}
-    mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
-    assert np.linalg.norm((mid - truth_mid)[1:]) < 0.697 / 2
+
+    def is_the_tank(rec, members):
+        assert len(rec.cylinders) == 1
+        c = rec.cylinders[0]
+        assert abs(c.radius - 0.697) < 0.15 * 0.697 and angle_deg(c.p1 - c.p0, (1, 0, 0)) < 2.0, c
+        assert c.orientation == "variant" and set(rec.cylinder_of_track) == members
+        mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
+        assert np.linalg.norm((mid - truth_mid)[1:]) < 0.697 / 2
+
+    joined = recover_tracks(tracks, *args, params=before)
+    assert joined.failures == []
+    is_the_tank(joined, {t.id for t in tracks})
+    now = recover_tracks(tracks, *args, params=RecoveryParams(join_strips=False))
+    assert len(now.failures) == 1 and "radius changes" in now.failures[0].reason
+    is_the_tank(now, {t.id for t in tracks} - {now.failures[0].tracks[0][1]})
+    is_the_tank(recover_tracks(tracks, *args), {t.id for t in tracks})     # and the join takes the fourth in
 
 
 def test_variant_tracks_are_joined_where_their_boxes_meet_and_only_there(monkeypatch):

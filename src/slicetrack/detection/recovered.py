@@ -50,9 +50,30 @@ class RecoveryParams:
         cylinder's) is not a cylinder: the curvature is not in its points (at 5 % noise a 1.07 m
         circle through the arcs of two rack pipes 0.41 m apart covered 220 degrees at a ratio of
         1.0; the true cylinders of medium plant 12 are at 4.5 or more at 5 %, 2.9 at 10 %).
+    narrow_arc_round : float
+        A fit of a narrow arc that a plane fits less well than ``min_flatness`` times (but at least
+        ``max_flat_any_arc`` times) stands when its surface is round with a margin: its departure
+        from the circle (:func:`.out_of_round`) is at most this share of the roundness bar (0: never).
+        The flatness ratio falls with the noise: a horizontal pipe seen from one side in z slices is
+        an arc of 80-140 degrees, and at 3 % noise medium plant 777's pipes of 0.2 and 0.3 m came at
+        ratios of 3.1 and 1.5-5 (sector medians 0.02-0.09 of the bar), while a circle through an
+        I-beam's flange and the pipe on it came at 2.1 and 0.82 of the bar.
     max_radius_over_box : float
         A track's cylinder may not be wider than its boxes: its radius is at most this times half
         the largest narrow side of its boxes (plus two pixels); wider fits span several objects.
+        A variant track's boxes are chords of its pipe's side, narrow where the slices cut the
+        wall steeply, so with ``variant_span``, for a fit whose axis lies across the slices (over 70
+        degrees off the slicing axis), the frames it was seen in (Online ones: a bridged frame's box
+        is a guess), times the interval, count as a side too: at 3 % noise the strips of
+        a horizontal tank of r 0.9 m seen from one side were 0.25 m across at most, over 14 frames,
+        while circles through a rack's I-beam and the pipes on it (r 0.27-0.29 m, boxes of 0.34 m
+        at most) had 2-3 Online frames of 5-6.
+    variant_span : bool
+        See ``max_radius_over_box``.
+    variant_circle_start : bool
+        Start a variant track's fit from the circle its points make seen along the strip (the
+        cross-section the slices sample one chord at a time), not from a radius of half its widest
+        box at the points' centroid; the old start when that circle is degenerate.
     rms_outlier_factor : float
         Fits whose rms / radius exceeds this times the median over the scene's fits (plus 0.5 mm) are
         refused (0: off); see :func:`.reject_rms_outliers`. 2 again since the floor below: 2 had
@@ -106,7 +127,10 @@ class RecoveryParams:
     min_cluster_share : float
         The second arc holds at least this share of the fit's inliers.
     max_part_radius : float
-        The larger arc's own circle is at most this times the fit's radius.
+        The larger arc's own circle is at most this times the fit's radius (0.9; it was 0.85 until
+        variant fits started from their cross-section's circle, whose fit through two rack pipes'
+        arcs came nearer the larger pipe's radius: 0.288 m over pipes of 0.25 and 0.2 m, 0.3 m from
+        the old start; on the benchmark's seven scenes 0.85 and 0.9 give the same cylinders).
     min_end_share : float
         A track's first and last frames are left out, and the run fitted again, while under this
         share of their points are the fit's inliers (0: off): a track born on a tee or a flange
@@ -144,7 +168,10 @@ class RecoveryParams:
     min_arc_deg: float = 150.0
     min_flatness: float = 6.0
     max_flat_any_arc: float = 2.0
+    narrow_arc_round: float = 0.5
     max_radius_over_box: float = 1.5
+    variant_span: bool = True
+    variant_circle_start: bool = True
     rms_outlier_factor: float = 2.0
     rms_outlier_floor: float = 0.03
     max_out_of_round: float = 0.025
@@ -161,7 +188,7 @@ class RecoveryParams:
     max_flange_pipe_radius: float = 0.3
     one_object: bool = True
     min_cluster_share: float = 0.1
-    max_part_radius: float = 0.85
+    max_part_radius: float = 0.9
     min_end_share: float = 0.3
     extend_share: float = 0.3
     extend_gap: int = 5

@@ -21,10 +21,12 @@ from dataclasses import replace
 import numpy as np
 
 from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
-    axial_radial, flange_breaks, radius_change, sector_of
+    axial_radial, flange_breaks, out_of_round, radius_change, sector_of
 from slicetrack.detection.mdp import Track
 from slicetrack.detection.recovered import Recovered, RecoveryParams
-from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_fit_2d, fit_cylinder
+from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_along, circle_fit_2d, \
+    fit_cylinder
+from slicetrack.geometry.orientation import ORIENTATION_LIMIT_DEG
 from slicetrack.slicing.kernels import point_pixels
 from slicetrack.slicing.mapping import SliceMapping
 
@@ -336,6 +338,10 @@ def end_frames_off(frames: np.ndarray, point_frames: np.ndarray, inlier: np.ndar
     return int(first), int(len(order) - last)
 
 
+#: a fit whose axis is further off the slicing axis than this cosine is variant (DESIGN.md's classes)
+_VARIANT_COS = float(np.cos(np.radians(ORIENTATION_LIMIT_DEG)))
+
+
 def _box_centres_3d(track: Track, mapping: SliceMapping) -> np.ndarray:
     """(n, 3) centres of the boxes on their slice planes, relative to the origin."""
     b = track.boxes
@@ -344,8 +350,18 @@ def _box_centres_3d(track: Track, mapping: SliceMapping) -> np.ndarray:
     return mapping.pixel_to_world(col, row, track.frames.astype(float)) - mapping.origin
 
 
-def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping) -> tuple[np.ndarray | None, np.ndarray, float]:
-    """(axis, centre, radius) to start the fit from."""
+def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping, rp: RecoveryParams | None = None
+             ) -> tuple[np.ndarray | None, np.ndarray, float]:
+    """(axis, centre, radius) to start the fit from.
+
+    An invariant track starts from its boxes' centres and sizes. A variant track's axis lies along
+    its strips, in the slice plane (the points' principal direction there); with
+    ``rp.variant_circle_start`` its centre and radius are those of the circle its points make seen
+    along that axis (each slice holds a chord of the pipe's cross-section, so the slices together
+    sample its circle: a horizontal tank of r 0.9 m seen from one side in 14 z slices was started
+    at r 0.125 m on its wall and fitted at r 0.57 m, and from its circle at 0.88 m). Where that circle
+    is degenerate, or without the option, at the points' centroid with half the widest box's
+    narrow side."""
     px = mapping.pixel
     if not track.variant:
         centres = _box_centres_3d(track, mapping)
@@ -365,6 +381,10 @@ def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping) -> tuple[np.n
     _, v = np.linalg.eigh(cov)
     d2 = v[:, -1]
     axis = d2[0] * mapping.u + d2[1] * mapping.v
+    if rp is not None and rp.variant_circle_start:
+        circle = circle_along(pts, axis, params=rp.fit)
+        if circle is not None:
+            return axis, circle[0], circle[1]
     radius = float((np.minimum(b[:, 2], b[:, 3]) * px).max()) / 2
     return axis, pts.mean(axis=0), max(radius, px)
 
@@ -395,7 +415,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
                           track.orientation, score)]
     xyz = frame_points.xyz
     pts = np.asarray(xyz[idx], dtype=np.float64)
-    axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping)
+    axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping, rp)
     rec = fit_points(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
     if rec.ok and rp.min_end_share > 0 and not track.variant:
         # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
@@ -419,6 +439,10 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     if rec.ok:
         px = frame_points.mapping.pixel
         widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
+        m = frame_points.mapping
+        if track.variant and rp.variant_span and abs(float(rec.fit.axis @ m.axis)) < _VARIANT_COS:
+            # its boxes are chords of a cylinder lying across the slices: the frames it was seen in span it too
+            widest = max(widest, int(np.count_nonzero(track.online)) * m.interval)
         if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:
             return [replace(rec, reason=f"radius {rec.fit.radius:.3f} m wider than its boxes "
                                         f"({widest:.3f} m across): several objects")]
@@ -575,13 +599,25 @@ def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | No
     if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
         return f"rms {fit.rms:.4f} m: not a cylinder"
     arc, flat = arc_and_flatness(fit, pts[fit.inliers])
-    if (arc < rp.min_arc_deg and flat < rp.min_flatness) or flat < rp.max_flat_any_arc:
+    if flat < rp.max_flat_any_arc or (arc < rp.min_arc_deg and flat < rp.min_flatness
+                                      and not _round_with_margin(fit, pts, rp)):
         return (f"a {arc:.0f} degree arc that a plane fits nearly as well (plane / cylinder rms "
                 f"{flat:.1f}): flat, not a cylinder")
     change = radius_change(fit, pts)
     if change > rp.max_radius_change * fit.radius + 0.002:
         return f"radius changes by {change:.3f} m along the axis: not a cylinder (a sphere, a cone)"
     return ""
+
+
+def _round_with_margin(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> bool:
+    """Whether ``fit``'s surface departs from its circle (:func:`.out_of_round` of ``pts``, (n, 3))
+    by at most ``rp.narrow_arc_round`` of the roundness bar (never when that share is 0)."""
+    if rp.narrow_arc_round <= 0:
+        return False
+    departure, noise = out_of_round(fit, pts)
+    if departure == 0.0 and noise == 0.0:              # too few sectors to tell
+        return False
+    return departure <= rp.narrow_arc_round * (rp.max_out_of_round * fit.radius + rp.out_of_round_noise * noise)
 
 
 def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> CylinderFit:

@@ -428,6 +428,42 @@ class _Model:
         return jac
 
 
+def circle_along(points: np.ndarray, axis: np.ndarray, *, params: CylinderFitParams | None = None
+                 ) -> tuple[np.ndarray, float] | None:
+    """The circle ``points`` make seen along ``axis``: a point on the axis through its centre and its
+    radius, the start :func:`fit_cylinder` takes from an axis alone (a robust circle fit of the
+    projected points); None when that circle is degenerate (fewer than ``params.min_points``
+    points, collinear, or wider than the points' chord allows: a flat arc).
+
+    Parameters
+    ----------
+    points : (n, 3) array_like
+    axis : (3,) array_like
+        Need not be of unit length.
+    params : CylinderFitParams, optional
+
+    Returns
+    -------
+    (centre, radius) : ((3,) float64, float) or None
+    """
+    params = params or CylinderFitParams()
+    pts = np.asarray(points, dtype=np.float64)
+    a = _as_vector(axis, "axis")
+    norm = float(np.linalg.norm(a))
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < params.min_points or not norm > 0:
+        return None
+    origin = pts.mean(axis=0)
+    q = pts - origin
+    if len(q) > params.max_points:
+        q = q[np.linspace(0, len(q) - 1, params.max_points).astype(np.int64)]
+    guess = _initial_guess(q, np.eye(3), params, a / norm)
+    if isinstance(guess, str):
+        return None
+    a0, cx, cy, r = guess
+    u0, v0, _ = orthonormal_frame(a0)
+    return origin + cx * u0 + cy * v0, float(r)
+
+
 def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: np.ndarray | None = None,
                  radius: float | None = None, params: CylinderFitParams | None = None) -> CylinderFit:
     """Robust least-squares fit of one cylinder to 3D points.
