@@ -178,6 +178,33 @@ def test_a_sphere_is_not_recovered_as_a_cylinder():
     assert "radius changes" in rec.failures[0].reason     # the taper rule, not the length floor
 
 
+def test_a_support_beside_a_pipes_middle_is_no_taper_and_a_sphere_still_is():
+    """Medium plant 26 at 3 % noise: the middle third of a horizontal 0.3 m pipe held a support's
+    points 0.3-0.5 radii off its surface, and over the points within half a radius its median
+    distance from the axis rose 0.02 m above its ends' (the bar 0.014 m): refused as tapering.
+    Within a quarter radius the support is out of it, and a sphere's band is still in."""
+    from slicetrack.detection.cylinder_checks import radius_change
+    from slicetrack.geometry.sampling import sphere_surface
+
+    rng = np.random.default_rng(6)
+    r = 0.3
+    pipe = cylinder_surface((0.0, 0.0, 0.0), (3.0, 0.0, 0.0), r, 3000.0, rng)
+    pipe += rng.normal(0, 0.03 * r, pipe.shape)
+    n = len(pipe) // 3
+    support = np.c_[rng.uniform(1.2, 1.8, n), rng.uniform(-0.15, 0.15, n), -r * rng.uniform(1.3, 1.5, n)]
+    pts = np.concatenate([pipe, support])
+    fit = fit_cylinder(pts, axis=(1, 0, 0))
+    assert fit.ok and fit.radius == pytest.approx(r, rel=0.03)
+    bar = RecoveryParams().max_radius_change * r + 0.002
+    assert radius_change(fit, pts, band=0.5) > bar                     # the support moves the middle
+    assert radius_change(fit, pts, band=RecoveryParams().radius_change_band) < 0.5 * bar
+    ball = sphere_surface((0.0, 0.0, 0.0), r, 6000.0, rng)
+    ball = ball[np.abs(ball[:, 0]) < 0.8 * r]                          # the band a cylinder fits best
+    round_ = fit_cylinder(ball, axis=(1, 0, 0))
+    assert round_.ok
+    assert radius_change(round_, ball, band=RecoveryParams().radius_change_band) > 0.04 * round_.radius + 0.002
+
+
 def test_fits_far_noisier_than_the_scene_are_refused():
     from slicetrack.detection.recovery import Recovered, reject_rms_outliers
     from slicetrack.geometry.cylinder_fit import CylinderFit

@@ -267,20 +267,22 @@ def interior_share(fit: CylinderFit, pts: np.ndarray, *, depth: float = 0.4, end
     return float(deep.sum()) / fit.n_inliers if fit.n_inliers else 0.0
 
 
-def radius_change(fit: CylinderFit, pts: np.ndarray) -> float:
+def radius_change(fit: CylinderFit, pts: np.ndarray, *, band: float = 0.5) -> float:
     """How much the distance of the surface from the axis changes along it: the largest difference
     between the median distance in the middle third of the fit's extent and in either end third,
-    over the points within half a radius of the surface (0 for a cylinder, ~0.15 r for the band of a
+    over the points within ``band`` radii of the surface (0 for a cylinder, ~0.15 r for the band of a
     sphere that a cylinder fits best).
 
     Parameters
     ----------
     fit : CylinderFit
     pts : (n, 3)
+    band : float
+        Radii; a wide band takes in the points of supports and neighbours beside the pipe.
     """
     t, rho, _ = axial_radial(np.asarray(pts, dtype=np.float64), fit)
     r, length = fit.radius, fit.length
-    near = np.abs(rho - r) < 0.5 * r
+    near = np.abs(rho - r) < band * r
     thirds = [near & (t >= k * length / 3) & (t < (k + 1) * length / 3) for k in range(3)]
     if min(int(m.sum()) for m in thirds) < 5:
         return 0.0

@@ -603,7 +603,7 @@ def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | No
                                       and not _round_with_margin(fit, pts, rp)):
         return (f"a {arc:.0f} degree arc that a plane fits nearly as well (plane / cylinder rms "
                 f"{flat:.1f}): flat, not a cylinder")
-    change = radius_change(fit, pts)
+    change = radius_change(fit, pts, band=rp.radius_change_band)
     if change > rp.max_radius_change * fit.radius + 0.002:
         return f"radius changes by {change:.3f} m along the axis: not a cylinder (a sphere, a cone)"
     return ""
