@@ -179,10 +179,10 @@ def test_a_sphere_is_not_recovered_as_a_cylinder():
 
 
 def test_a_support_beside_a_pipes_middle_is_no_taper_and_a_sphere_still_is():
-    """Medium plant 26 at 3 % noise: the middle third of a horizontal 0.3 m pipe held a support's
-    points 0.3-0.5 radii off its surface, and over the points within half a radius its median
-    distance from the axis rose 0.02 m above its ends' (the bar 0.014 m): refused as tapering.
-    Within a quarter radius the support is out of it, and a sphere's band is still in."""
+    """A support beside a pipe's middle third, 0.3-0.5 radii off its surface, moves that third's
+    median distance from the axis over the points within half a radius past the taper bar; within a
+    quarter radius the support is out of it, and a sphere's band (0.15 radii off the cylinder that
+    fits it) is still in."""
     from slicetrack.detection.cylinder_checks import radius_change
     from slicetrack.geometry.sampling import sphere_surface
 

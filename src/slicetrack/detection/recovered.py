@@ -44,11 +44,11 @@ class RecoveryParams:
     radius_change_band : float
         That distance is the median over the points within this many radii of the surface
         (:func:`.radius_change`). 0.25 (it was 0.5): a sphere's band departs from the cylinder that
-        fits it best by about 0.15 radii, while a support or a neighbour 0.3-0.5 radii off a pipe
-        moved a third's median. On medium plant 26 at 3 % noise a 0.3 m pipe's middle third held 30 %
-        of such points and came 0.02 m out (the bar 0.014 m; its inliers alone: 0.006 m). Over the
-        benchmark's ten medium scenes, 0.25 found 2 strict cylinders and 3 in all more than 0.5 (0.3:
-        2 and 2), with the same false detections; 0.2 let a false one through on plant 26.
+        fits it best by about 0.15 radii, while a flange, an elbow or a support 0.25-0.5 radii off a
+        pipe's surface moved a third's median (medium plant 12 at 5 % noise: a 0.56 m pipe of r 0.2 m
+        above a flange stood only with the narrower band). Over the benchmark's ten medium scenes,
+        0.25 found 2 strict cylinders and 3 in all more than 0.5 (0.3: 2 and 2), with the same false
+        detections; 0.2 let a false one through on plant 26.
     min_arc_deg, min_flatness : float
         A fit whose inliers cover less than this arc around the axis and that a plane fits nearly
         as well (plane rms under ``min_flatness`` times the cylinder's) is a flat patch (a platform
