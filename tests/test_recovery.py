@@ -1290,3 +1290,12 @@ def test_frames_ordered_by_row_give_the_points_a_frame_read_whole_gives():
             np.testing.assert_array_equal(got, whole.near(f, col, row, reach))
             found += len(got)
     assert found > 1000
+
+
+@pytest.mark.parametrize("bad", [dict(narrow_arc_round=-0.1), dict(radius_change_band=0.0), dict(margin=-1),
+                                 dict(join_cover=0.0), dict(other_side_points=10)])
+def test_recovery_params_refuse_bad_values_naming_them(bad):
+    from slicetrack.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=next(iter(bad))):
+        RecoveryParams(**bad)

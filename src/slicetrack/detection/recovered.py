@@ -216,6 +216,9 @@ class RecoveryParams:
         if self.join_gap < 0 or not 0 < self.join_cover <= 1 or self.join_reach < 0:
             raise ParameterError(f"join_gap >= 0, 0 < join_cover <= 1 and join_reach >= 0 are required (got "
                                  f"{self.join_gap}, {self.join_cover}, {self.join_reach})")
+        if self.narrow_arc_round < 0 or not self.radius_change_band > 0:
+            raise ParameterError(f"narrow_arc_round >= 0 and radius_change_band > 0 are required (got "
+                                 f"{self.narrow_arc_round}, {self.radius_change_band})")
 
 
 @dataclass(frozen=True, eq=False)
