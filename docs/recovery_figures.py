@@ -114,7 +114,8 @@ def main() -> int:
         cyl = next(c for c in doc["cylinders"] if c["id"] == args.truth_id)
         c = across(np.asarray(cyl["p0"], float) - cloud.origin)[0]
         r = float(cyl["radius"])
-        ax.plot(c[0] + r * np.cos(t), c[1] + r * np.sin(t), lw=1.0, ls="--", c="k", label=f"truth {cyl['id']}: r {r:.3f} m")
+        ax.plot(c[0] + r * np.cos(t), c[1] + r * np.sin(t), lw=1.0, ls="--", c="k",
+                label=f"truth {cyl['id']}: r {r:.3f} m")
     d = np.asarray(mapping.axis, float)
     for k in np.unique(track.frames):                  # the slices' planes, through the slabs the points come from
         h = (float(mapping.frame_c(int(k))) - ref.p0 @ d) * (v @ d)
@@ -122,8 +123,8 @@ def main() -> int:
     ax.set_aspect("equal")
     ax.set_xlabel("across the axis, in the slice plane (m)")
     ax.set_ylabel("along the slicing axis (m)")
-    ax.set_title(f"{args.out.name}: track {track.id} ({track.orientation}, frames {track.frames[0]}-{track.frames[-1]}) "
-                 "seen along its axis", fontsize=10)
+    ax.set_title(f"{args.out.name}: track {track.id} ({track.orientation}, frames {track.frames[0]}-"
+                 f"{track.frames[-1]}) seen along its axis", fontsize=10)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     fig.savefig(args.png, dpi=120)
