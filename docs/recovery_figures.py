@@ -123,8 +123,9 @@ def main() -> int:
     ax.set_aspect("equal")
     ax.set_xlabel("across the axis, in the slice plane (m)")
     ax.set_ylabel("along the slicing axis (m)")
-    ax.set_title(f"{args.out.resolve().parent.name}/{args.out.name}: track {track.id} ({track.orientation}, frames {track.frames[0]}-"
-                 f"{track.frames[-1]}) seen along its axis", fontsize=10)
+    where = f"{args.out.resolve().parent.name}/{args.out.name}"
+    ax.set_title(f"{where}: track {track.id} ({track.orientation}, frames {track.frames[0]}-{track.frames[-1]}) "
+                 "seen along its axis", fontsize=10)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
     fig.savefig(args.png, dpi=120)
