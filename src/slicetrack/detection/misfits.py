@@ -9,9 +9,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from slicetrack.detection.cylinder_checks import axial_radial, interior_share, out_of_round
+from slicetrack.detection.cylinder_checks import axial_radial, interior_share
 from slicetrack.detection.recovered import Recovered, RecoveryParams
-from slicetrack.detection.track_fit import fit_points
+from slicetrack.detection.track_fit import fit_points, roundness
 from slicetrack.geometry.cylinder_fit import CylinderFit
 from slicetrack.geometry.orientation import axis_angle_deg
 
@@ -83,8 +83,7 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
     rp = params or RecoveryParams()
 
     def departs(r: Recovered) -> tuple[float, float]:
-        departure, noise = out_of_round(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
-        return departure, rp.max_out_of_round * r.fit.radius + rp.out_of_round_noise * noise
+        return roundness(r.fit, np.asarray(xyz[r.points], dtype=np.float64), rp)
 
     def reason(r: Recovered) -> str:
         departure, bar = departs(r)

@@ -31,7 +31,7 @@ from slicetrack.slicing.kernels import point_pixels
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["FramePoints", "track_points", "end_frames_off", "recover_track", "extend_run", "fit_points",
-           "shape_failure", "cut_at_flanges", "unique_indices", "union_indices"]
+           "shape_failure", "roundness", "cut_at_flanges", "unique_indices", "union_indices"]
 
 
 def unique_indices(a: np.ndarray, *, return_index: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -609,15 +609,23 @@ def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | No
     return ""
 
 
+def roundness(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[float, float]:
+    """``(departure, bar)``: how far ``fit``'s surface departs from its circle (:func:`.out_of_round`
+    of ``pts``, (n, 3), m) and the most it may (``rp.max_out_of_round`` radii plus
+    ``rp.out_of_round_noise`` times the noise); both 0 when too few sectors hold points to tell."""
+    departure, noise = out_of_round(fit, pts)
+    return departure, rp.max_out_of_round * fit.radius + rp.out_of_round_noise * noise
+
+
 def _round_with_margin(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> bool:
-    """Whether ``fit``'s surface departs from its circle (:func:`.out_of_round` of ``pts``, (n, 3))
-    by at most ``rp.narrow_arc_round`` of the roundness bar (never when that share is 0)."""
+    """Whether ``fit``'s surface departs from its circle by at most ``rp.narrow_arc_round`` of the
+    roundness bar (:func:`roundness`; never when that share is 0 or there is too little to tell)."""
     if rp.narrow_arc_round <= 0:
         return False
-    departure, noise = out_of_round(fit, pts)
-    if departure == 0.0 and noise == 0.0:              # too few sectors to tell
+    departure, bar = roundness(fit, pts, rp)
+    if departure == 0.0 and bar == 0.0:              # too few sectors to tell
         return False
-    return departure <= rp.narrow_arc_round * (rp.max_out_of_round * fit.radius + rp.out_of_round_noise * noise)
+    return departure <= rp.narrow_arc_round * bar
 
 
 def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> CylinderFit:
