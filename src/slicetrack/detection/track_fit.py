@@ -26,7 +26,7 @@ from slicetrack.detection.mdp import Track
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_along, circle_fit_2d, \
     fit_cylinder
-from slicetrack.geometry.orientation import ORIENTATION_LIMIT_DEG
+from slicetrack.geometry.orientation import orientation_of
 from slicetrack.slicing.kernels import point_pixels
 from slicetrack.slicing.mapping import SliceMapping
 
@@ -338,10 +338,6 @@ def end_frames_off(frames: np.ndarray, point_frames: np.ndarray, inlier: np.ndar
     return int(first), int(len(order) - last)
 
 
-#: a fit whose axis is further off the slicing axis than this cosine is variant (DESIGN.md's classes)
-_VARIANT_COS = float(np.cos(np.radians(ORIENTATION_LIMIT_DEG)))
-
-
 def _box_centres_3d(track: Track, mapping: SliceMapping) -> np.ndarray:
     """(n, 3) centres of the boxes on their slice planes, relative to the origin."""
     b = track.boxes
@@ -437,10 +433,10 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
             if again.ok:                   # the checks below and the flange cuts read the trimmed track
                 rec, track = again, trimmed
     if rec.ok:
-        px = frame_points.mapping.pixel
-        widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
         m = frame_points.mapping
-        if track.variant and rp.variant_span and abs(float(rec.fit.axis @ m.axis)) < _VARIANT_COS:
+        px = m.pixel
+        widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
+        if track.variant and rp.variant_span and orientation_of(rec.fit.axis, m.axis) == "variant":
             # its boxes are chords of a cylinder lying across the slices: the frames it was seen in span it too
             widest = max(widest, int(np.count_nonzero(track.online)) * m.interval)
         if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:

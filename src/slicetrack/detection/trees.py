@@ -130,13 +130,17 @@ class BoostedTrees:
         m.arrays_ = {k: np.asarray(arrays[k]) for k in need}
         n = len(m.arrays_["feature"])
         a = m.arrays_
+
         def out_of(x: np.ndarray, limit: int) -> bool:
             return bool(len(x)) and (x.min() < 0 or x.max() >= limit)
 
-        if any(len(a[k]) != n for k in need[:7]) or out_of(a["left"], n) or out_of(a["right"], n) \
-                or out_of(a["roots"], n) or out_of(a["feature"][~a["leaf"].astype(np.bool_)], n_features):
+        if any(len(a[k]) != n for k in need[:7]):
             raise ParameterError("verifier arrays are inconsistent")
-        m.arrays_["leaf"] = a["leaf"].astype(np.bool_)
+        leaf = a["leaf"].astype(np.bool_)
+        if out_of(a["left"], n) or out_of(a["right"], n) or out_of(a["roots"], n) \
+                or out_of(a["feature"][~leaf], n_features):
+            raise ParameterError("verifier arrays are inconsistent")
+        m.arrays_["leaf"] = leaf
         m.arrays_["missing_left"] = a["missing_left"].astype(np.bool_)
         m.n_features_ = n_features
         return m

@@ -456,12 +456,22 @@ def circle_along(points: np.ndarray, axis: np.ndarray, *, params: CylinderFitPar
     q = pts - origin
     if len(q) > params.max_points:
         q = q[np.linspace(0, len(q) - 1, params.max_points).astype(np.int64)]
-    guess = _initial_guess(q, np.eye(3), params, a / norm)
+    guess = _start_circle(q, np.eye(3), params, a / norm)
     if isinstance(guess, str):
         return None
+    return origin + guess[1], float(guess[2])
+
+
+def _start_circle(q: np.ndarray, evecs: np.ndarray, params: CylinderFitParams, axis: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray, float] | str:
+    """:func:`_initial_guess` as ``(axis, centre, radius)``, the centre (3,) in ``q``'s frame, or the
+    reason why there is none."""
+    guess = _initial_guess(q, evecs, params, axis)
+    if isinstance(guess, str):
+        return guess
     a0, cx, cy, r = guess
     u0, v0, _ = orthonormal_frame(a0)
-    return origin + cx * u0 + cy * v0, float(r)
+    return a0, cx * u0 + cy * v0, r
 
 
 def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: np.ndarray | None = None,
@@ -530,12 +540,10 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
 
     # ------------------------------------------------------------ initial guess
     if centre is None:
-        guess = _initial_guess(q, evecs, params, None if axis is None else axis / np.linalg.norm(axis))
+        guess = _start_circle(q, evecs, params, None if axis is None else axis / np.linalg.norm(axis))
         if isinstance(guess, str):
             return _fail(guess, n)
-        a0, cx, cy, rc = guess
-        u0, v0, _ = orthonormal_frame(a0)
-        c0 = cx * u0 + cy * v0
+        a0, c0, rc = guess
         r0 = float(radius) if radius is not None else rc
     else:
         if axis is not None:
