@@ -1299,3 +1299,77 @@ def test_recovery_params_refuse_bad_values_naming_them(bad):
 
     with pytest.raises(ParameterError, match=next(iter(bad))):
         RecoveryParams(**bad)
+
+
+def _rack_case(name):
+    """One of the rack pipes' cases of ``flange_cases_rack_pipes.npz`` (points from the fit's
+    ``p0``, the slabs' and the gaps' marked) and a fit of its run."""
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    d = np.load(Path(__file__).parent / "data" / "flange_cases_rack_pipes.npz")
+    pts = d[f"{name}__points"].astype(np.float64)
+    fit = CylinderFit(True, "", np.zeros(3), d[f"{name}__axis"] * float(d[f"{name}__length"]),
+                      float(d[f"{name}__radius"]), np.ones(len(pts), bool), float(d[f"{name}__rms"]), len(pts))
+    return pts, d[f"{name}__gap"], fit
+
+
+def test_a_horizontal_pipes_flange_is_found_with_the_points_between_the_slabs():
+    """Medium plant 27 at 3 % noise, a rack pipe of r 0.065 m along z slices with a flange 0.65 m
+    from here: the slabs hold the pipe's surface and the flange's wider rim at different angles
+    around the axis (5 sectors of the ring where the pipe was seen in 9), and the two pipes were one
+    detection. With the gaps' points both are seen as the scanners saw them."""
+    pts, gap, fit = _rack_case("flange_across_gaps")
+    assert len(flange_breaks(fit, pts[~gap], must_end=True, surface_rms=fit.rms)) == 0
+    brk = flange_breaks(fit, pts, must_end=True, surface_rms=fit.rms)
+    assert len(brk) >= 1 and np.all(np.abs(brk - 0.65) <= 0.03), brk
+
+
+def test_two_parallel_neighbours_are_no_ring_and_a_column_face_is_no_flange():
+    """Medium plant 27: the rack pipes on both sides of a 17 m pipe, 0.17 m from its axis, made a
+    concentric ring in one bin, and the pipe was cut at 11 m; their surfaces go on along it, a
+    flange's ring ends. Medium plant 28: the face of the rack's column beside a 0.25 m pipe is a
+    plane across its axis, as thin along it as the noise; the flange further along that pipe's
+    line (its rim is 12 cm long) still cuts it."""
+    pts, gap, fit = _rack_case("rack_neighbours")
+    slab = pts[~gap]
+    assert np.allclose(flange_breaks(fit, slab), [0.425])
+    assert len(flange_breaks(fit, slab, must_end=True)) == 0
+    pts, _, fit = _rack_case("column_face")
+    assert np.allclose(flange_breaks(fit, pts, must_end=True), [0.825])
+    assert len(flange_breaks(fit, pts, must_end=True, surface_rms=fit.rms)) == 0
+    pts, _, fit = _rack_case("rack_flange")
+    assert np.allclose(flange_breaks(fit, pts, must_end=True, surface_rms=fit.rms), [0.825])
+
+
+def test_a_tracks_points_in_the_gaps_are_those_inside_its_boxes_beside_its_frames(scene):
+    """``FramePoints.gaps_of``: gap g's box holds the track's boxes of frames g and g + 1."""
+    from slicetrack.detection.track_fit import FramePoints
+
+    cloud, result, owner, _ = scene
+    m = result.mapping
+    xyz = cloud.xyz
+    between = between_slices(xyz, m)
+    fp = FramePoints(xyz, m, result.offsets, result.indices, between=between)
+    track = gt_track(result, xyz, owner, 3, variant=True)              # the horizontal pipe
+    got = fp.gaps_of(track, margin=1, grow=0.5)
+    boxes = dict(zip(track.frames.tolist(), track.boxes))
+    want = []
+    for g in range(int(track.frames[0]) - 1, int(track.frames[-1]) + 1):
+        have = [boxes[f] for f in (g, g + 1) if f in boxes]
+        if not have or not 1 <= g <= m.frames:
+            continue
+        b = np.array(have)
+        left, top = b[:, 0].min(), b[:, 1].min()
+        w, h = (b[:, 0] + b[:, 2]).max() - left, (b[:, 1] + b[:, 3]).max() - top
+        idx = between[1][between[0][g - 1]:between[0][g]].astype(np.int64)
+        p = xyz[idx].astype(np.float64)
+        col = np.floor((p @ m.u - m.a_min) / m.pixel)
+        row = np.floor((m.b_max - p @ m.v) / m.pixel)
+        mx, my = 1 + 0.5 * w, 1 + 0.5 * h
+        inside = ((col >= left - 1 - mx) & (col < left - 1 + w + mx) & (row >= top - 1 - my)
+                  & (row < top - 1 + h + my))
+        want.append(idx[inside])
+    want = np.unique(np.concatenate(want))
+    assert len(want) > 100 and np.array_equal(got, want)
+    assert np.mean(owner[got] == 3) > 0.5                            # mostly the pipe's own points
+    assert len(FramePoints(xyz, m, result.offsets, result.indices).gaps_of(track)) == 0

@@ -53,7 +53,8 @@ def across_axis(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
 
 
 def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, min_points: int = 8,
-                  min_sectors: int = 4, min_stand: float = 0.017) -> np.ndarray:
+                  min_sectors: int = 4, min_stand: float = 0.017, must_end: bool = False,
+                  surface_rms: float | None = None) -> np.ndarray:
     """Axial positions (from ``fit.p0``) where a ring wider than the pipe surrounds it: a flange.
 
     A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
@@ -80,6 +81,18 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     pts : (n, 3)
     min_stand : float
         Least distance of a ring's median from the pipe's surface, m.
+    must_end : bool
+        Every ring must end along the axis as a flange does (:func:`_short_along`), not only the
+        tight ones: the surfaces of two parallel pipes as far from the pipe on both sides are a
+        concentric "ring" in four sectors or more, and they go on along it.
+    surface_rms : float, optional
+        The pipe's surface noise (the fit's rms), m. When given, a ring must be thicker along the
+        axis than a plane across it would be: the points of a bin spread along the axis by at least
+        this much (standard deviation), or by half what points spread evenly over the bin would,
+        when that is less (at high noise a plane's points fill the bin). A flange is 4 cm long at
+        least, its rim seen over its length; the face of a column the pipe passes, or of a support,
+        is a plane across the axis whose points lie within the noise of one axial position (medium
+        plant 28 at 3 %: 0.003 m against the fit's 0.0074; its flange bins, 0.005-0.014 m).
 
     Returns
     -------
@@ -117,6 +130,8 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         med = float(np.median(rr[m]))
         if med < r + max(4 * noise, min_stand):   # the tail of the pipe's own noisy surface; a tee's collar
             continue
+        if surface_rms is not None and float(np.std(t[ring][m])) < min(surface_rms, 0.5 * bin_size / np.sqrt(12)):
+            continue                               # a plane across the axis, not a ring with a length
         tol = 0.12 * r + 0.003
         concentric = float(np.mean(np.abs(rr[m] - med) < tol))
         if concentric < 0.6:
@@ -135,8 +150,11 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         near = np.abs(tp - centre) < max(0.3, 3 * r)
         seen = set(np.unique(sp[near]).tolist())
         reach = len(seen) * (1.0 - (1.0 - 1.0 / max(len(seen), 1)) ** int(m.sum()))
+        ends = _short_along(t_wide, s_wide, sectors, centre, r, int(m.sum()), bin_size) if must_end else None
+        if ends is False:
+            continue
         tight = (len(sectors) >= 4 and concentric >= 0.95 and agree == len(per_sector)
-                 and _short_along(t_wide, s_wide, sectors, centre, r, int(m.sum()), bin_size))
+                 and (ends or _short_along(t_wide, s_wide, sectors, centre, r, int(m.sum()), bin_size)))
         if seen and len(sectors & seen) < 0.7 * reach and not tight:
             continue
         out.append(centre)

@@ -125,6 +125,21 @@ class RecoveryParams:
         Look for flanges among the points between the slabs too (those of the recovery's
         ``FramePoints.between``), for runs within 30 degrees of the slicing axis: a flange 4 cm long
         can lie almost wholly in a 3 cm gap.
+    flanges_across_gaps : bool
+        For runs more than 60 degrees from the slicing axis, look for flanges among the points of
+        the gaps beside the track's frames too, inside its boxes there (those of the frames on
+        either side): the slabs cut such a pipe along its length, and they hold the pipe's surface
+        and its flange's wider ring at different angles around the axis, so the ring seemed to lie
+        where the pipe was not seen (medium plant 27: a rack pipe's flange in 5 of 12 sectors, the
+        pipe in 9).
+    flange_must_end : bool
+        A ring counts as a flange only where it ends along the axis as a flange does (at most half
+        a radius long, :func:`.flange_breaks`): two parallel rack pipes either side of a pipe, as
+        far from it on both sides, made a ring too (medium plant 27: a 17 m pipe cut at 11 m).
+    flange_thickness : bool
+        A ring counts as a flange only when its points spread along the axis more than the fit's
+        noise (:func:`.flange_breaks`' ``surface_rms``): the face of a column beside a rack pipe is
+        a plane across its axis (medium plant 28: a 14 m pipe cut at both of its rack's columns).
     min_piece : float
         Shortest piece a cut leaves, m.
     max_flange_pipe_radius : float
@@ -193,6 +208,9 @@ class RecoveryParams:
     max_gap: float = 8.0
     split_at_flanges: bool = True
     flanges_between_slabs: bool = True
+    flanges_across_gaps: bool = True
+    flange_must_end: bool = True
+    flange_thickness: bool = True
     min_piece: float = 0.1
     max_flange_pipe_radius: float = 0.3
     one_object: bool = True

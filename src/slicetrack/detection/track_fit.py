@@ -135,6 +135,34 @@ class FramePoints:
         t, off, _ = axial_radial(np.asarray(self.xyz[idx], dtype=np.float64), fit)
         return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
 
+    def gaps_of(self, track: Track, *, margin: int = 1, grow: float = 0.0) -> np.ndarray:
+        """Indices of the points between the slabs inside a track's boxes, increasing (empty without
+        the gaps' points).
+
+        Gap ``g`` lies between frames ``g`` and ``g + 1``: its box is the one that holds the track's
+        boxes in both (or the one of the frame beside it the track has), so the gaps before its
+        first frame and after its last are read too. Boxes are grown as :func:`track_points` grows them.
+        """
+        if self.between is None or not len(track.frames):
+            return np.zeros(0, np.int64)
+        frames = np.asarray(track.frames, np.int64)
+        box_of = {int(f): b for f, b in zip(frames.tolist(), np.asarray(track.boxes, np.float64))}
+        gaps, boxes = [], []
+        for g in range(max(1, int(frames[0]) - 1), min(self.mapping.frames, int(frames[-1])) + 1):
+            have = [box_of[f] for f in (g, g + 1) if f in box_of]
+            if not have:
+                continue
+            b = np.array(have)
+            lo, hi = b[:, :2].min(axis=0), (b[:, :2] + b[:, 2:]).max(axis=0)
+            gaps.append(g)
+            boxes.append(np.r_[lo, hi - lo])
+        if not gaps:
+            return np.zeros(0, np.int64)
+        n = len(gaps)
+        in_gaps = Track(track.id, track.variant, np.array(gaps, np.int64), np.array(boxes), np.ones(n),
+                        np.ones(n, bool), None)
+        return track_points(in_gaps, self.between, margin=margin, grow=grow)
+
     def near(self, frame: int, col: float, row: float, reach: float) -> np.ndarray:
         """Indices of frame ``frame``'s points within ``reach`` pixels of (``col``, ``row``) in both
         directions, increasing.
@@ -423,8 +451,9 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
             # a flange's slice holds few of the pipe's inliers too, and may be among the frames
             # left out: the flanges are looked for on the whole run, and kept with what is left
             wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
-                                 _between(rec.fit, frame_points, rp))
-            brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64))
+                                 _between(rec.fit, frame_points, rp, track))
+            brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64), must_end=rp.flange_must_end,
+                                 surface_rms=rec.fit.rms if rp.flange_thickness else None)
             known = rec.fit.p0 + brk[:, None] * rec.fit.axis
         if head or tail:
             trimmed = _trimmed(track, head, tail)
@@ -449,15 +478,27 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         return [rec]
     # the flanges are looked for around the frames the run was followed into too
     wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
-    return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp)), xyz, rp, known=known)
+    return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp, track)), xyz, rp, known=known)
 
 
-def _between(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams) -> np.ndarray:
-    """The points between the slabs where a flange of ``fit``'s pipe would be (:meth:`FramePoints.along`)."""
-    if not rp.flanges_between_slabs or fit.radius > rp.max_flange_pipe_radius:
+def _between(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams, track: Track | None = None
+             ) -> np.ndarray:
+    """The points between the slabs where a flange of ``fit``'s pipe would be: around its axis for a
+    run within 30 degrees of the slicing axis (:meth:`FramePoints.along`); for one more than 60
+    degrees from it, in the track's boxes grown as for its own points, in the gaps beside its frames
+    (:meth:`FramePoints.gaps_of`); else none."""
+    if not rp.flanges_between_slabs or fit.radius > rp.max_flange_pipe_radius or frame_points.between is None:
         return np.zeros(0, np.int64)
-    # flange_breaks reads rings out to 2.2 radii + 1 cm
-    return frame_points.along(fit, reach=2.2 * fit.radius + 0.02)
+    cos = abs(float(fit.axis @ frame_points.mapping.axis))
+    if cos >= np.cos(np.radians(30.0)):
+        # flange_breaks reads rings out to 2.2 radii + 1 cm
+        return frame_points.along(fit, reach=2.2 * fit.radius + 0.02)
+    if track is None or not rp.flanges_across_gaps or cos > 0.5:
+        # (30-60 degrees: the slabs cross the pipe's whole section at a slant, and see its flange's
+        # ring about as they see the pipe; with the gaps' points, a 45-degree pipe's flange at 10 %
+        # noise on medium plant 12 was seen in 6 sectors of the pipe's 9, one too few)
+        return np.zeros(0, np.int64)
+    return frame_points.gaps_of(track, margin=rp.margin, grow=1.0)
 
 
 def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
@@ -721,7 +762,8 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     fit = rec.fit
     if fit.radius > rp.max_flange_pipe_radius:
         return [rec]
-    brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64))
+    brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64), must_end=rp.flange_must_end,
+                        surface_rms=fit.rms if rp.flange_thickness else None)
     if known is not None and len(known):
         t = (np.asarray(known, float) - fit.p0) @ fit.axis
         new = np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)      # all True when brk is empty
