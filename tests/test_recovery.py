@@ -1341,6 +1341,19 @@ def test_two_parallel_neighbours_are_no_ring_and_a_column_face_is_no_flange():
     assert np.allclose(flange_breaks(fit, pts, must_end=True, surface_rms=fit.rms), [0.825])
 
 
+def test_a_beam_under_a_pipe_is_no_flange_and_flanges_seen_on_one_side_still_are():
+    """Medium plant 27: the I-beam a 4 cm rack pipe rests on, 0.7 m from the pipe's end, made a
+    tight ring below it (4 sectors, at one distance): its edges lie on a line across the axis, a
+    flange's rim on its circle."""
+    pts, _, fit = _rack_case("beam_under_pipe")
+    assert np.allclose(flange_breaks(fit, pts, must_end=True, surface_rms=fit.rms), [0.725])
+    assert len(flange_breaks(fit, pts, must_end=True, surface_rms=fit.rms, not_flat=True)) == 0
+    for name, at in (("flange_across_gaps", 0.65), ("rack_flange", 0.825)):
+        pts, _, fit = _rack_case(name)
+        brk = flange_breaks(fit, pts, must_end=True, surface_rms=fit.rms, not_flat=True)
+        assert len(brk) >= 1 and np.all(np.abs(brk - at) <= 0.03), (name, brk)
+
+
 def test_a_tracks_points_in_the_gaps_are_those_inside_its_boxes_beside_its_frames(scene):
     """``FramePoints.gaps_of``: gap g's box holds the track's boxes of frames g and g + 1."""
     from slicetrack.detection.track_fit import FramePoints

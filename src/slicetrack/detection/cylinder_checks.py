@@ -54,7 +54,7 @@ def across_axis(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
 
 def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, min_points: int = 8,
                   min_sectors: int = 4, min_stand: float = 0.017, must_end: bool = False,
-                  surface_rms: float | None = None) -> np.ndarray:
+                  surface_rms: float | None = None, not_flat: bool = False) -> np.ndarray:
     """Axial positions (from ``fit.p0``) where a ring wider than the pipe surrounds it: a flange.
 
     A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
@@ -93,6 +93,11 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         least, its rim seen over its length; the face of a column the pipe passes, or of a support,
         is a plane across the axis whose points lie within the noise of one axial position (medium
         plant 28 at 3 %: 0.003 m against the fit's 0.0074; its flange bins, 0.005-0.014 m).
+    not_flat : bool
+        A ring whose points, across the axis, lie closer to a line than to their circle is a flat
+        face or a beam's edges, not a flange: a flange seen over 120 degrees is 0.15 of its radius
+        off its chord (medium plant 27: an I-beam under a 4 cm rack pipe, 0.0027 m off a line and
+        0.0040 m off the circle; the flanges seen there, 1.7-8 times further off a line).
 
     Returns
     -------
@@ -109,6 +114,7 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     b = np.floor(t[ring] / bin_size).astype(np.int64)
     s = sector_of(ang[ring])
     rr = rho[ring]
+    across_ring = across_axis(fit, np.asarray(pts, dtype=np.float64)[ring]) if not_flat else None
     t_wide = t[wide]
     s_wide = sector_of(ang[wide])
     pipe = np.abs(rho - r) < 0.15 * r
@@ -136,6 +142,8 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         concentric = float(np.mean(np.abs(rr[m] - med) < tol))
         if concentric < 0.6:
             continue
+        if not_flat and _flat(across_ring[m], rr[m], med):
+            continue
         per_sector = [float(np.median(rr[m][s[m] == k])) for k in sectors if int((s[m] == k).sum()) >= 2]
         agree = sum(abs(v - med) < 0.2 * r + 0.003 for v in per_sector)
         if agree < 3 or agree < 0.6 * len(per_sector):
@@ -159,6 +167,16 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
             continue
         out.append(centre)
     return np.array(out)
+
+
+def _flat(across: np.ndarray, rho: np.ndarray, med: float) -> bool:
+    """Whether points, (n, 2) across an axis (:func:`across_axis`) at distances ``rho`` from it,
+    lie closer (rms) to a line than to the circle of radius ``med``."""
+    if len(across) < 3:
+        return False
+    q = across - across.mean(axis=0)
+    line = float(np.sqrt(max(np.linalg.eigvalsh(q.T @ q / len(q))[0], 0.0)))
+    return line < float(np.sqrt(np.mean((rho - med) ** 2)))
 
 
 def _short_along(t_ring: np.ndarray, s_ring: np.ndarray, sectors: set, centre: float, r: float,

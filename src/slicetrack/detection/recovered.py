@@ -140,6 +140,10 @@ class RecoveryParams:
         A ring counts as a flange only when its points spread along the axis more than the fit's
         noise (:func:`.flange_breaks`' ``surface_rms``): the face of a column beside a rack pipe is
         a plane across its axis (medium plant 28: a 14 m pipe cut at both of its rack's columns).
+    flange_not_flat : bool
+        A ring whose points lie closer to a line across the axis than to their circle is a flat
+        face or a beam's edges, not a flange (:func:`.flange_breaks`' ``not_flat``; medium plant 27:
+        the I-beam a 4 cm rack pipe rests on cut it 0.7 m from its end).
     min_piece : float
         Shortest piece a cut leaves, m.
     max_flange_pipe_radius : float
@@ -211,6 +215,7 @@ class RecoveryParams:
     flanges_across_gaps: bool = True
     flange_must_end: bool = True
     flange_thickness: bool = True
+    flange_not_flat: bool = True
     min_piece: float = 0.1
     max_flange_pipe_radius: float = 0.3
     one_object: bool = True

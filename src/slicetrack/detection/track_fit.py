@@ -453,7 +453,8 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
             wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
                                  _between(rec.fit, frame_points, rp, track))
             brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64), must_end=rp.flange_must_end,
-                                 surface_rms=rec.fit.rms if rp.flange_thickness else None)
+                                 surface_rms=rec.fit.rms if rp.flange_thickness else None,
+                                 not_flat=rp.flange_not_flat)
             known = rec.fit.p0 + brk[:, None] * rec.fit.axis
         if head or tail:
             trimmed = _trimmed(track, head, tail)
@@ -763,7 +764,7 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     if fit.radius > rp.max_flange_pipe_radius:
         return [rec]
     brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64), must_end=rp.flange_must_end,
-                        surface_rms=fit.rms if rp.flange_thickness else None)
+                        surface_rms=fit.rms if rp.flange_thickness else None, not_flat=rp.flange_not_flat)
     if known is not None and len(known):
         t = (np.asarray(known, float) - fit.p0) @ fit.axis
         new = np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)      # all True when brk is empty
