@@ -1186,6 +1186,31 @@ def test_a_run_that_went_on_into_an_elbow_stands_on_its_straight_part():
     assert 11.30 < max(fit.p0[2], fit.p1[2]) < 11.40
 
 
+def test_a_run_that_went_on_past_its_pipes_end_stands_without_it():
+    """Medium plant 28 at 3 % noise: the track of a vertical pipe of r 0.15 m went on 0.34 m below
+    the pipe's end into another object's points, which pulled its circle to 0.17 m and tilted it a
+    degree: refused as out of round. Without its last 0.3 m it is the pipe (r 0.150 m, upright,
+    ending at z 0.655 here), though its axis turned only 1.1 degrees and its radius by 12 %."""
+    from slicetrack.detection.misfits import reject_out_of_round
+    from slicetrack.detection.track_fit import fit_points
+
+    d = np.load(Path(__file__).parent / "data" / "run_past_end_medium28.npz")
+    xyz = d["xyz"]
+    rp = RecoveryParams()
+    rec = fit_points(np.arange(len(xyz)), xyz, (("z", 96),), "invariant", 0.9, rp,
+                     axis=d["axis"], centre=d["p0"], radius=float(d["radius"]))
+    assert rec.ok and rec.fit.radius > 0.165
+    kept, refused = reject_out_of_round([rec], xyz, replace(rp, end_trims=(0.1, 0.2)))
+    assert not kept and refused[0].reason.startswith("out of round")
+    kept, refused = reject_out_of_round([rec], xyz, rp)
+    assert len(kept) == 1 and not refused
+    fit = kept[0].fit
+    assert abs(fit.radius - 0.15) < 0.005 and angle_deg(fit.axis, (0, 0, 1)) < 0.5
+    centre = (fit.p0 + fit.p1) / 2
+    assert np.hypot(centre[0] - 0.748, centre[1] - 0.770) < 0.01
+    assert 0.6 < min(fit.p0[2], fit.p1[2]) < 0.72
+
+
 def test_trimming_an_end_does_not_make_a_box_round():
     """A box's fit stays refused: trimming its ends leaves its axis where it was."""
     from slicetrack.detection.misfits import reject_out_of_round

@@ -107,7 +107,7 @@ def _straight_part(r: Recovered, xyz: np.ndarray, rp: RecoveryParams, round_: Ca
                    ) -> Recovered | None:
     """The straight part of a run whose end went on into a bend: ``r`` fitted again without
     ``rp.end_trims`` metres of one end (the shortest trim first), when that fit stands, is
-    ``round_``, has the radius within 10 % and an axis that turned back 2-15 degrees; None when no
+    ``round_``, has the radius within 15 % and an axis that turned back 1-15 degrees; None when no
     trim gives one.
 
     A run that goes on into an elbow takes the first slices of the bend with it, and its fit tilts to
@@ -115,7 +115,12 @@ def _straight_part(r: Recovered, xyz: np.ndarray, rp: RecoveryParams, round_: Ca
     m and refused as out of round; without its last 0.1 m it stood upright and round, at 0.29 of
     the bar). Trimming does not make a box or a beam round; where it did at 10 % noise, the fit
     kept its axis (a pipe's circle pulled by clutter: the same 0.2 degrees), changed its radius by
-    half (another object) or turned 23-31 degrees.
+    half (another object) or turned 23-31 degrees. A run whose track went on past its pipe's end
+    into another object's points is pulled wide and tilts about a degree (medium plant 28 at 3 %:
+    a 0.15 m pipe fitted at 0.17 m over 0.34 m past its end; without the last 0.3 m, at 0.150 m,
+    turned 1.1 degrees, 0.06 of the bar): until then the radius had to stay within 10 % and the
+    axis turn 2 degrees, and the longest trim was 0.2 m; on seven replayed scenes the wider rule
+    changed only that cylinder.
     """
     fit = r.fit
     pts = np.asarray(xyz[r.points], dtype=np.float64)
@@ -126,10 +131,10 @@ def _straight_part(r: Recovered, xyz: np.ndarray, rp: RecoveryParams, round_: Ca
         for keep in (t <= fit.length - cut, t >= cut):
             again = fit_points(r.points[keep], xyz, r.tracks, r.orientation, r.score, rp,
                                axis=fit.axis, centre=fit.p0, radius=fit.radius)
-            if not again.ok or abs(again.fit.radius - fit.radius) > 0.1 * fit.radius:
+            if not again.ok or abs(again.fit.radius - fit.radius) > 0.15 * fit.radius:
                 continue
             turned = float(axis_angle_deg(again.fit.axis, fit.axis))
-            if 2.0 <= turned <= 15.0 and round_(again):
+            if 1.0 <= turned <= 15.0 and round_(again):
                 return replace(r, fit=again.fit, points=again.points, reason="")
     return None
 

@@ -204,7 +204,7 @@ class RecoveryParams:
     rms_outlier_floor: float = 0.03
     max_out_of_round: float = 0.025
     out_of_round_noise: float = 0.15
-    end_trims: tuple[float, ...] = (0.1, 0.2)
+    end_trims: tuple[float, ...] = (0.1, 0.2, 0.3)
     max_interior_share: float = 0.08
     coaxial_duplicates: bool = True
     max_shared_support: float = 0.2
