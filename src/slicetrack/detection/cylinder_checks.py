@@ -114,6 +114,7 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     b = np.floor(t[ring] / bin_size).astype(np.int64)
     s = sector_of(ang[ring])
     rr = rho[ring]
+    t_ring = t[ring]
     across_ring = across_axis(fit, np.asarray(pts, dtype=np.float64)[ring]) if not_flat else None
     t_wide = t[wide]
     s_wide = sector_of(ang[wide])
@@ -136,7 +137,7 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         med = float(np.median(rr[m]))
         if med < r + max(4 * noise, min_stand):   # the tail of the pipe's own noisy surface; a tee's collar
             continue
-        if surface_rms is not None and float(np.std(t[ring][m])) < min(surface_rms, 0.5 * bin_size / np.sqrt(12)):
+        if surface_rms is not None and float(np.std(t_ring[m])) < min(surface_rms, 0.5 * bin_size / np.sqrt(12)):
             continue                               # a plane across the axis, not a ring with a length
         tol = 0.12 * r + 0.003
         concentric = float(np.mean(np.abs(rr[m] - med) < tol))

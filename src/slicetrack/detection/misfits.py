@@ -119,7 +119,7 @@ def _straight_part(r: Recovered, xyz: np.ndarray, rp: RecoveryParams, round_: Ca
     into another object's points is pulled wide and tilts about a degree (medium plant 28 at 3 %:
     a 0.15 m pipe fitted at 0.17 m over 0.34 m past its end; without the last 0.3 m, at 0.150 m,
     turned 1.1 degrees, 0.06 of the bar): until then the radius had to stay within 10 % and the
-    axis turn 2 degrees, and the longest trim was 0.2 m; on seven replayed scenes the wider rule
+    axis turn 2 degrees, and the longest trim was 0.2 m; on ten replayed scenes the wider rule
     changed only that cylinder.
     """
     fit = r.fit
