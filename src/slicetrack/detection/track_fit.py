@@ -452,9 +452,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
             # left out: the flanges are looked for on the whole run, and kept with what is left
             wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
                                  _between(rec.fit, frame_points, rp, track))
-            brk = flange_breaks(rec.fit, np.asarray(xyz[wide], dtype=np.float64), must_end=rp.flange_must_end,
-                                 surface_rms=rec.fit.rms if rp.flange_thickness else None,
-                                 not_flat=rp.flange_not_flat)
+            brk = _flanges(rec.fit, np.asarray(xyz[wide], dtype=np.float64), rp)
             known = rec.fit.p0 + brk[:, None] * rec.fit.axis
         if head or tail:
             trimmed = _trimmed(track, head, tail)
@@ -480,6 +478,12 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     # the flanges are looked for around the frames the run was followed into too
     wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
     return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp, track)), xyz, rp, known=known)
+
+
+def _flanges(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> np.ndarray:
+    """:func:`.flange_breaks` of a fit's run with the rules ``rp`` asks for."""
+    return flange_breaks(fit, pts, must_end=rp.flange_must_end, surface_rms=fit.rms if rp.flange_thickness else None,
+                         not_flat=rp.flange_not_flat)
 
 
 def _between(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams, track: Track | None = None
@@ -763,8 +767,7 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     fit = rec.fit
     if fit.radius > rp.max_flange_pipe_radius:
         return [rec]
-    brk = flange_breaks(fit, np.asarray(xyz[wide], dtype=np.float64), must_end=rp.flange_must_end,
-                        surface_rms=fit.rms if rp.flange_thickness else None, not_flat=rp.flange_not_flat)
+    brk = _flanges(fit, np.asarray(xyz[wide], dtype=np.float64), rp)
     if known is not None and len(known):
         t = (np.asarray(known, float) - fit.p0) @ fit.axis
         new = np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)      # all True when brk is empty
