@@ -480,6 +480,12 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp, track)), xyz, rp, known=known)
 
 
+#: beyond 60 degrees from the slicing axis (this cosine) the slabs cut a run along its length: its
+#: frames do not step along it (:func:`extend_run`), and its flanges are looked for in the gaps
+#: beside its frames (:func:`_between`)
+_ACROSS_COS = 0.5
+
+
 def _flanges(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> np.ndarray:
     """:func:`.flange_breaks` of a fit's run with the rules ``rp`` asks for."""
     return flange_breaks(fit, pts, must_end=rp.flange_must_end, surface_rms=fit.rms if rp.flange_thickness else None,
@@ -494,14 +500,13 @@ def _between(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams, tr
     (:meth:`FramePoints.gaps_of`); else none."""
     if not rp.flanges_between_slabs or fit.radius > rp.max_flange_pipe_radius or frame_points.between is None:
         return np.zeros(0, np.int64)
-    cos = abs(float(fit.axis @ frame_points.mapping.axis))
-    if cos >= np.cos(np.radians(30.0)):
-        # flange_breaks reads rings out to 2.2 radii + 1 cm
-        return frame_points.along(fit, reach=2.2 * fit.radius + 0.02)
-    if track is None or not rp.flanges_across_gaps or cos > 0.5:
+    if abs(float(fit.axis @ frame_points.mapping.axis)) >= _ACROSS_COS:
+        # flange_breaks reads rings out to 2.2 radii + 1 cm; ``along`` gives none past 30 degrees
         # (30-60 degrees: the slabs cross the pipe's whole section at a slant, and see its flange's
         # ring about as they see the pipe; with the gaps' points, a 45-degree pipe's flange at 10 %
         # noise on medium plant 12 was seen in 6 sectors of the pipe's 9, one too few)
+        return frame_points.along(fit, reach=2.2 * fit.radius + 0.02)
+    if track is None or not rp.flanges_across_gaps:
         return np.zeros(0, np.int64)
     return frame_points.gaps_of(track, margin=rp.margin, grow=1.0)
 
@@ -547,7 +552,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
     a, d = fit.axis, np.asarray(m.axis, float)
     cos = abs(float(a @ d))
     none = np.zeros(0, np.int64)
-    if cos < 0.5 or not len(frames):
+    if cos < _ACROSS_COS or not len(frames):
         return rec, none
     xyz = frame_points.xyz
     inl = np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64)
