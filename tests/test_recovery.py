@@ -1411,3 +1411,83 @@ def test_a_tracks_points_in_the_gaps_are_those_inside_its_boxes_beside_its_frame
     assert len(want) > 100 and np.array_equal(got, want)
     assert np.mean(owner[got] == 3) > 0.5                            # mostly the pipe's own points
     assert len(FramePoints(xyz, m, result.offsets, result.indices).gaps_of(track)) == 0
+
+
+def _crop(name: str):
+    """A crop saved as ``strip_tank_medium12.npz`` is: ``(xyz, mapping, offsets, indices, tracks)``."""
+    import json
+
+    from slicetrack.slicing.mapping import SliceMapping
+
+    d = np.load(Path(__file__).parent / "data" / name)
+    xyz = (d["mm"] / 1000.0 + d["base"]).astype(np.float32)
+    mapping = SliceMapping.from_json(json.loads(str(d["slices"])))
+    frames = d["frames"].astype(np.int64)
+    indices = np.argsort(frames, kind="stable")
+    offsets = np.searchsorted(frames[indices], np.arange(mapping.frames + 1) + 0.5).astype(np.int64)
+    offsets[0] = 0
+    rows = d["tracks"].astype(np.float64)
+    tracks = []
+    for tid in np.unique(rows[:, 1]).astype(int):
+        r = rows[rows[:, 1] == tid]
+        r = r[np.argsort(r[:, 0])]
+        n = len(r)
+        tracks.append(Track(int(tid), True, r[:, 0].astype(np.int64), r[:, 2:6], np.full(n, 0.99),
+                            np.ones(n, bool), None))
+    return xyz, mapping, offsets, indices, tracks
+
+
+def test_a_strip_track_over_two_objects_is_fitted_in_two_parts():
+    """Medium plant 26 at 3 % noise: the track of the 0.4 m pipe 90 (along y, 6.11 m) held it over
+    frames 97-101, then followed its elbow and the 0.125 m pipe 94 beyond (along x, 0.96 m higher)
+    over frames 102-110; the fit of all 14 frames (r 2.79 m) was refused as several objects. Cut
+    where its boxes change most, the parts give both pipes."""
+    xyz, mapping, offsets, indices, tracks = _crop("two_objects_medium26.npz")
+    assert len(tracks) == 1 and len(tracks[0].frames) == 14
+    args = (xyz, np.zeros(3), mapping, offsets, indices)
+    whole = recover_tracks(tracks, *args, params=RecoveryParams(split_strips=False))
+    assert whole.cylinders == [] and "several objects" in whole.failures[0].reason
+    split = recover_tracks(tracks, *args)
+    assert len(split.cylinders) == 2, [f.reason for f in split.failures]
+    for (p0, p1, r), c in zip((((8.210, 1.496, 9.813), (8.210, 7.610, 9.813), 0.4),
+                               ((9.660, 5.513, 10.770), (4.420, 5.513, 10.770), 0.125)),
+                              sorted(split.cylinders, key=lambda c: -c.radius)):
+        p0, p1 = np.array(p0) - mapping.origin, np.array(p1) - mapping.origin
+        axis = (p1 - p0) / np.linalg.norm(p1 - p0)
+        assert abs(c.radius - r) < 0.03 * r and angle_deg(np.asarray(c.p1) - c.p0, axis) < 1.0, c
+        for end in (c.p0, c.p1):                                       # on the truth's axis
+            assert np.linalg.norm(np.cross(np.asarray(end) - p0, axis)) < 0.02, c
+    big = max(split.cylinders, key=lambda c: c.radius)
+    assert 5.8 < np.linalg.norm(np.asarray(big.p1) - big.p0) < 6.4                # truth: 6.11 m
+
+
+def test_stray_inliers_far_along_the_axis_do_not_stretch_a_fit():
+    """A 0.125 m pipe 1.6 m long and, 1.4 m further on its line, a patch of a wall's points that lie
+    on its surface (medium plant 12 at 3 %: the fit came out 3.55 m long against the pipe's 1.23 m).
+    The patch is left out of the fit's ends; a far part holding a tenth of the inliers (a pipe seen
+    again past an occlusion) is not."""
+    from slicetrack.detection.track_fit import fit_points
+
+    rng = np.random.default_rng(26)
+    pipe = cylinder_surface((0.0, 0.0, 0.0), (1.6, 0.0, 0.0), 0.125, 3000.0, rng)
+    pipe = pipe[pipe[:, 2] > -0.03]                                           # the side the scanner sees
+    pipe += rng.normal(0.0, 0.003, pipe.shape)
+
+    def patch(n):
+        ang = rng.uniform(0.3, 1.2, n)
+        return np.stack([rng.uniform(3.0, 3.1, n), 0.125 * np.cos(ang), 0.125 * np.sin(ang)], axis=1)
+
+    rp = RecoveryParams()
+    for far, stays in ((patch(int(0.02 * len(pipe))), False), (patch(int(0.12 * len(pipe))), True)):
+        xyz = np.vstack([pipe, far])
+        idx = np.arange(len(xyz))
+        kept = fit_points(idx, xyz, (("z", 1),), "variant", 0.9, rp, axis=(1, 0, 0), centre=(0, 0, 0), radius=0.125)
+        plain = fit_points(idx, xyz, (("z", 1),), "variant", 0.9, replace(rp, stray_share=0.0), axis=(1, 0, 0),
+                           centre=(0, 0, 0), radius=0.125)
+        assert kept.ok and plain.ok
+        assert plain.fit.length > 3.0
+        if stays:
+            assert kept.fit.length > 3.0
+        else:
+            assert 1.5 < kept.fit.length < 1.65 and kept.fit.n_inliers < plain.fit.n_inliers
+            assert not kept.fit.inliers[len(pipe):].any()

@@ -176,6 +176,14 @@ class RecoveryParams:
         by ``join_cover`` of the smaller in a frame both are in, or where one ends and the other
         begins at most ``join_gap`` frames later (strips a few pixels thin, a few pixels apart:
         3 % noise, medium plant 777, a 0.3 m pipe's tracks overlapped by 0.33 ungrown).
+    stray_share, stray_gap : float, float
+        A group of a fit's inliers at an end of it, cut from the rest by ``stray_gap`` m along the
+        axis (or two radii, when more) without one and holding under ``stray_share`` of them, is
+        left out of the fit and its ends (``stray_share`` 0: off; see :func:`.without_stray_ends`).
+    split_strips : bool
+        A variant track that still fails (after the joins) is cut in two where its boxes change
+        most from one frame to the next, and each part fitted on its own (see
+        :func:`.split_failed_strips`).
     extend_share, extend_gap : float, int
         A run along the slicing axis is followed past its track's first and last frames, a frame at
         a time, through frames holding on the fitted surface at least ``extend_share`` of the
@@ -229,6 +237,9 @@ class RecoveryParams:
     join_gap: int = 2
     join_cover: float = 0.5
     join_reach: float = 3.0
+    split_strips: bool = True
+    stray_share: float = 0.05
+    stray_gap: float = 0.5
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -242,6 +253,9 @@ class RecoveryParams:
         if self.narrow_arc_round < 0 or not self.radius_change_band > 0:
             raise ParameterError(f"narrow_arc_round >= 0 and radius_change_band > 0 are required (got "
                                  f"{self.narrow_arc_round}, {self.radius_change_band})")
+        if not 0 <= self.stray_share < 0.5 or not self.stray_gap > 0:
+            raise ParameterError(f"0 <= stray_share < 0.5 and stray_gap > 0 are required (got {self.stray_share}, "
+                                 f"{self.stray_gap})")
 
 
 @dataclass(frozen=True, eq=False)

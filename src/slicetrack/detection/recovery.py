@@ -27,7 +27,7 @@ from slicetrack.detection.mdp import Track
 from slicetrack.detection.misfits import (refuse_misfits, reject_coaxial_duplicates, reject_filled,
                                          reject_out_of_round, reject_rms_outliers)
 from slicetrack.detection.recovered import Recovered, RecoveryParams, RecoveryResult
-from slicetrack.detection.strip_join import join_failed_strips
+from slicetrack.detection.strip_join import join_failed_strips, split_failed_strips
 from slicetrack.detection.track_fit import FramePoints, recover_track, shape_failure, track_points
 from slicetrack.errors import ParameterError
 from slicetrack.geometry.cylinders import Cylinder
@@ -35,8 +35,8 @@ from slicetrack.slicing.mapping import SliceMapping
 from slicetrack.slicing.slicer import between_slices
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
-           "join_failed_strips", "recover_boxes", "recovered_cylinders", "recover_tracks", "fuse",
-           "cut_at_shared_flanges", "assemble", "reject_rms_outliers", "reject_out_of_round", "reject_filled",
+           "join_failed_strips", "split_failed_strips", "recover_boxes", "recovered_cylinders", "recover_tracks",
+           "fuse", "cut_at_shared_flanges", "assemble", "reject_rms_outliers", "reject_out_of_round", "reject_filled",
            "reject_coaxial_duplicates", "refuse_misfits", "shape_failure", "flange_breaks", "radius_change",
            "arc_and_flatness"]
 
@@ -47,7 +47,8 @@ def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping
                      between: tuple[np.ndarray, np.ndarray] | None = None
                      ) -> tuple[list[Recovered], list[Recovered]]:
     """Fit every track of one sequence: ``(cylinders, failures)`` (not yet fused). Variant tracks
-    of one pipe, some of which fail alone, are then fitted as one (:func:`join_failed_strips`).
+    of one pipe, some of which fail alone, are then fitted as one (:func:`join_failed_strips`), and
+    those that still fail in two parts (:func:`split_failed_strips`).
 
     ``between`` is the points between the slabs (``offsets, indices`` of
     :func:`~slicetrack.slicing.slicer.between_slices`), where flanges are looked for too; computed
@@ -65,6 +66,8 @@ def recover_sequence(tracks: list[Track], xyz: np.ndarray, mapping: SliceMapping
             progress("recovery", k + 1, len(order))
     if rp.join_strips:
         good, bad = join_failed_strips(tracks, good, bad, fp, params=rp, sequence=sequence)
+    if rp.split_strips:
+        good, bad = split_failed_strips(tracks, good, bad, fp, params=rp, sequence=sequence)
     return good, bad
 
 

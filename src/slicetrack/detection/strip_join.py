@@ -1,7 +1,10 @@
 """Strips of one pipe fitted as one: variant tracks that each hold a band of a pipe's surface, and
-fail alone, are grouped where their boxes meet and fitted together (:func:`join_failed_strips`)."""
+fail alone, are grouped where their boxes meet and fitted together (:func:`join_failed_strips`);
+a variant track that still fails is fitted again in two parts (:func:`split_failed_strips`)."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -9,8 +12,9 @@ from slicetrack.detection.mdp import Track
 from slicetrack.detection.misfits import reject_out_of_round
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.detection.track_fit import FramePoints, recover_track
+from slicetrack.geometry.boxes import iou_matrix
 
-__all__ = ["join_failed_strips"]
+__all__ = ["join_failed_strips", "split_failed_strips"]
 
 
 def _box_cover(a: np.ndarray, b: np.ndarray, reach: float = 0.0) -> float:
@@ -144,3 +148,67 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
         return [r for r in rs if not (len(r.tracks) == 1 and r.tracks[0][0] == sequence
                                       and int(r.tracks[0][1]) in replaced)]
     return kept(good) + joined, kept(bad)
+
+
+def _single_results(good: list[Recovered], bad: list[Recovered], sequence: str) -> dict[int, list[Recovered]]:
+    """The results of one track each (of ``sequence``), by track id."""
+    results: dict[int, list[Recovered]] = {}
+    for r in good + bad:
+        if len(r.tracks) == 1 and r.tracks[0][0] == sequence:
+            results.setdefault(int(r.tracks[0][1]), []).append(r)
+    return results
+
+
+def split_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Recovered],
+                        frame_points: FramePoints, *, params: RecoveryParams | None = None,
+                        sequence: str = "") -> tuple[list[Recovered], list[Recovered]]:
+    """Fit again, in two parts, each variant track that failed alone and was not joined.
+
+    The tracker follows a pipe lying across the slices from one frame to the next, and where that
+    pipe turns at an elbow, or another object lies beside it in the next slices, the track may go on
+    along that one: on medium plant 26 (3 % noise) the track of the 0.4 m pipe 90 held it over
+    frames 97-101, then followed its elbow and the 0.125 m pipe beyond over frames 102-110, and the
+    fit of all 14 frames (r 2.79 m) was refused as several objects; frames 97-101 alone give the
+    pipe, r 0.400 m. A track of four frames or more is cut between the two consecutive frames whose
+    boxes overlap least (IoU), each part holding two frames or more, and each part is recovered on
+    its own (:func:`.recover_track`, without a further cut). When a part stands, the parts' results
+    replace the track's failure; else the failure stays as it was.
+
+    Parameters
+    ----------
+    tracks : list of Track
+        The sequence's tracks.
+    good, bad : list of Recovered
+        The fits and failures so far (after :func:`join_failed_strips`).
+    frame_points : FramePoints
+    params : RecoveryParams, optional
+    sequence : str
+
+    Returns
+    -------
+    (good, bad) : list of Recovered, list of Recovered
+    """
+    rp = params or RecoveryParams()
+    results = _single_results(good, bad, sequence)
+    redone: dict[int, list[Recovered]] = {}
+    for t in tracks:
+        rs = results.get(int(t.id))
+        n = len(t.frames)
+        if not t.variant or n < 4 or not rs or any(r.ok for r in rs):
+            continue
+        boxes = np.asarray(t.boxes, dtype=np.float64)
+        step = np.array([iou_matrix(boxes[k - 1:k], boxes[k:k + 1])[0, 0] for k in range(1, n)])
+        cut = 2 + int(np.argmin(step[1:n - 2]))          # the first part holds frames [0, cut)
+        parts = [replace(t, frames=t.frames[sl], boxes=t.boxes[sl], scores=t.scores[sl], online=t.online[sl])
+                 for sl in (slice(0, cut), slice(cut, n))]
+        out = [r for part in parts for r in recover_track(part, frame_points, params=rp, sequence=sequence)]
+        if any(r.ok for r in out):
+            redone[int(t.id)] = out
+    if not redone:
+        return good, bad
+
+    def kept(rs: list[Recovered]) -> list[Recovered]:
+        return [r for r in rs if not (len(r.tracks) == 1 and r.tracks[0][0] == sequence
+                                      and int(r.tracks[0][1]) in redone)]
+    new = [r for rs in redone.values() for r in rs]
+    return kept(good) + [r for r in new if r.ok], kept(bad) + [r for r in new if not r.ok]

@@ -31,7 +31,7 @@ from slicetrack.slicing.kernels import point_pixels
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["FramePoints", "track_points", "end_frames_off", "recover_track", "extend_run", "fit_points",
-           "shape_failure", "roundness", "cut_at_flanges", "unique_indices", "union_indices"]
+           "without_stray_ends", "shape_failure", "roundness", "cut_at_flanges", "unique_indices", "union_indices"]
 
 
 def unique_indices(a: np.ndarray, *, return_index: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -621,7 +621,59 @@ def fit_points(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: f
         if single is not None:
             fit, sel = single
             idx, pts = idx[sel], pts[sel]
+    fit = without_stray_ends(fit, pts, rp)
     return Recovered(key, fit, idx, shape_failure(fit, pts, rp), orientation, score)
+
+
+def without_stray_ends(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None) -> CylinderFit:
+    """``fit`` with the stray groups of inliers at its ends left out, and its ends at the rest.
+
+    A fit's ends are its inliers' extent along the axis, and any points that happen to lie on its
+    surface, however far along, count: on medium plant 12 (3 % noise) a 0.125 m pipe's fit held its
+    pipe and its elbow over 1.6 m, then, 1.4 m further along the axis, 152 points of a wall, and came
+    out 3.55 m long against the pipe's 1.23 m. The inliers are cut into groups where ``stray_gap`` m
+    (or two radii, when more) along the axis hold none, and a group at an end holding under
+    ``stray_share`` of them is left out, then the next, while more than one group is left.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+        A successful fit of ``pts``.
+    pts : (n, 3) float64
+        The points it was fitted on (``fit.inliers`` indexes them).
+    params : RecoveryParams, optional
+
+    Returns
+    -------
+    CylinderFit
+        ``fit`` itself when nothing is left out; else its ends, inliers, their count and rms
+        are those of the groups kept.
+    """
+    rp = params or RecoveryParams()
+    if rp.stray_share <= 0 or not fit.ok:
+        return fit
+    inl = np.flatnonzero(fit.inliers)
+    t, rho, _ = axial_radial(pts[inl], fit)
+    ts = np.sort(t)
+    cuts = np.flatnonzero(np.diff(ts) > max(rp.stray_gap, 2.0 * fit.radius))
+    if not len(cuts):
+        return fit
+    bounds = np.r_[0, cuts + 1, len(ts)]
+    counts = np.diff(bounds)
+    lo, hi = 0, len(counts)                        # the groups kept: [lo, hi)
+    while hi - lo > 1 and counts[lo] < rp.stray_share * len(ts):
+        lo += 1
+    while hi - lo > 1 and counts[hi - 1] < rp.stray_share * len(ts):
+        hi -= 1
+    if lo == 0 and hi == len(counts):
+        return fit
+    t0, t1 = ts[bounds[lo]], ts[bounds[hi] - 1]
+    kept = (t >= t0) & (t <= t1)
+    inliers = np.zeros_like(fit.inliers)
+    inliers[inl[kept]] = True
+    a = fit.axis
+    rms = float(np.sqrt(np.mean((rho[kept] - fit.radius) ** 2)))
+    return replace(fit, p0=fit.p0 + t0 * a, p1=fit.p0 + t1 * a, inliers=inliers, n_inliers=int(kept.sum()), rms=rms)
 
 
 def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None) -> str:
