@@ -1491,3 +1491,31 @@ def test_stray_inliers_far_along_the_axis_do_not_stretch_a_fit():
         else:
             assert 1.5 < kept.fit.length < 1.65 and kept.fit.n_inliers < plain.fit.n_inliers
             assert not kept.fit.inliers[len(pipe):].any()
+
+
+def test_a_wide_pipes_run_fitted_a_little_wider_than_its_size_is_still_cut_at_its_flange():
+    """Medium plant 26 at 3 % noise: two 0.3 m pipes on one line, fitted as one run of 0.302 m, were
+    not cut at their flange: only runs up to 0.3 m were. Built as the synthesiser builds a flange
+    (the rim r + max(2.5 cm, 0.6 r) across and max(4 cm, r / 2) long, and its two faces)."""
+    from slicetrack.detection.track_fit import _split, fit_points
+
+    rng = np.random.default_rng(26)
+    r = 0.302
+    r_f, half = r + max(0.025, 0.6 * r), max(0.04, 0.5 * r) / 2
+    pipe = np.concatenate([cylinder_surface((0, 0, 0.0), (0, 0, 1 - half), r, 3000.0, rng),
+                           cylinder_surface((0, 0, 1 + half), (0, 0, 2.0), r, 3000.0, rng)])
+    rim = cylinder_surface((0, 0, 1 - half), (0, 0, 1 + half), r_f, 3000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(r ** 2, r_f ** 2, 3000)), rng.uniform(0, 2 * np.pi, 3000)
+    faces = np.c_[rho * np.cos(phi), rho * np.sin(phi), np.where(np.arange(3000) % 2, 1 - half, 1 + half)]
+    xyz = np.concatenate([pipe, rim, faces])
+    xyz += rng.normal(0, 0.01 * r, xyz.shape)
+    rp = RecoveryParams()
+    rec = fit_points(np.arange(len(xyz)), xyz, (("z", 1),), "invariant", 0.9, rp, axis=(0, 0, 1),
+                     centre=(0, 0, 0), radius=r)
+    assert rec.ok and 0.3 < rec.fit.radius < 0.31
+    everything = np.arange(len(xyz))
+    assert len(_split(rec, everything, xyz, replace(rp, max_flange_pipe_radius=0.3))) == 1
+    pieces = _split(rec, everything, xyz, rp)
+    assert len(pieces) == 2
+    ends = sorted(sorted((p.fit.p0[2], p.fit.p1[2])) for p in pieces)
+    assert ends[0][1] < 1 - half + 0.02 and ends[1][0] > 1 + half - 0.02 and ends[0][0] < 0.05 and ends[1][1] > 1.95

@@ -148,6 +148,10 @@ class RecoveryParams:
         Shortest piece a cut leaves, m.
     max_flange_pipe_radius : float
         Only runs of a smaller radius are cut at flanges (pipes; a vessel's nozzles are not flanges).
+        0.33 m: a 0.3 m pipe's fit comes out a little wider or narrower (medium plant 26 at 3 %
+        noise: two 45-degree pipes of 0.3 m on one line, fitted as one run of 0.302 m, were not cut
+        at their flange under a bar of 0.3 m; 0.33 m and 0.45 m give the ten benchmark scenes the
+        same cylinders but that one).
     one_object : bool
         Fit again on one pipe a circle that passes through the arcs of two pipes side by side (see
         :func:`._one_object`).
@@ -225,7 +229,7 @@ class RecoveryParams:
     flange_thickness: bool = True
     flange_not_flat: bool = True
     min_piece: float = 0.1
-    max_flange_pipe_radius: float = 0.3
+    max_flange_pipe_radius: float = 0.33
     one_object: bool = True
     min_cluster_share: float = 0.1
     max_part_radius: float = 0.9
