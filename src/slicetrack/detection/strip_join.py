@@ -36,6 +36,20 @@ def _holds(pieces: list[Recovered], others: list[Recovered], share: float = 0.5)
     return all(np.isin(o.points[o.fit.inliers], held).mean() >= share for o in others)
 
 
+def _single_results(good: list[Recovered], bad: list[Recovered], sequence: str) -> dict[int, list[Recovered]]:
+    """The results of one track each (of ``sequence``), by track id."""
+    results: dict[int, list[Recovered]] = {}
+    for r in good + bad:
+        if len(r.tracks) == 1 and r.tracks[0][0] == sequence:
+            results.setdefault(int(r.tracks[0][1]), []).append(r)
+    return results
+
+
+def _without_tracks(rs: list[Recovered], ids: set[int], sequence: str) -> list[Recovered]:
+    """``rs`` without the results of one track each whose id (in ``sequence``) is in ``ids``."""
+    return [r for r in rs if not (len(r.tracks) == 1 and r.tracks[0][0] == sequence and int(r.tracks[0][1]) in ids)]
+
+
 def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Recovered],
                        frame_points: FramePoints, *, params: RecoveryParams | None = None,
                        sequence: str = "") -> tuple[list[Recovered], list[Recovered]]:
@@ -80,10 +94,7 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
         With the groups' fits in place of their members' results.
     """
     rp = params or RecoveryParams()
-    results: dict[int, list[Recovered]] = {}
-    for r in good + bad:
-        if len(r.tracks) == 1 and r.tracks[0][0] == sequence:
-            results.setdefault(int(r.tracks[0][1]), []).append(r)
+    results = _single_results(good, bad, sequence)
     failed = {tid for tid, rs in results.items() if not any(r.ok for r in rs)}
     cand = sorted((t for t in tracks if t.variant and int(t.id) in results),
                   key=lambda t: (int(t.frames[0]), int(t.id)))
@@ -143,20 +154,7 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
                 break
     if not replaced:
         return good, bad
-
-    def kept(rs: list[Recovered]) -> list[Recovered]:
-        return [r for r in rs if not (len(r.tracks) == 1 and r.tracks[0][0] == sequence
-                                      and int(r.tracks[0][1]) in replaced)]
-    return kept(good) + joined, kept(bad)
-
-
-def _single_results(good: list[Recovered], bad: list[Recovered], sequence: str) -> dict[int, list[Recovered]]:
-    """The results of one track each (of ``sequence``), by track id."""
-    results: dict[int, list[Recovered]] = {}
-    for r in good + bad:
-        if len(r.tracks) == 1 and r.tracks[0][0] == sequence:
-            results.setdefault(int(r.tracks[0][1]), []).append(r)
-    return results
+    return _without_tracks(good, replaced, sequence) + joined, _without_tracks(bad, replaced, sequence)
 
 
 def split_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Recovered],
@@ -206,9 +204,6 @@ def split_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Re
             redone[int(t.id)] = out
     if not redone:
         return good, bad
-
-    def kept(rs: list[Recovered]) -> list[Recovered]:
-        return [r for r in rs if not (len(r.tracks) == 1 and r.tracks[0][0] == sequence
-                                      and int(r.tracks[0][1]) in redone)]
     new = [r for rs in redone.values() for r in rs]
-    return kept(good) + [r for r in new if r.ok], kept(bad) + [r for r in new if not r.ok]
+    return (_without_tracks(good, set(redone), sequence) + [r for r in new if r.ok],
+            _without_tracks(bad, set(redone), sequence) + [r for r in new if not r.ok])
