@@ -882,27 +882,7 @@ def test_a_frames_points_near_a_pixel_are_those_a_scan_of_the_frame_finds(scene)
 
 def _strip_tank():
     """The crop of ``tests/data/strip_tank_medium12.npz``: ``(xyz, mapping, offsets, indices, tracks)``."""
-    import json
-    from pathlib import Path
-
-    from slicetrack.slicing.mapping import SliceMapping
-
-    d = np.load(Path(__file__).parent / "data" / "strip_tank_medium12.npz")
-    xyz = (d["mm"] / 1000.0 + d["base"]).astype(np.float32)
-    mapping = SliceMapping.from_json(json.loads(str(d["slices"])))
-    frames = d["frames"].astype(np.int64)
-    indices = np.argsort(frames, kind="stable")
-    offsets = np.searchsorted(frames[indices], np.arange(mapping.frames + 1) + 0.5).astype(np.int64)
-    offsets[0] = 0
-    rows = d["tracks"].astype(np.float64)
-    tracks = []
-    for tid in np.unique(rows[:, 1]).astype(int):
-        r = rows[rows[:, 1] == tid]
-        r = r[np.argsort(r[:, 0])]
-        n = len(r)
-        tracks.append(Track(int(tid), True, r[:, 0].astype(np.int64), r[:, 2:6], np.full(n, 0.99),
-                            np.ones(n, bool), None))
-    return xyz, mapping, offsets, indices, tracks
+    return _crop("strip_tank_medium12.npz")
 
 
 def test_variant_tracks_of_one_pipe_that_fail_alone_are_fitted_as_one():
@@ -1414,7 +1394,9 @@ def test_a_tracks_points_in_the_gaps_are_those_inside_its_boxes_beside_its_frame
 
 
 def _crop(name: str):
-    """A crop saved as ``strip_tank_medium12.npz`` is: ``(xyz, mapping, offsets, indices, tracks)``."""
+    """A crop of a detection in ``tests/data``: its points in mm from ``base`` with their frames, its
+    ``slices.json`` and its variant tracks' rows (frame, id, box): ``(xyz, mapping, offsets, indices,
+    tracks)``."""
     import json
 
     from slicetrack.slicing.mapping import SliceMapping
