@@ -4,14 +4,12 @@ a variant track that still fails is fitted again in two parts (:func:`split_fail
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from slicetrack.detection.mdp import Track
 from slicetrack.detection.misfits import reject_out_of_round
 from slicetrack.detection.recovered import Recovered, RecoveryParams
-from slicetrack.detection.track_fit import FramePoints, recover_track
+from slicetrack.detection.track_fit import FramePoints, recover_track, trimmed_track
 from slicetrack.geometry.boxes import iou_matrix
 
 __all__ = ["join_failed_strips", "split_failed_strips"]
@@ -195,10 +193,9 @@ def split_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Re
         if not t.variant or n < 4 or not rs or any(r.ok for r in rs):
             continue
         boxes = np.asarray(t.boxes, dtype=np.float64)
-        step = np.array([iou_matrix(boxes[k - 1:k], boxes[k:k + 1])[0, 0] for k in range(1, n)])
+        step = np.diag(iou_matrix(boxes[:-1], boxes[1:]))     # frame k - 1 to frame k at k - 1
         cut = 2 + int(np.argmin(step[1:n - 2]))          # the first part holds frames [0, cut)
-        parts = [replace(t, frames=t.frames[sl], boxes=t.boxes[sl], scores=t.scores[sl], online=t.online[sl])
-                 for sl in (slice(0, cut), slice(cut, n))]
+        parts = [trimmed_track(t, 0, n - cut), trimmed_track(t, cut, 0)]
         out = [r for part in parts for r in recover_track(part, frame_points, params=rp, sequence=sequence)]
         if any(r.ok for r in out):
             redone[int(t.id)] = out

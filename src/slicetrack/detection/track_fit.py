@@ -31,7 +31,8 @@ from slicetrack.slicing.kernels import point_pixels
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["FramePoints", "track_points", "end_frames_off", "recover_track", "extend_run", "fit_points",
-           "without_stray_ends", "shape_failure", "roundness", "cut_at_flanges", "unique_indices", "union_indices"]
+           "trimmed_track", "without_stray_ends", "shape_failure", "roundness", "cut_at_flanges", "unique_indices",
+           "union_indices"]
 
 
 def unique_indices(a: np.ndarray, *, return_index: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -455,7 +456,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
             brk = _flanges(rec.fit, np.asarray(xyz[wide], dtype=np.float64), rp)
             known = rec.fit.p0 + brk[:, None] * rec.fit.axis
         if head or tail:
-            trimmed = _trimmed(track, head, tail)
+            trimmed = trimmed_track(track, head, tail)
             again = fit_points(track_points(trimmed, frame_points, margin=rp.margin), xyz, key, track.orientation,
                          score, rp, axis=rec.fit.axis, centre=rec.fit.p0, radius=rec.fit.radius)
             if again.ok:                   # the checks below and the flange cuts read the trimmed track
@@ -598,7 +599,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
     return rec, none
 
 
-def _trimmed(track: Track, head: int, tail: int) -> Track:
+def trimmed_track(track: Track, head: int, tail: int) -> Track:
     """``track`` without its first ``head`` and last ``tail`` frames."""
     sl = slice(head, len(track.frames) - tail)
     return replace(track, frames=track.frames[sl], boxes=track.boxes[sl], scores=track.scores[sl],
