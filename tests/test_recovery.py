@@ -1501,3 +1501,23 @@ def test_a_wide_pipes_run_fitted_a_little_wider_than_its_size_is_still_cut_at_it
     assert len(pieces) == 2
     ends = sorted(sorted((p.fit.p0[2], p.fit.p1[2])) for p in pieces)
     assert ends[0][1] < 1 - half + 0.02 and ends[1][0] > 1 + half - 0.02 and ends[0][0] < 0.05 and ends[1][1] > 1.95
+
+
+def test_a_circle_through_a_rack_pipe_and_its_thin_neighbour_is_fitted_again_on_the_pipe():
+    """Medium plant 27 at 3 % noise (every fourth point of the track's boxes, relative to its fit's
+    start): the 0.2 m rack pipe 7 and the 0.03 m pipe beside it were fitted as one circle of
+    r 0.219 m, centred 0.4 m off the pipe's axis; the pipe's arc alone fits a circle of 0.256 m,
+    larger than the fit, and a bar of 0.9 times the fit's radius kept the circle through both."""
+    from slicetrack.detection.track_fit import _one_object
+
+    d = np.load(Path(__file__).parent / "data" / "rack_pipe_and_thin_neighbour_medium27.npz")
+    pts = d["mm"] / 1000.0
+    rp = RecoveryParams()
+    fit = fit_cylinder(pts, axis=d["axis"], centre=np.zeros(3), radius=float(d["radius"]), params=rp.fit)
+    assert fit.ok and 0.21 < fit.radius < 0.23
+    assert _one_object(fit, pts, replace(rp, max_part_radius=0.9)) is None
+    again, keep = _one_object(fit, pts, rp)
+    assert abs(again.radius - 0.2) < 0.01 and angle_deg(again.axis, (1, 0, 0)) < 0.5
+    truth = np.array([0.0, 6.201 - 6.5869, 3.360 - 3.2483])       # pipe 7's axis, from the fit's start
+    off = again.p0 - truth
+    assert np.hypot(off[1], off[2]) < 0.01 and keep.sum() < len(pts)

@@ -161,7 +161,12 @@ class RecoveryParams:
         The larger arc's own circle is at most this times the fit's radius (0.9; it was 0.85 until
         variant fits started from their cross-section's circle, whose fit through two rack pipes'
         arcs came nearer the larger pipe's radius: 0.288 m over pipes of 0.25 and 0.2 m, 0.3 m from
-        the old start; on the benchmark's seven scenes 0.85 and 0.9 give the same cylinders).
+        the old start; on the benchmark's seven scenes 0.85 and 0.9 give the same cylinders). 1.5
+        since the second session of 2026-12-22: a circle through a pipe's arc and a thin neighbour's
+        is about as wide as the pipe, and a short arc's own circle is loosely fixed (medium plant 27
+        at 3 %: a fit of r 0.219 m through a 0.2 m rack pipe and a 0.03 m one, whose larger arc's own
+        circle was 0.256 m; the pipe was missed). On the ten replayed scenes 1.5 finds it and changes
+        nothing else.
     min_end_share : float
         A track's first and last frames are left out, and the run fitted again, while under this
         share of their points are the fit's inliers (0: off): a track born on a tee or a flange
@@ -232,7 +237,7 @@ class RecoveryParams:
     max_flange_pipe_radius: float = 0.33
     one_object: bool = True
     min_cluster_share: float = 0.1
-    max_part_radius: float = 0.9
+    max_part_radius: float = 1.5
     min_end_share: float = 0.3
     extend_share: float = 0.3
     extend_gap: int = 5
