@@ -1521,3 +1521,24 @@ def test_a_circle_through_a_rack_pipe_and_its_thin_neighbour_is_fitted_again_on_
     truth = np.array([0.0, 6.201 - 6.5869, 3.360 - 3.2483])       # pipe 7's axis, from the fit's start
     off = again.p0 - truth
     assert np.hypot(off[1], off[2]) < 0.01 and keep.sum() < len(pts)
+
+
+def test_a_line_of_points_is_no_pipe():
+    """A fit thinner than ``min_radius`` is refused (the large plant of seed 12: a part of a strip
+    track fitted at r 0.005 m on 42 inliers over 4.7 m); the synthesiser's thinnest pipe stands."""
+    from slicetrack.detection.track_fit import fit_points
+
+    rng = np.random.default_rng(4)
+    for r, stands in ((0.005, False), (0.02, True)):
+        xyz = cylinder_surface((0, 0, 0.0), (4.7, 0, 0.0), r, 40.0 / (2 * np.pi * r * 4.7) * 10, rng)
+        xyz += rng.normal(0, 0.0005, xyz.shape)
+        rec = fit_points(np.arange(len(xyz)), xyz, (("z", 1),), "variant", 0.9, RecoveryParams(), axis=(1, 0, 0),
+                         centre=(0, 0, 0), radius=r)
+        assert rec.fit is not None and rec.fit.ok and abs(rec.fit.radius - r) < 0.3 * r
+        assert rec.ok == stands, rec.reason
+        if not stands:
+            assert "a line of points" in rec.reason
+    from slicetrack.errors import ParameterError
+
+    with pytest.raises(ParameterError):
+        RecoveryParams(min_radius=-0.01)

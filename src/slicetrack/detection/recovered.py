@@ -27,6 +27,12 @@ class RecoveryParams:
         Tracks with fewer points are not fitted, and a fit (or a piece cut at a flange) with fewer
         inliers is a failure (at 5 % noise a 0.4 m piece of clutter was kept on 13 inliers of its
         39 points; the fewest a true cylinder of medium plant 12 had was 181).
+    min_radius : float
+        A fit of a smaller radius, m, is refused: a line of points, thinner than any pipe a slice's
+        pixels show (on the large plant of seed 12 at 1 %, a part of a strip track whose box stayed
+        6 x 484 px over its 10 frames, cut in two when the track failed, was fitted at r 0.005 m on
+        42 inliers over 4.7 m; the synthesiser's thinnest pipe is 0.02 m, and no fit on the ten
+        medium benchmark scenes is under 0.0199 m).
     max_radius : float
         Fits with a larger radius are failures, m.
     min_length_over_radius : float
@@ -204,6 +210,7 @@ class RecoveryParams:
 
     margin: int = 1
     min_points: int = 30
+    min_radius: float = 0.01
     max_radius: float = 3.0
     min_length_over_radius: float = 1.0
     min_length: float = 0.3
@@ -252,8 +259,10 @@ class RecoveryParams:
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
-        if self.margin < 0 or self.min_points < 3 or not self.max_radius > 0 or self.max_gap < 0:
-            raise ParameterError("margin >= 0, min_points >= 3, max_radius > 0 and max_gap >= 0 are required")
+        if (self.margin < 0 or self.min_points < 3 or not 0 <= self.min_radius < self.max_radius
+                or self.max_gap < 0):
+            raise ParameterError("margin >= 0, min_points >= 3, 0 <= min_radius < max_radius and max_gap >= 0 are "
+                                 "required")
         if self.other_side_points < 50:
             raise ParameterError(f"other_side_points >= 50 is required (got {self.other_side_points})")
         if self.join_gap < 0 or not 0 < self.join_cover <= 1 or self.join_reach < 0:

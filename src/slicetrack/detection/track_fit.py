@@ -678,8 +678,8 @@ def without_stray_ends(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams
 
 
 def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None) -> str:
-    """Why a fit is not a cylinder ("" when nothing speaks against it): too few inliers, too wide,
-    too short, too noisy, flat (a plane fits its inliers nearly as well) or tapering.
+    """Why a fit is not a cylinder ("" when nothing speaks against it): too few inliers, too wide or
+    too thin, too short, too noisy, flat (a plane fits its inliers nearly as well) or tapering.
 
     Parameters
     ----------
@@ -694,6 +694,8 @@ def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | No
         return f"{fit.n_inliers} inliers (fewer than {rp.min_points})"
     if fit.radius > rp.max_radius:
         return f"radius {fit.radius:.3f} m above {rp.max_radius} m"
+    if fit.radius < rp.min_radius:
+        return f"radius {fit.radius:.4f} m under {rp.min_radius} m: a line of points, not a pipe"
     if fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
         return f"length {fit.length:.3f} m under {rp.min_length} m or {rp.min_length_over_radius} radii"
     if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
