@@ -1542,3 +1542,100 @@ def test_a_line_of_points_is_no_pipe():
 
     with pytest.raises(ParameterError):
         RecoveryParams(min_radius=-0.01)
+
+
+def _tee(r, rb, noise, rng):
+    """A pipe along z over 0-2 m with a tee at 1 m, built as the synthesiser builds one (the collar
+    1.1 r + 5 mm over the branch's width plus 2 cm each side, and the branch's stub), and noise."""
+    pipe = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), r, 8000.0, rng)
+    collar_r = 1.1 * r + 0.005
+    collar = cylinder_surface((0, 0, 1 - rb - 0.02), (0, 0, 1 + rb + 0.02), collar_r, 40000.0, rng)
+    stub = cylinder_surface((0, 0, 1.0), (collar_r + 0.03, 0, 1.0), 1.1 * rb + 0.004, 40000.0, rng)
+    tee = np.concatenate([pipe, collar, stub])
+    return pipe, tee + rng.normal(0, noise * r, tee.shape)
+
+
+def _flange_ring(r, rng, *, noise=0.0, at=1.0):
+    """The synthesiser's flange of a pipe of radius ``r`` at ``at`` along z: the rim r + max(2.5 cm,
+    0.6 r) across and max(4 cm, r / 2) long, and its two faces."""
+    r_f, half = r + max(0.025, 0.6 * r), max(0.04, 0.5 * r) / 2
+    rim = cylinder_surface((0, 0, at - half), (0, 0, at + half), r_f, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(r ** 2, r_f ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[rho * np.cos(phi), rho * np.sin(phi), np.where(np.arange(600) % 2, at - half, at + half)]
+    ring = np.concatenate([rim, faces])
+    return ring + rng.normal(0, noise * r, ring.shape)
+
+
+@pytest.mark.parametrize("r, rb, noise, scale", [(0.125, 0.025, 0.03, 0.95), (0.125, 0.025, 0.03, 0.92),
+                                                 (0.125, 0.025, 0.05, 1.0)])
+def test_the_tail_of_a_tees_collar_is_no_flange_and_a_flange_still_is(r, rb, noise, scale):
+    """Medium plant 28 at 3 % noise: a 0.125 m pipe was cut at its tee. Measured from a fit a little
+    narrow, or at 5 % noise, the collar's tail and its branch reach past the 1.25 radii rings are
+    looked from, and ring in every sector; but most of the collar lies just inside them."""
+    rng = np.random.default_rng(28)
+    pipe, tee = _tee(r, rb, noise, rng)
+    fit = fit_cylinder(pipe)
+    fit = replace(fit, radius=fit.radius * scale)
+    rules = dict(must_end=True, not_flat=True)
+    assert len(flange_breaks(fit, tee, **rules)) >= 1             # what the rule is for
+    assert len(flange_breaks(fit, tee, **rules, not_collar=True)) == 0
+    flange = np.concatenate([pipe, _flange_ring(r, rng, noise=noise)])
+    brk = flange_breaks(fit, flange, **rules, not_collar=True)
+    assert len(brk) >= 1 and np.all(np.abs(fit.p0[2] + brk * fit.axis[2] - 1.0) < 0.08), brk
+
+
+def test_a_ring_that_is_no_flange_at_the_pieces_radius_does_not_cut_the_run():
+    """Medium plant 28 at 3 %: a 0.125 m pipe, fitted at 0.114 m through the elbow at its end, was
+    cut at its tee's collar, which stood at 1.25 of that radius; each piece came out at 0.125 m.
+    Measured again from the pieces' radius the collar is no flange, and the run stays whole."""
+    from slicetrack.detection.track_fit import _split, fit_points
+
+    rng = np.random.default_rng(64)
+    r = 0.125
+    pipe, tee = _tee(r, 0.025, 0.03, rng)
+    rp = replace(RecoveryParams(), flange_not_collar=False)   # the other rule would refuse this ring too
+    rec = fit_points(np.arange(len(tee)), tee, (("z", 1),), "invariant", 0.9, rp, axis=(0, 0, 1),
+                     centre=(0, 0, 0), radius=r)
+    assert rec.ok and abs(rec.fit.radius - r) < 0.005
+    narrow = replace(rec, fit=replace(rec.fit, radius=0.114))   # the run's fit through its elbow
+    everything = np.arange(len(tee))
+    cut = _split(narrow, everything, tee, replace(rp, flanges_at_piece_radius=False))
+    assert len(cut) == 2 and all(abs(p.fit.radius - r) < 0.006 for p in cut)
+    (whole,) = _split(narrow, everything, tee, rp)
+    assert whole.ok and abs(whole.fit.radius - r) < 0.006 and whole.fit.length > 1.9
+    # a flange at the same place still cuts it
+    xyz = np.concatenate([pipe, _flange_ring(r, rng, noise=0.03)])
+    rec = fit_points(np.arange(len(xyz)), xyz, (("z", 1),), "invariant", 0.9, rp, axis=(0, 0, 1),
+                     centre=(0, 0, 0), radius=r)
+    assert len(_split(replace(rec, fit=replace(rec.fit, radius=0.114)), np.arange(len(xyz)), xyz, rp)) == 2
+
+
+def test_a_wide_run_too_short_for_its_radius_is_followed_and_a_short_pipe_is_not():
+    """Medium plant 30 at 3 %: a vessel of r 1.96 m was tracked over a few slices only, and its fit,
+    shorter than its radius, was refused. Such a run is followed past its track as a longer one is
+    (``extend_short``); a run shorter than ``min_length`` is not."""
+    rng = np.random.default_rng(30)
+    vessel = cylinder_surface((2, 2, 0.2), (2, 2, 2.8), 0.6, 3000.0, rng)
+    vessel += rng.normal(0, 0.003, vessel.shape)
+    pipe = cylinder_surface((4, 2, 0.2), (4, 2, 2.8), 0.06, 8000.0, rng)
+    pipe += rng.normal(0, 0.0006, pipe.shape)
+    xyz = np.concatenate([vessel, pipe]).astype(np.float32)
+    owner = np.r_[np.ones(len(vessel), int), np.full(len(pipe), 2)]
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+
+    def held(tid, lo, hi):
+        full = gt_track(result, xyz, owner, tid)
+        z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
+        keep = np.flatnonzero((z > lo) & (z < hi))
+        return Track(tid, False, full.frames[keep], full.boxes[keep], full.scores[keep], full.online[keep], None)
+
+    wide = held(1, 1.2, 1.65)                                  # 4 frames: a 0.37 m fit of a 0.6 m radius
+    assert len(wide.frames) == 4
+    off = recover_tracks([wide], *args, params=RecoveryParams(extend_short=False))
+    assert not off.cylinders and "length" in off.failures[0].reason
+    on = recover_tracks([wide], *args)
+    (c,) = on.cylinders
+    assert min(c.p0[2], c.p1[2]) < 0.3 and max(c.p0[2], c.p1[2]) > 2.7 and abs(c.radius - 0.6) < 0.02
+    short = held(2, 1.2, 1.4)                                  # 2 frames of the thin pipe: under 0.3 m
+    assert not recover_tracks([short], *args).cylinders

@@ -54,7 +54,8 @@ def across_axis(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
 
 def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, min_points: int = 8,
                   min_sectors: int = 4, min_stand: float = 0.017, must_end: bool = False,
-                  surface_rms: float | None = None, not_flat: bool = False) -> np.ndarray:
+                  surface_rms: float | None = None, not_flat: bool = False, not_collar: bool = False
+                  ) -> np.ndarray:
     """Axial positions (from ``fit.p0``) where a ring wider than the pipe surrounds it: a flange.
 
     A bin of ``bin_size`` along the axis holds a break when at least ``min_points`` of ``pts`` lie
@@ -99,6 +100,14 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         off its chord (medium plant 27: an I-beam under a 4 cm rack pipe, 0.0027 m off a line and
         0.0040 m off the circle; the flanges seen there, 1.7-8 times further off a line).
 
+    not_collar : bool
+        A ring with fewer points than lie in its bin between the pipe's surface (three robust
+        standard deviations of it, 5 mm at least, above it) and the 1.25 radii rings are looked
+        from is the tail of something just proud of the pipe: a tee's collar, 1.1 radii + 5 mm in
+        the synthesiser, whose noise and branch reach past 1.25 radii (medium plant 28 at 3 %: a
+        0.125 m pipe cut at its tee, 153 points at 1.08-1.24 radii, 23 beyond). A flange's ring
+        lies beyond that band, its faces mostly too.
+
     Returns
     -------
     (k,) float64
@@ -124,6 +133,8 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
     # the scatter of the pipe's own surface (robust): at 10 % noise its tail reaches 1.25 radii
     dev = rho[np.abs(rho - r) < 0.5 * r] - r
     noise = 1.4826 * float(np.median(np.abs(dev - np.median(dev)))) if len(dev) >= 10 else 0.0
+    proud = (rho >= r + max(3.0 * noise, 0.005)) & (rho < 1.25 * r)
+    b_proud = np.floor(t[proud] / bin_size).astype(np.int64) if not_collar else np.zeros(0, np.int64)
     out = []
     for k in np.unique(b):
         m = b == k
@@ -137,6 +148,8 @@ def flange_breaks(fit: CylinderFit, pts: np.ndarray, *, bin_size: float = 0.05, 
         med = float(np.median(rr[m]))
         if med < r + max(4 * noise, min_stand):   # the tail of the pipe's own noisy surface; a tee's collar
             continue
+        if not_collar and int(np.count_nonzero(b_proud == k)) > int(m.sum()):
+            continue                               # the tail of a collar just proud of the pipe
         if surface_rms is not None and float(np.std(t_ring[m])) < min(surface_rms, 0.5 * bin_size / np.sqrt(12)):
             continue                               # a plane across the axis, not a ring with a length
         tol = 0.12 * r + 0.003

@@ -150,6 +150,19 @@ class RecoveryParams:
         A ring whose points lie closer to a line across the axis than to their circle is a flat
         face or a beam's edges, not a flange (:func:`.flange_breaks`' ``not_flat``; medium plant 27:
         the I-beam a 4 cm rack pipe rests on cut it 0.7 m from its end).
+    flange_not_collar : bool
+        A ring with fewer points than its bin holds between the pipe's surface and 1.25 radii is a
+        tee's collar, not a flange (:func:`.flange_breaks`' ``not_collar``), when a run is first cut.
+        Off: on the 13 replayed scenes of 2026-12-22 it kept two runs from being cut where they
+        went on through an elbow (plants 27 and 31), cuts that matched their pipes, and each run
+        came out past its pipe's end as a false detection. The check of ``flanges_at_piece_radius``
+        applies it.
+    flanges_at_piece_radius : bool
+        When the pieces a run is cut into come out wider or narrower than the run (by over 3 %),
+        its rings are measured again from the pieces' radius with the collar rule
+        (``flange_not_collar``), and a cut at a ring that is then no flange is undone (medium plant
+        28 at 3 %: a 0.125 m pipe fitted at 0.114 m through the elbow at its end, where its tee's
+        collar stood at 1.25 of that radius, was cut there; its pieces came out at 0.125 m).
     min_piece : float
         Shortest piece a cut leaves, m.
     max_flange_pipe_radius : float
@@ -205,6 +218,13 @@ class RecoveryParams:
         inliers a track frame holds (median) around half as many sectors, over at most
         ``extend_gap`` frames without, and up to a frame with as many points off the surface as on
         it within a flange's reach, around it (``extend_share`` 0: off); see :func:`.extend_run`.
+    extend_short : bool
+        A run at least ``min_length`` long that fails only for being shorter than
+        ``min_length_over_radius`` radii (a vessel or a wide pipe the proposals lost after a few
+        slices) is followed as a longer run is (:func:`.extend_run`), and stands when the longer fit
+        passes every test (medium plant 30 at 3 %: a vessel of r 1.96 m). Runs shorter than
+        ``min_length`` are not: followed, the short runs of thin pipes mostly grew into pieces of
+        pipes that their slices hardly hold (three false detections more on plant 29).
     fit : CylinderFitParams
     """
 
@@ -240,6 +260,8 @@ class RecoveryParams:
     flange_must_end: bool = True
     flange_thickness: bool = True
     flange_not_flat: bool = True
+    flange_not_collar: bool = False
+    flanges_at_piece_radius: bool = True
     min_piece: float = 0.1
     max_flange_pipe_radius: float = 0.33
     one_object: bool = True
@@ -248,6 +270,7 @@ class RecoveryParams:
     min_end_share: float = 0.3
     extend_share: float = 0.3
     extend_gap: int = 5
+    extend_short: bool = True
     other_side_points: int = 2000
     join_strips: bool = True
     join_gap: int = 2

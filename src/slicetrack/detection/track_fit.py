@@ -462,23 +462,46 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
             if again.ok:                   # the checks below and the flange cuts read the trimmed track
                 rec, track = again, trimmed
     if rec.ok:
-        m = frame_points.mapping
-        px = m.pixel
-        widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
-        if track.variant and rp.variant_span and orientation_of(rec.fit.axis, m.axis) == "variant":
-            # its boxes are chords of a cylinder lying across the slices: the frames it was seen in span it too
-            widest = max(widest, int(np.count_nonzero(track.online)) * m.interval)
-        if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:
-            return [replace(rec, reason=f"radius {rec.fit.radius:.3f} m wider than its boxes "
-                                        f"({widest:.3f} m across): several objects")]
+        wider = _wider_than_boxes(rec, track, frame_points.mapping, rp)
+        if wider:
+            return [replace(rec, reason=wider)]
     around = np.zeros(0, np.int64)
-    if rec.ok and rp.extend_share > 0:
+    if not rec.ok and rp.extend_short and rp.extend_share > 0 and _only_short(rec, xyz, rp):
+        # a run too short for its radius only, a vessel the proposals lost after a few slices: follow it
+        candidate = replace(rec, reason="")
+        longer, near = extend_run(candidate, frames, frame_points, rp)
+        if longer is not candidate and not _wider_than_boxes(longer, track, frame_points.mapping, rp):
+            rec, around = longer, near
+    elif rec.ok and rp.extend_share > 0:
         rec, around = extend_run(rec, frames, frame_points, rp)
     if not rec.ok or not rp.split_at_flanges:
         return [rec]
     # the flanges are looked for around the frames the run was followed into too
     wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
     return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp, track)), xyz, rp, known=known)
+
+
+def _wider_than_boxes(rec: Recovered, track: Track, m: SliceMapping, rp: RecoveryParams) -> str:
+    """Why ``rec``'s fit is wider than ``track``'s boxes allow ("" when it is not): several objects."""
+    px = m.pixel
+    widest = float(np.minimum(track.boxes[:, 2], track.boxes[:, 3]).max()) * px
+    if track.variant and rp.variant_span and orientation_of(rec.fit.axis, m.axis) == "variant":
+        # its boxes are chords of a cylinder lying across the slices: the frames it was seen in span it too
+        widest = max(widest, int(np.count_nonzero(track.online)) * m.interval)
+    if rec.fit.radius > rp.max_radius_over_box * widest / 2 + 2 * px:
+        return f"radius {rec.fit.radius:.3f} m wider than its boxes ({widest:.3f} m across): several objects"
+    return ""
+
+
+def _only_short(rec: Recovered, xyz: np.ndarray, rp: RecoveryParams) -> bool:
+    """Whether ``rec`` failed only for being shorter than ``min_length_over_radius`` radii (it is
+    ``min_length`` long at least, and its fit passes every other shape test)."""
+    fit = rec.fit
+    if (fit is None or not fit.ok or fit.length < rp.min_length
+            or fit.length >= rp.min_length_over_radius * fit.radius):
+        return False
+    pts = np.asarray(xyz[rec.points], dtype=np.float64)
+    return not shape_failure(fit, pts, replace(rp, min_length=0.0, min_length_over_radius=0.0))
 
 
 #: beyond 60 degrees from the slicing axis (this cosine) the slabs cut a run along its length: its
@@ -490,7 +513,7 @@ _ACROSS_COS = 0.5
 def _flanges(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> np.ndarray:
     """:func:`.flange_breaks` of a fit's run with the rules ``rp`` asks for."""
     return flange_breaks(fit, pts, must_end=rp.flange_must_end, surface_rms=fit.rms if rp.flange_thickness else None,
-                         not_flat=rp.flange_not_flat)
+                         not_flat=rp.flange_not_flat, not_collar=rp.flange_not_collar)
 
 
 def _between(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams, track: Track | None = None
@@ -823,16 +846,38 @@ def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[
 def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams, *,
            known: np.ndarray | None = None) -> list[Recovered]:
     """Cut a fitted run at its flanges (those found among ``wide`` points and the ``known`` ones,
-    (k, 3) points found before the run's ends were trimmed) and fit each piece again."""
+    (k, 3) points found before the run's ends were trimmed) and fit each piece again; the rings
+    found are checked again from the pieces' radius when it differs (``flanges_at_piece_radius``)."""
     fit = rec.fit
     if fit.radius > rp.max_flange_pipe_radius:
         return [rec]
-    brk = _flanges(fit, np.asarray(xyz[wide], dtype=np.float64), rp)
+    wide_pts = np.asarray(xyz[wide], dtype=np.float64)
+    brk = _flanges(fit, wide_pts, rp)
+    found = brk
     if known is not None and len(known):
         t = (np.asarray(known, float) - fit.p0) @ fit.axis
         new = np.all(np.abs(t[:, None] - brk[None, :]) > 0.05, axis=1)      # all True when brk is empty
         brk = np.unique(np.r_[brk, t[new]])
-    return cut_at_flanges(rec, brk, xyz, rp)
+    pieces = cut_at_flanges(rec, brk, xyz, rp)
+    if not rp.flanges_at_piece_radius or len(pieces) < 2 or not len(found):
+        return pieces
+    # the rings were measured from the whole run's radius; its pieces', each fitted on one pipe, may
+    # differ (medium plant 28 at 3 %: a 0.125 m pipe fitted at 0.114 m through the elbow at its end,
+    # where the collar of its tee, 1.14 of the pipe's radius, stood at 1.25 of the fit's): a ring
+    # that is no flange at the pieces' radius, by the collar rule too, does not cut the run
+    r = float(np.median([p.fit.radius for p in pieces]))
+    if abs(r - fit.radius) <= 0.03 * fit.radius:
+        return pieces
+    again = _flanges(replace(fit, radius=r), wide_pts, replace(rp, flange_not_collar=True))
+    lost = np.array([not np.any(np.abs(again - b) <= 0.05) for b in found], dtype=bool)
+    if not lost.any():
+        return pieces
+    kept = np.setdiff1d(brk, found[lost])
+    if len(kept):
+        return cut_at_flanges(rec, kept, xyz, rp)
+    whole = fit_points(rec.points, xyz, rec.tracks, rec.orientation, rec.score, rp, axis=fit.axis, centre=fit.p0,
+                       radius=r)
+    return [whole] if whole.ok else [rec]
 
 
 def cut_at_flanges(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: RecoveryParams, *,
