@@ -289,6 +289,28 @@ def test_a_flange_a_slab_caught_a_dozen_points_of_still_cuts_the_run(seed):
     assert (fit.p0 + brk * fit.axis)[2] == pytest.approx(1.025, abs=0.03)
 
 
+def _tee(r, rb, noise, rng):
+    """A pipe along z over 0-2 m with a tee at 1 m, built as the synthesiser builds one (the collar
+    1.1 r + 5 mm over the branch's width plus 2 cm each side, and the branch's stub), and noise."""
+    pipe = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), r, 8000.0, rng)
+    collar_r = 1.1 * r + 0.005
+    collar = cylinder_surface((0, 0, 1 - rb - 0.02), (0, 0, 1 + rb + 0.02), collar_r, 40000.0, rng)
+    stub = cylinder_surface((0, 0, 1.0), (collar_r + 0.03, 0, 1.0), 1.1 * rb + 0.004, 40000.0, rng)
+    tee = np.concatenate([pipe, collar, stub])
+    return pipe, tee + rng.normal(0, noise * r, tee.shape)
+
+
+def _flange_ring(r, rng, *, noise=0.0, at=1.0):
+    """The synthesiser's flange of a pipe of radius ``r`` at ``at`` along z: the rim r + max(2.5 cm,
+    0.6 r) across and max(4 cm, r / 2) long, and its two faces."""
+    r_f, half = r + max(0.025, 0.6 * r), max(0.04, 0.5 * r) / 2
+    rim = cylinder_surface((0, 0, at - half), (0, 0, at + half), r_f, 40000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(r ** 2, r_f ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
+    faces = np.c_[rho * np.cos(phi), rho * np.sin(phi), np.where(np.arange(600) % 2, at - half, at + half)]
+    ring = np.concatenate([rim, faces])
+    return ring + rng.normal(0, noise * r, ring.shape)
+
+
 @pytest.mark.parametrize("r, rb", [(0.02, 0.02), (0.03, 0.02), (0.05, 0.025)])
 def test_a_tees_collar_is_no_flange_and_a_flange_still_is(r, rb):
     """Medium plant 777 at 3 % noise: three pipes of 2-5 cm radius were cut at their tees (the
@@ -296,19 +318,10 @@ def test_a_tees_collar_is_no_flange_and_a_flange_still_is(r, rb):
     was found as two cylinders, the shorter a false detection. Built as the synthesiser builds them:
     the collar over the branch's width plus 2 cm each side, and the branch's stub, at 3 % noise."""
     rng = np.random.default_rng(5)
-    pipe = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), r, 8000.0, rng)
-    collar_r = 1.1 * r + 0.005
-    collar = cylinder_surface((0, 0, 1 - rb - 0.02), (0, 0, 1 + rb + 0.02), collar_r, 40000.0, rng)
-    stub = cylinder_surface((0, 0, 1.0), (collar_r + 0.03, 0, 1.0), 1.1 * rb + 0.004, 40000.0, rng)
-    tee = np.concatenate([pipe, collar, stub]) + rng.normal(0, 0.03 * r, (len(pipe) + len(collar) + len(stub), 3))
+    pipe, tee = _tee(r, rb, 0.03, rng)
     fit = fit_cylinder(pipe)
     assert len(flange_breaks(fit, tee)) == 0
-    # a flange of this pipe (the synthesiser's: r + max(2.5 cm, 0.6 r) across, max(4 cm, r / 2) long)
-    r_f, half = r + max(0.025, 0.6 * r), max(0.04, 0.5 * r) / 2
-    rim = cylinder_surface((0, 0, 1 - half), (0, 0, 1 + half), r_f, 40000.0, rng)
-    rho, phi = np.sqrt(rng.uniform(r ** 2, r_f ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
-    faces = np.c_[rho * np.cos(phi), rho * np.sin(phi), np.where(np.arange(600) % 2, 1 - half, 1 + half)]
-    brk = flange_breaks(fit, np.concatenate([pipe, rim, faces]))
+    brk = flange_breaks(fit, np.concatenate([pipe, _flange_ring(r, rng)]))
     assert len(brk) >= 1 and np.all(np.abs(fit.p0[2] + brk * fit.axis[2] - 1.0) < 0.08), brk
 
 
@@ -1542,28 +1555,6 @@ def test_a_line_of_points_is_no_pipe():
 
     with pytest.raises(ParameterError):
         RecoveryParams(min_radius=-0.01)
-
-
-def _tee(r, rb, noise, rng):
-    """A pipe along z over 0-2 m with a tee at 1 m, built as the synthesiser builds one (the collar
-    1.1 r + 5 mm over the branch's width plus 2 cm each side, and the branch's stub), and noise."""
-    pipe = cylinder_surface((0, 0, 0.0), (0, 0, 2.0), r, 8000.0, rng)
-    collar_r = 1.1 * r + 0.005
-    collar = cylinder_surface((0, 0, 1 - rb - 0.02), (0, 0, 1 + rb + 0.02), collar_r, 40000.0, rng)
-    stub = cylinder_surface((0, 0, 1.0), (collar_r + 0.03, 0, 1.0), 1.1 * rb + 0.004, 40000.0, rng)
-    tee = np.concatenate([pipe, collar, stub])
-    return pipe, tee + rng.normal(0, noise * r, tee.shape)
-
-
-def _flange_ring(r, rng, *, noise=0.0, at=1.0):
-    """The synthesiser's flange of a pipe of radius ``r`` at ``at`` along z: the rim r + max(2.5 cm,
-    0.6 r) across and max(4 cm, r / 2) long, and its two faces."""
-    r_f, half = r + max(0.025, 0.6 * r), max(0.04, 0.5 * r) / 2
-    rim = cylinder_surface((0, 0, at - half), (0, 0, at + half), r_f, 40000.0, rng)
-    rho, phi = np.sqrt(rng.uniform(r ** 2, r_f ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
-    faces = np.c_[rho * np.cos(phi), rho * np.sin(phi), np.where(np.arange(600) % 2, at - half, at + half)]
-    ring = np.concatenate([rim, faces])
-    return ring + rng.normal(0, noise * r, ring.shape)
 
 
 @pytest.mark.parametrize("r, rb, noise, scale", [(0.125, 0.025, 0.03, 0.95), (0.125, 0.025, 0.03, 0.92),
