@@ -803,10 +803,10 @@ def _one_object(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> tuple[
     (:func:`.arc_clusters`). When the two largest clusters
     each hold at least ``min_cluster_share`` of them and each is fitted by a circle of its own
     (rms under 15 % of its radius), the larger cluster's not much larger than the fit's (under
-    ``max_part_radius`` of it: a short arc fixes its own circle loosely), and those two circles are disjoint (two pipes cannot overlap; the
-    arcs of one vessel seen from two sides give overlapping circles, however badly a short arc fixes
-    its radius), the points nearer the larger cluster's circle than the other's are fitted again
-    (then the other's, when that fit fails).
+    ``max_part_radius`` of it: a short arc fixes its own circle loosely), and those two circles are
+    disjoint (two pipes cannot overlap; the arcs of one vessel seen from two sides give overlapping
+    circles, however badly a short arc fixes its radius), the points nearer the larger cluster's
+    circle than the other's are fitted again (then the other's, when that fit fails).
 
     Returns
     -------
