@@ -1630,3 +1630,37 @@ def test_a_wide_run_too_short_for_its_radius_is_followed_and_a_short_pipe_is_not
     assert min(c.p0[2], c.p1[2]) < 0.3 and max(c.p0[2], c.p1[2]) > 2.7 and abs(c.radius - 0.6) < 0.02
     short = held(2, 1.2, 1.4)                                  # 2 frames of the thin pipe: under 0.3 m
     assert not recover_tracks([short], *args).cylinders
+
+
+def test_a_circle_through_a_rack_pipe_and_its_neighbours_does_not_refuse_the_pipe():
+    """Medium plant 29 at 3 %: a 17 m fit of r 0.53 m through a 0.25 m rack pipe's upper arc, its
+    neighbour and the beams under them held more inliers than the pipe's own fit, and the check of
+    shared support refused the pipe. The pipe's inliers lie on the big circle, and the big circle's
+    on the pipe by as much; the pipe fits its own more closely, and the big circle goes."""
+    from slicetrack.detection.misfits import on_surface, reject_shared_support
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    rng = np.random.default_rng(29)
+    n = 6000
+    x, phi = rng.uniform(0, 17, n), rng.uniform(0, 2 * np.pi, n)
+    pipe_pts = np.c_[x, 0.25 * np.cos(phi), 3 + 0.25 * np.sin(phi)]
+    centre_z = 3 - 0.28                                       # the big circle touches the pipe's top
+    near_big = np.abs(np.hypot(pipe_pts[:, 1], pipe_pts[:, 2] - centre_z) - 0.53) < 0.04
+    m = 5000                                                  # its other objects, on its circle, noisy
+    x2, phi2 = rng.uniform(0, 17, m), rng.uniform(np.pi, 2 * np.pi, m)
+    rho2 = 0.53 + rng.normal(0, 0.03, m)
+    others = np.c_[x2, rho2 * np.cos(phi2), centre_z + rho2 * np.sin(phi2)]
+    xyz = np.concatenate([pipe_pts, others]).astype(np.float32)
+    pipe_fit = CylinderFit(True, "", np.array([0, 0, 3.0]), np.array([17, 0, 3.0]), 0.25, np.ones(n, bool), 0.004, n)
+    pipe = Recovered((("z", 1),), pipe_fit, np.arange(n), orientation="variant")
+    big_idx = np.r_[np.flatnonzero(near_big), n + np.arange(m)]
+    big_fit = CylinderFit(True, "", np.array([0, 0, centre_z]), np.array([17, 0, centre_z]), 0.53,
+                          np.ones(len(big_idx), bool), 0.03, len(big_idx))
+    big = Recovered((("z", 2),), big_fit, big_idx, orientation="variant")
+    assert big.fit.n_inliers > pipe.fit.n_inliers
+    assert on_surface(big.fit, xyz[pipe.points]).mean() > 0.2 and on_surface(pipe.fit, xyz[big.points]).mean() > 0.2
+    kept, refused = reject_shared_support([big, pipe], xyz)
+    assert kept == [pipe] and [r.tracks for r in refused] == [big.tracks]
+    assert "several objects" in refused[0].reason
+    kept, refused = reject_shared_support([big, pipe], xyz, RecoveryParams(shared_support_mutual=False))
+    assert kept == [big] and [r.tracks for r in refused] == [pipe.tracks]

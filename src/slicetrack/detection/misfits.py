@@ -270,7 +270,14 @@ def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: R
             share = float(on_surface(good[j].fit, pts).mean()) if len(pts) else 0.0
             if share > best:
                 best, by = share, j
-        if best > rp.max_shared_support:
+        if best > rp.max_shared_support and rp.shared_support_mutual and _explains_better(r, good[by], xyz, rng, rp):
+            o = r.fit
+            refused[by] = (f"{best:.2f} of the inliers of a fit of {len(r.points[r.fit.inliers])} inliers (r "
+                           f"{o.radius:.3f} m) lie on its surface, and that fit explains its own inliers "
+                           "better: a circle through several objects")
+            kept_idx.remove(by)
+            kept_idx.append(i)
+        elif best > rp.max_shared_support:
             o = good[by].fit
             refused[i] = (f"{best:.2f} of its inliers lie on the surface of a fit of {o.n_inliers} inliers "
                           f"(r {o.radius:.3f} m): points another cylinder explains")
@@ -278,6 +285,18 @@ def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: R
             kept_idx.append(i)
     kept = [r for i, r in enumerate(good) if i not in refused]
     return kept, [replace(good[i], reason=why) for i, why in sorted(refused.items())]
+
+
+def _explains_better(r: Recovered, other: Recovered, xyz: np.ndarray, rng: np.random.Generator,
+                     rp: RecoveryParams) -> bool:
+    """Whether ``r``, whose inliers lie on ``other``'s surface, is the better of the two: ``other``'s
+    inliers lie on ``r``'s surface by more than ``max_shared_support`` too, and ``r`` fits its own
+    more closely (rms over radius)."""
+    idx = other.points[other.fit.inliers]
+    if len(idx) > SHARED_SAMPLE:
+        idx = np.sort(rng.choice(idx, SHARED_SAMPLE, replace=False))
+    back = float(on_surface(r.fit, np.asarray(xyz[idx], float)).mean()) if len(idx) else 0.0
+    return back > rp.max_shared_support and r.fit.rms / r.fit.radius < other.fit.rms / other.fit.radius
 
 
 def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None

@@ -119,6 +119,11 @@ class RecoveryParams:
     max_shared_support : float
         A fit with more than this share of its inliers on the surface of a fit with more inliers
         is refused (:func:`.reject_shared_support`; 0: off).
+    shared_support_mutual : bool
+        Unless the other fit's inliers lie on its surface by as much, and it fits its own inliers
+        more closely (rms over radius): then the other, a circle through several objects, is
+        refused instead (medium plant 29 at 3 %: a 17 m fit of r 0.53 m through a 0.25 m rack pipe,
+        its neighbour and the beams under them refused the pipe's own fit).
     fuse : bool
         Fuse fragments of one cylinder.
     max_gap : float
@@ -252,6 +257,7 @@ class RecoveryParams:
     max_interior_share: float = 0.08
     coaxial_duplicates: bool = True
     max_shared_support: float = 0.2
+    shared_support_mutual: bool = True
     fuse: bool = True
     max_gap: float = 8.0
     split_at_flanges: bool = True
