@@ -1664,3 +1664,43 @@ def test_a_circle_through_a_rack_pipe_and_its_neighbours_does_not_refuse_the_pip
     assert "several objects" in refused[0].reason
     kept, refused = reject_shared_support([big, pipe], xyz, RecoveryParams(shared_support_mutual=False))
     assert kept == [big] and [r.tracks for r in refused] == [pipe.tracks]
+
+
+def test_a_circle_through_the_corner_of_a_beam_is_refused_and_pipes_seen_over_narrow_arcs_are_not():
+    """On the scenes replayed on 2026-12-22, 17 of 38 false detections lay mostly on I-beams: a
+    circle passes through the corner where a beam's web meets its flange plate within a pipe's
+    noise. Two lines fit such inliers better than the circle; they fit a true arc's worse, by as
+    much as the arc is wide, and a narrow arc, where a true pipe would be near the bar, is left."""
+    from slicetrack.detection.cylinder_checks import two_face_ratio
+    from slicetrack.detection.misfits import reject_two_faces
+
+    rng = np.random.default_rng(3)
+    n = 3000
+    z, s = rng.uniform(0, 2, n), rng.uniform(0, 0.07, n)
+    web = np.c_[np.zeros(n // 2), s[: n // 2], z[: n // 2]]
+    plate = np.c_[s[n // 2:], np.zeros(n - n // 2), z[n // 2:]]
+    corner = np.concatenate([web, plate]) + rng.normal(0, 0.002, (n, 3))
+
+    def arc(degrees, noise, r=0.1):
+        phi = rng.uniform(0, np.radians(degrees), n)
+        pts = np.c_[5 + r * np.cos(phi), r * np.sin(phi), rng.uniform(0, 2, n)]
+        pts[:, :2] += rng.normal(0, noise * r, (n, 2))
+        return pts
+
+    clouds = [corner, arc(120, 0.03), arc(90, 0.10), arc(60, 0.03)]
+    starts = [((0.05, 0.05, 0), 0.06)] + [((5, 0, 0), 0.1)] * 3
+    recs = []
+    for k, (pts, (centre, r)) in enumerate(zip(clouds, starts)):
+        fit = fit_cylinder(pts, axis=(0, 0, 1), centre=centre, radius=r)
+        assert fit.ok
+        recs.append(Recovered((("z", k + 1),), fit, np.arange(len(pts)), orientation="invariant"))
+    ratios = [two_face_ratio(r.fit, pts[r.fit.inliers]) for r, pts in zip(recs, clouds)]
+    assert ratios[0][0] < 0.8 and ratios[0][1] > 1.3                 # two faces beat the circle
+    assert ratios[1][0] > 1.5 and ratios[1][0] < ratios[1][1] * 1.05   # a wide true arc: far above
+    assert 1.0 < ratios[3][0] < 1.1 and ratios[3][1] < 1.3            # a narrow one: near 1, left alone
+    for k, (r, pts) in enumerate(zip(recs, clouds)):
+        xyz = pts.astype(np.float32)
+        kept, refused = reject_two_faces([r], xyz)
+        assert (len(refused), len(kept)) == ((1, 0) if k == 0 else (0, 1)), (k, ratios[k])
+    assert "corner of a beam" in reject_two_faces([recs[0]], corner.astype(np.float32))[1][0].reason
+    assert reject_two_faces([recs[0]], corner.astype(np.float32), RecoveryParams(max_two_face_ratio=0))[0] == [recs[0]]

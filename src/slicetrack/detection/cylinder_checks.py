@@ -287,6 +287,56 @@ def out_of_round(fit: CylinderFit, pts: np.ndarray, *, sectors: int = 16, band: 
     return departure, noise
 
 
+def two_face_ratio(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:
+    """How well two straight faces explain a fit's inliers against its circle: the rms distance of
+    the inliers, across the axis, from two lines (one through each side of the best of 13 places
+    20-80 % of the way along the arc they cover), over their rms distance from the circle; and the
+    ratio a true arc as wide would give.
+
+    A circle can pass through a corner of flat faces, such as where an I-beam's web meets its flange
+    plate or the two legs of an angle, and the faces' points lie on it within the noise of a pipe's.
+    Two lines fit such points better than the circle (ratio under 1). They fit a true arc's worse:
+    each half of an arc of angle A departs from its chord's line by ``r (A / 4)^2 / sqrt(45)`` rms,
+    which adds to the noise, so a true arc's ratio is ``sqrt(1 + (that / circle rms)^2)``, near 1
+    for a narrow arc (60 degrees at 3 % noise: 1.05) and large for a wide one. Over the fits of true
+    cylinders on the scenes replayed on 2026-12-22 the ratio was 1.10 or more, for six fits on
+    beams and racks 0.82-1.03.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+    pts : (n, 3)
+        The fit's inliers (a few thousand are plenty).
+
+    Returns
+    -------
+    (ratio, true_arc) : float, float
+        Both ``inf`` for fewer than 6 points or a circle they lie exactly on.
+    """
+    pts = np.asarray(pts, dtype=np.float64)
+    if len(pts) < 6:
+        return float("inf"), float("inf")
+    _, rho, ang = axial_radial(pts, fit)
+    circle = float(np.sqrt(np.mean((rho - fit.radius) ** 2)))
+    if circle <= 0:
+        return float("inf"), float("inf")
+    order = np.argsort(ang)
+    a = ang[order]
+    gaps = np.diff(np.r_[a, a[0] + 2 * np.pi])
+    k = int(np.argmax(gaps))                       # the arc starts after its widest gap
+    arc = 2 * np.pi - float(gaps[k])
+    q = across_axis(fit, pts)[np.r_[order[k + 1:], order[:k + 1]]]
+    n = len(q)
+    sag = fit.radius * (arc / 4) ** 2 / np.sqrt(45.0)
+
+    def line_ss(x: np.ndarray) -> float:          # sum of squared distances from the best line
+        c = x - x.mean(axis=0)
+        return float(max(np.linalg.eigvalsh(c.T @ c)[0], 0.0))
+
+    best = min(line_ss(q[:m]) + line_ss(q[m:]) for m in (int(f * n) for f in np.linspace(0.2, 0.8, 13)))
+    return float(np.sqrt(best / n)) / circle, float(np.sqrt(1.0 + (sag / circle) ** 2))
+
+
 def interior_share(fit: CylinderFit, pts: np.ndarray, *, depth: float = 0.4, end_margin: float = 2.0) -> float:
     """Points deep inside the fitted circle, per inlier of the fit.
 

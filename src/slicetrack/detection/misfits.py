@@ -9,14 +9,27 @@ from dataclasses import replace
 
 import numpy as np
 
-from slicetrack.detection.cylinder_checks import axial_radial, interior_share
+from slicetrack.detection.cylinder_checks import axial_radial, interior_share, two_face_ratio
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.detection.track_fit import fit_points, roundness
 from slicetrack.geometry.cylinder_fit import CylinderFit
 from slicetrack.geometry.orientation import axis_angle_deg
 
-__all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "reject_coaxial_duplicates",
-           "reject_shared_support", "refuse_misfits"]
+__all__ = ["reject_rms_outliers", "reject_out_of_round", "reject_filled", "reject_two_faces",
+           "reject_coaxial_duplicates", "reject_shared_support", "refuse_misfits"]
+
+
+#: most inliers of a fit that :func:`reject_two_faces` and :func:`reject_shared_support` read (a
+#: seeded sample beyond): enough to measure a shape or a share
+SAMPLE = 5000
+
+
+def _inlier_sample(r: Recovered, rng: np.random.Generator) -> np.ndarray:
+    """Indices of ``r``'s inliers, at most :data:`SAMPLE` of them drawn by ``rng``, increasing."""
+    idx = r.points[r.fit.inliers]
+    if len(idx) > SAMPLE:
+        idx = np.sort(rng.choice(idx, SAMPLE, replace=False))
+    return idx
 
 
 def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None
@@ -169,6 +182,39 @@ def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryP
     return _refuse_where(recovered, reason, on=rp.max_interior_share > 0)
 
 
+def reject_two_faces(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
+                     ) -> tuple[list[Recovered], list[Recovered]]:
+    """``(kept, refused)``: fits whose inliers two straight faces explain nearly as well as their
+    circle, or better (:func:`.two_face_ratio` under ``max_two_face_ratio``), where a true arc as
+    wide would give at least ``two_face_true_arc``: a circle through the corner of a beam, not a
+    pipe. (A pipe seen over a narrow arc gives a ratio near 1 and is left to the other checks.)
+
+    On the 13 scenes replayed on 2026-12-22 (medium plants 12 at 0-10 % noise, 777 at 3 and 10 %,
+    26-31 at 3 %), 17 of the 38 false detections lay mostly on I-beams; six fits on beams and racks
+    had ratios of 0.82-1.03 (the web and flange plate of a beam, the legs of a V), the fits of true
+    cylinders 1.10 or more.
+
+    Parameters
+    ----------
+    recovered : list of Recovered
+    xyz : (N, 3)
+        The cloud the fits' ``points`` index.
+    params : RecoveryParams, optional
+    """
+    rp = params or RecoveryParams()
+    rng = np.random.default_rng(0)
+
+    def reason(r: Recovered) -> str:
+        idx = _inlier_sample(r, rng)
+        ratio, true_arc = two_face_ratio(r.fit, np.asarray(xyz[idx], dtype=np.float64))
+        if ratio >= rp.max_two_face_ratio or true_arc < rp.two_face_true_arc:
+            return ""                              # (a narrow arc: a true one would be near the bar)
+        return (f"two straight faces fit its inliers {ratio:.2f} as far off as its circle (under "
+                f"{rp.max_two_face_ratio:.2f}): the corner of a beam, not a pipe")
+
+    return _refuse_where(recovered, reason, on=rp.max_two_face_ratio > 0)
+
+
 def reject_coaxial_duplicates(recovered: list[Recovered], params: RecoveryParams | None = None
                               ) -> tuple[list[Recovered], list[Recovered]]:
     """``(kept, refused)``: of fits on one axis that overlap along it, all but the one with the most
@@ -222,10 +268,6 @@ def _coaxial_overlap(a: CylinderFit, b: CylinderFit) -> bool:
     return min(long_.length, t[1]) - max(0.0, t[0]) >= 0.5 * short_.length
 
 
-#: most inliers of a fit looked at by :func:`reject_shared_support` (a seeded sample beyond)
-SHARED_SAMPLE = 5000
-
-
 def on_surface(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
     """(n,) bool: which of ``pts`` (n, 3) lie on the surface of ``fit`` within its length (radial
     distance from its circle at most max(1 cm, 0.1 radii))."""
@@ -261,9 +303,7 @@ def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: R
     refused = {}
     for i in order:
         r = good[i]
-        idx = r.points[r.fit.inliers]
-        if len(idx) > SHARED_SAMPLE:
-            idx = np.sort(rng.choice(idx, SHARED_SAMPLE, replace=False))
+        idx = _inlier_sample(r, rng)
         pts = np.asarray(xyz[idx], float)
         best, by = 0.0, None
         for j in kept_idx:
@@ -292,9 +332,7 @@ def _explains_better(r: Recovered, other: Recovered, xyz: np.ndarray, rng: np.ra
     """Whether ``r``, whose inliers lie on ``other``'s surface, is the better of the two: ``other``'s
     inliers lie on ``r``'s surface by more than ``max_shared_support`` too, and ``r`` fits its own
     more closely (rms over radius)."""
-    idx = other.points[other.fit.inliers]
-    if len(idx) > SHARED_SAMPLE:
-        idx = np.sort(rng.choice(idx, SHARED_SAMPLE, replace=False))
+    idx = _inlier_sample(other, rng)
     back = float(on_surface(r.fit, np.asarray(xyz[idx], float)).mean()) if len(idx) else 0.0
     return back > rp.max_shared_support and r.fit.rms / r.fit.radius < other.fit.rms / other.fit.radius
 
@@ -302,11 +340,12 @@ def _explains_better(r: Recovered, other: Recovered, xyz: np.ndarray, rng: np.ra
 def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
                    ) -> tuple[list[Recovered], list[Recovered]]:
     """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`,
-    :func:`reject_out_of_round`, :func:`reject_filled`, :func:`reject_coaxial_duplicates` and
-    :func:`reject_shared_support`."""
+    :func:`reject_out_of_round`, :func:`reject_filled`, :func:`reject_two_faces`,
+    :func:`reject_coaxial_duplicates` and :func:`reject_shared_support`."""
     kept, refused = reject_rms_outliers(recovered, params)
     kept, round_refused = reject_out_of_round(kept, xyz, params)
     kept, filled = reject_filled(kept, xyz, params)
+    kept, faces = reject_two_faces(kept, xyz, params)
     kept, twice = reject_coaxial_duplicates(kept, params)
     kept, shared = reject_shared_support(kept, xyz, params)
-    return kept, refused + round_refused + filled + twice + shared
+    return kept, refused + round_refused + filled + faces + twice + shared

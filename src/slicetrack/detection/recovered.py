@@ -113,6 +113,10 @@ class RecoveryParams:
     max_interior_share : float
         A fit with more points deep inside its circle than this share of its inliers is refused
         (:func:`.reject_filled`; 0: off).
+    max_two_face_ratio : float
+        A fit whose inliers two straight faces explain within this many times its circle's rms is
+        refused as the corner of a beam (:func:`.reject_two_faces`; 0: off), when a true arc as
+        wide, of its radius and noise, would give ``two_face_true_arc`` or more.
     coaxial_duplicates : bool
         Of two fits on one axis that overlap along it, the one with fewer inliers is refused
         (:func:`.reject_coaxial_duplicates`).
@@ -255,6 +259,8 @@ class RecoveryParams:
     out_of_round_noise: float = 0.15
     end_trims: tuple[float, ...] = (0.1, 0.2, 0.3)
     max_interior_share: float = 0.08
+    max_two_face_ratio: float = 1.05
+    two_face_true_arc: float = 1.3
     coaxial_duplicates: bool = True
     max_shared_support: float = 0.2
     shared_support_mutual: bool = True
