@@ -1311,7 +1311,8 @@ def test_frames_ordered_by_row_give_the_points_a_frame_read_whole_gives():
 
 
 @pytest.mark.parametrize("bad", [dict(narrow_arc_round=-0.1), dict(radius_change_band=0.0), dict(margin=-1),
-                                 dict(join_cover=0.0), dict(other_side_points=10)])
+                                 dict(join_cover=0.0), dict(other_side_points=10), dict(max_two_face_ratio=-1.0),
+                                 dict(two_face_true_arc=0.5)])
 def test_recovery_params_refuse_bad_values_naming_them(bad):
     from slicetrack.errors import ParameterError
 

@@ -278,7 +278,10 @@ def on_surface(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
 def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryParams | None = None
                           ) -> tuple[list[Recovered], list[Recovered]]:
     """``(kept, refused)``: fits whose inliers lie on the surface of a kept fit with more inliers, by
-    more than ``max_shared_support`` of them (most inliers first, as for coaxial duplicates).
+    more than ``max_shared_support`` of them (most inliers first, as for coaxial duplicates); but
+    with ``shared_support_mutual``, when the kept fit's inliers lie on the newcomer's surface by as
+    much and the newcomer fits its own more closely (rms over radius), the kept fit is refused
+    instead, a circle through several objects (what it refused before stays refused).
 
     A strip box that pairs the side lines of two neighbouring pipes, or a short piece across a pipe,
     is fitted through points another fit already explains, on another axis (coaxial duplicates are

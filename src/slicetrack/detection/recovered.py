@@ -309,6 +309,9 @@ class RecoveryParams:
         if not 0 <= self.stray_share < 0.5 or not self.stray_gap > 0:
             raise ParameterError(f"0 <= stray_share < 0.5 and stray_gap > 0 are required (got {self.stray_share}, "
                                  f"{self.stray_gap})")
+        if self.max_two_face_ratio < 0 or self.two_face_true_arc < 1:
+            raise ParameterError(f"max_two_face_ratio >= 0 and two_face_true_arc >= 1 are required (got "
+                                 f"{self.max_two_face_ratio}, {self.two_face_true_arc})")
 
 
 @dataclass(frozen=True, eq=False)
