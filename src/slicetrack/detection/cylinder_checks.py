@@ -313,13 +313,22 @@ def two_face_ratio(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:
     (ratio, true_arc) : float, float
         Both ``inf`` for fewer than 6 points or a circle they lie exactly on.
     """
+    _, _, ratio, true_arc = two_faces(fit, pts)
+    return ratio, true_arc
+
+
+def two_faces(fit: CylinderFit, pts: np.ndarray) -> tuple[np.ndarray, int, float, float]:
+    """:func:`two_face_ratio` with the faces: ``(q, m, ratio, true_arc)``, where ``q`` (n, 2) are
+    the points across the axis (:func:`across_axis`) in their order along the arc and the two
+    lines are fitted to ``q[:m]`` and ``q[m:]`` (``m`` 0 when there are too few points)."""
     pts = np.asarray(pts, dtype=np.float64)
+    none = (np.zeros((0, 2)), 0, float("inf"), float("inf"))
     if len(pts) < 6:
-        return float("inf"), float("inf")
+        return none
     _, rho, ang = axial_radial(pts, fit)
     circle = float(np.sqrt(np.mean((rho - fit.radius) ** 2)))
     if circle <= 0:
-        return float("inf"), float("inf")
+        return none
     order = np.argsort(ang)
     a = ang[order]
     gaps = np.diff(np.r_[a, a[0] + 2 * np.pi])
@@ -333,8 +342,8 @@ def two_face_ratio(fit: CylinderFit, pts: np.ndarray) -> tuple[float, float]:
         c = x - x.mean(axis=0)
         return float(max(np.linalg.eigvalsh(c.T @ c)[0], 0.0))
 
-    best = min(line_ss(q[:m]) + line_ss(q[m:]) for m in (int(f * n) for f in np.linspace(0.2, 0.8, 13)))
-    return float(np.sqrt(best / n)) / circle, float(np.sqrt(1.0 + (sag / circle) ** 2))
+    best, m = min((line_ss(q[:m]) + line_ss(q[m:]), m) for m in (int(f * n) for f in np.linspace(0.2, 0.8, 13)))
+    return q, m, float(np.sqrt(best / n)) / circle, float(np.sqrt(1.0 + (sag / circle) ** 2))
 
 
 def interior_share(fit: CylinderFit, pts: np.ndarray, *, depth: float = 0.4, end_margin: float = 2.0) -> float:
