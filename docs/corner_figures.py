@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from recovery_figures import result_track
+from recovery_figures import detection_points, result_track
 
 DOCS = Path(__file__).resolve().parent
 
@@ -28,12 +28,9 @@ def main() -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from slicetrack.datasets.clouds import open_cloud
-    from slicetrack.datasets.sequence import SequenceFolder
     from slicetrack.detection.cylinder_checks import two_faces
     from slicetrack.detection.recovered import RecoveryParams
-    from slicetrack.detection.track_fit import FramePoints, recover_track
-    from slicetrack.slicing.mapping import SliceMapping
+    from slicetrack.detection.track_fit import recover_track
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
@@ -42,12 +39,7 @@ def main() -> int:
     ap.add_argument("--png", type=Path, default=DOCS / "recovery_corner.png")
     args = ap.parse_args()
 
-    seq = args.out / "seq-z"
-    folder = SequenceFolder(seq)
-    mapping = SliceMapping.from_json(folder.slices_json())
-    offsets, indices = folder.point_index()
-    cloud = open_cloud(args.cloud).read_xyz()
-    fp = FramePoints(cloud.xyz, mapping, offsets, indices)
+    seq, _, cloud, fp = detection_points(args.out, args.cloud)
     rp = RecoveryParams()
     fig, axes = plt.subplots(1, len(args.tracks), figsize=(6 * len(args.tracks), 6))
     rng = np.random.default_rng(0)

@@ -41,18 +41,31 @@ def result_track(seq: Path, track_id: int):
                  table.column("conf")[rows].astype(float), online, None)
 
 
+def detection_points(out: Path, cloud_path: Path):
+    """``(seq, mapping, cloud, frame_points)`` of a detection output folder's z sequence and the cloud
+    it was detected on: what the recovery reads."""
+    from slicetrack.datasets.clouds import open_cloud
+    from slicetrack.datasets.sequence import SequenceFolder
+    from slicetrack.detection.track_fit import FramePoints
+    from slicetrack.slicing.mapping import SliceMapping
+
+    seq = out / "seq-z"
+    folder = SequenceFolder(seq)
+    mapping = SliceMapping.from_json(folder.slices_json())
+    offsets, indices = folder.point_index()
+    cloud = open_cloud(cloud_path).read_xyz()
+    return seq, mapping, cloud, FramePoints(cloud.xyz, mapping, offsets, indices)
+
+
 def main() -> int:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from slicetrack.datasets.clouds import open_cloud
-    from slicetrack.datasets.sequence import SequenceFolder
     from slicetrack.detection.recovered import RecoveryParams
-    from slicetrack.detection.track_fit import FramePoints, _initial, fit_points, track_points
+    from slicetrack.detection.track_fit import _initial, fit_points, track_points
     from slicetrack.geometry.sampling import orthonormal_frame
-    from slicetrack.slicing.mapping import SliceMapping
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
@@ -63,13 +76,8 @@ def main() -> int:
     ap.add_argument("--png", type=Path, default=DOCS / "recovery_strip_circle.png")
     args = ap.parse_args()
 
-    seq = args.out / "seq-z"
+    seq, mapping, cloud, fp = detection_points(args.out, args.cloud)
     track = result_track(seq, args.track)
-    folder = SequenceFolder(seq)
-    mapping = SliceMapping.from_json(folder.slices_json())
-    offsets, indices = folder.point_index()
-    cloud = open_cloud(args.cloud).read_xyz()
-    fp = FramePoints(cloud.xyz, mapping, offsets, indices)
     new = RecoveryParams()
     old = replace(new, variant_circle_start=False)
     idx = track_points(track, fp, margin=new.margin)

@@ -303,19 +303,21 @@ def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: R
     order = sorted(range(len(good)), key=lambda i: -good[i].fit.n_inliers)
     rng = np.random.default_rng(0)
     kept_idx: list[int] = []
+    samples: dict[int, np.ndarray] = {}           # the inliers each fit's check read
     refused = {}
     for i in order:
         r = good[i]
-        idx = _inlier_sample(r, rng)
+        idx = samples[i] = _inlier_sample(r, rng)
         pts = np.asarray(xyz[idx], float)
         best, by = 0.0, None
         for j in kept_idx:
             share = float(on_surface(good[j].fit, pts).mean()) if len(pts) else 0.0
             if share > best:
                 best, by = share, j
-        if best > rp.max_shared_support and rp.shared_support_mutual and _explains_better(r, good[by], xyz, rng, rp):
+        if (best > rp.max_shared_support and rp.shared_support_mutual
+                and _explains_better(r, good[by], np.asarray(xyz[samples[by]], float), rp)):
             o = r.fit
-            refused[by] = (f"{best:.2f} of the inliers of a fit of {len(r.points[r.fit.inliers])} inliers (r "
+            refused[by] = (f"{best:.2f} of the inliers of a fit of {o.n_inliers} inliers (r "
                            f"{o.radius:.3f} m) lie on its surface, and that fit explains its own inliers "
                            "better: a circle through several objects")
             kept_idx.remove(by)
@@ -330,13 +332,11 @@ def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: R
     return kept, [replace(good[i], reason=why) for i, why in sorted(refused.items())]
 
 
-def _explains_better(r: Recovered, other: Recovered, xyz: np.ndarray, rng: np.random.Generator,
-                     rp: RecoveryParams) -> bool:
+def _explains_better(r: Recovered, other: Recovered, other_pts: np.ndarray, rp: RecoveryParams) -> bool:
     """Whether ``r``, whose inliers lie on ``other``'s surface, is the better of the two: ``other``'s
-    inliers lie on ``r``'s surface by more than ``max_shared_support`` too, and ``r`` fits its own
-    more closely (rms over radius)."""
-    idx = _inlier_sample(other, rng)
-    back = float(on_surface(r.fit, np.asarray(xyz[idx], float)).mean()) if len(idx) else 0.0
+    inliers (``other_pts``, (n, 3): the sample its own check read) lie on ``r``'s surface by more than
+    ``max_shared_support`` too, and ``r`` fits its own more closely (rms over radius)."""
+    back = float(on_surface(r.fit, other_pts).mean()) if len(other_pts) else 0.0
     return back > rp.max_shared_support and r.fit.rms / r.fit.radius < other.fit.rms / other.fit.radius
 
 

@@ -470,7 +470,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         # a run too short for its radius only, a vessel the proposals lost after a few slices: follow it
         candidate = replace(rec, reason="")
         longer, near = extend_run(candidate, frames, frame_points, rp)
-        if longer is not candidate and not _wider_than_boxes(longer, track, frame_points.mapping, rp):
+        if len(near) and not _wider_than_boxes(longer, track, frame_points.mapping, rp):   # followed, and it stands
             rec, around = longer, near
     elif rec.ok and rp.extend_share > 0:
         rec, around = extend_run(rec, frames, frame_points, rp)
@@ -501,7 +501,7 @@ def _only_short(rec: Recovered, xyz: np.ndarray, rp: RecoveryParams) -> bool:
             or fit.length >= rp.min_length_over_radius * fit.radius):
         return False
     pts = np.asarray(xyz[rec.points], dtype=np.float64)
-    return not shape_failure(fit, pts, replace(rp, min_length=0.0, min_length_over_radius=0.0))
+    return not shape_failure(fit, pts, rp, check_length=False)
 
 
 #: beyond 60 degrees from the slicing axis (this cosine) the slabs cut a run along its length: its
@@ -700,7 +700,8 @@ def without_stray_ends(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams
     return replace(fit, p0=fit.p0 + t0 * a, p1=fit.p0 + t1 * a, inliers=inliers, n_inliers=int(kept.sum()), rms=rms)
 
 
-def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None) -> str:
+def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None, *,
+                  check_length: bool = True) -> str:
     """Why a fit is not a cylinder ("" when nothing speaks against it): too few inliers, too wide or
     too thin, too short, too noisy, flat (a plane fits its inliers nearly as well) or tapering.
 
@@ -711,6 +712,8 @@ def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | No
     pts : (n, 3) float64
         The points it was fitted on (``fit.inliers`` indexes them).
     params : RecoveryParams, optional
+    check_length : bool
+        False leaves the length out (whether a short run would stand if it were longer).
     """
     rp = params or RecoveryParams()
     if fit.n_inliers < rp.min_points:
@@ -719,7 +722,7 @@ def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | No
         return f"radius {fit.radius:.3f} m above {rp.max_radius} m"
     if fit.radius < rp.min_radius:
         return f"radius {fit.radius:.4f} m under {rp.min_radius} m: a line of points, not a pipe"
-    if fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
+    if check_length and fit.length < max(rp.min_length_over_radius * fit.radius, rp.min_length):
         return f"length {fit.length:.3f} m under {rp.min_length} m or {rp.min_length_over_radius} radii"
     if fit.rms > rp.max_rms_fraction * fit.radius + 0.005:
         return f"rms {fit.rms:.4f} m: not a cylinder"
