@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -191,3 +193,35 @@ def test_strip_files_from_before_the_flange_option_keep_their_candidates():
     assert doc["split_at_flanges"] is True and StripParams.from_json(doc) == StripParams(split_at_flanges=True)
     del doc["split_at_flanges"]
     assert StripParams.from_json(doc).split_at_flanges is False
+
+
+def test_a_strip_that_runs_into_an_elbow_is_also_proposed_without_its_bent_end():
+    # three real cases (medium plants 12 and 777 at 1 % noise, crops of slices 17, 57 and 9): a
+    # horizontal pipe whose left end meets its elbow's ring, a vertical one whose elbow's cut curves
+    # off at its top, a vertical strip of a 0.9 m vessel whose head bends away
+    data = np.load(Path(__file__).parent / "data" / "bent_ends_medium12_777.npz")
+    for k in range(3):
+        img, box = data[f"image{k}"], data[f"box{k}"]
+        plain, _ = strip_candidates(img, StripParams())
+        bent, _ = strip_candidates(img, StripParams(split_at_bends=True))
+        assert iou_matrix(box[None], plain).max() < 0.5            # the fragment holds the bend
+        assert iou_matrix(box[None], bent).max() >= 0.6            # its piece without it is the pipe
+        assert all(_has(bent, b) for b in plain)                   # the whole stays a candidate
+
+
+def test_a_straight_strip_has_no_bent_end():
+    img = np.zeros((200, 400), np.uint8)
+    img[80, 50:350] = 60
+    img[96, 60:340] = 60
+    rng = np.random.default_rng(0)
+    img[rng.integers(81, 96, 40), rng.integers(60, 340, 40)] = 60      # points of the pipe's top between
+    plain, _ = strip_candidates(img, StripParams())
+    bent, _ = strip_candidates(img, StripParams(split_at_bends=True))
+    assert len(plain) and len(bent) == len(plain) and all(_has(bent, b) for b in plain)
+
+
+def test_strip_files_from_before_the_bend_option_read_as_without_it():
+    doc = StripParams(split_at_bends=True).to_json()
+    assert StripParams.from_json(doc).split_at_bends is True
+    del doc["split_at_bends"]
+    assert StripParams.from_json(doc) == StripParams()

@@ -237,7 +237,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         try:
             prov = train_strips(args.output, sequences=args.sequences, verifier_sequences=args.verifier_sequences,
                                 params=DetectorTrainingParams(seed=args.seed, strip_flanges=args.strip_flanges,
-                                                              contained=args.contained),
+                                                              strip_bends=args.strip_bends, contained=args.contained),
                                 progress=progress)
         finally:
             progress.close()
@@ -256,7 +256,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     params = DetectorTrainingParams(seed=args.seed, mining_rounds=args.mining_rounds,
                                     negatives_per_frame=args.negatives_per_frame,
                                     max_false_per_frame=args.max_false_per_frame, profiles=args.profiles,
-                                    strip_flanges=args.strip_flanges, contained=args.contained)
+                                    strip_flanges=args.strip_flanges, strip_bends=args.strip_bends,
+                                    contained=args.contained)
     windows = None
     if args.faithful:
         params, windows = faithful(params)
@@ -533,6 +534,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "and --verifier-sequences it was trained on (the result is the model trained whole)")
     p.add_argument("--strip-flanges", action="store_true",
                    help="cut strip candidates at flange collars too (not yet in the shipped model)")
+    p.add_argument("--strip-bends", action="store_true",
+                   help="propose strip candidates without their bent ends (elbows) too")
     p.add_argument("--contained", type=float, default=0.8, metavar="SHARE",
                    help="drop a proposal with this share of its box inside a larger, better one (default 0.8; 0: off)")
     p.add_argument("-q", "--quiet", action="store_true")

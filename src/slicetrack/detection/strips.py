@@ -97,6 +97,10 @@ class StripParams:
         of pixels standing out of its band on a side (see :func:`_flange_pieces`), and pair a
         piece with the other side line's piece. Off by default and in the shipped model until a
         strip stage trained with it ships (files without the key read as off).
+    split_at_bends : bool
+        Also propose each fragment without its bent ends (see :func:`_bent_end_pieces`): where a
+        pipe turns through an elbow, the elbow's cut curves out of the strip's band, and the
+        fragment, which holds it, runs past the pipe's end. Off in files without the key.
     """
 
     directions: tuple[float, ...] = (0.0, 90.0, 45.0, 135.0)
@@ -111,6 +115,7 @@ class StripParams:
     split_rows: int = 3
     split_at_crossings: bool = True
     split_at_flanges: bool = False
+    split_at_bends: bool = False
 
     def __post_init__(self) -> None:
         if not self.directions or self.across < 1 or self.along <= 0 or self.min_count < 1 \
@@ -125,7 +130,7 @@ class StripParams:
 
     @classmethod
     def from_json(cls, doc: dict) -> "StripParams":
-        doc = {"split_at_flanges": False, **doc}       # files from before the option: as they were
+        doc = {"split_at_flanges": False, "split_at_bends": False, **doc}   # files from before the options
         return cls(**{k: (tuple(float(x) for x in v) if isinstance(v, list) else v) for k, v in doc.items()})
 
 
@@ -320,6 +325,58 @@ def _flange_pieces(ext: np.ndarray, pixels, mask: np.ndarray, p: StripParams, pi
     return _cut(pixels, cuts, p, pixel)
 
 
+#: a column of a fragment is off its band when its pixels reach this far (px, at least; or this
+#: share of the band's width) beyond the band the fragment's columns hold at their median
+BEND_TOLERANCE = (2, 0.25)
+
+
+def _bent_end_pieces(ext: np.ndarray, pixels, p: StripParams, pixel: float):
+    """Each fragment without its bent ends: boxes and extents as :func:`_fragments` gives, of the
+    pieces at least ``min_length`` long.
+
+    Per column along a fragment, the extent across of its pixels; the band is the median of the
+    columns' extents. A bent end is the run of columns from an end whose extent leaves the band
+    (by :data:`BEND_TOLERANCE`), one-column gaps bridged, at most a third of the fragment: an
+    elbow's cut curving away from the strip, or a ring at the pipe's end the strip ran into.
+    """
+    label, pts, u, v, _ = pixels
+    if not len(label):
+        return np.zeros((0, 4)), np.zeros((0, 4))
+    order = np.lexsort((u, label))
+    lab, uu, vv = label[order], u[order], v[order]
+    key = lab.astype(np.int64) * (int(uu.max()) + 1) + uu           # one key a fragment's column
+    starts = np.flatnonzero(np.r_[True, np.diff(key) != 0])
+    col_lab, col_u = lab[starts], uu[starts]
+    lo, hi = np.minimum.reduceat(vv, starts), np.maximum.reduceat(vv, starts)
+    first = np.flatnonzero(np.r_[True, np.diff(col_lab) != 0])
+    last = np.r_[first[1:], len(col_lab)]
+    cuts = {}
+    for a, b in zip(first, last):
+        f = int(col_lab[a])
+        u0, u1 = ext[f, 0], ext[f, 1]
+        if u1 - u0 + 1 < 1.5 * p.min_length / pixel:
+            continue
+        blo, bhi = np.median(lo[a:b]), np.median(hi[a:b])
+        tol = max(BEND_TOLERANCE[0], BEND_TOLERANCE[1] * (bhi - blo + 1))
+        off = (lo[a:b] < blo - tol) | (hi[a:b] > bhi + tol)
+        cu = col_u[a:b]
+        most = (u1 - u0 + 1) / 3
+        mine = []
+        for end, sign in ((0, 1), (len(off) - 1, -1)):
+            k, last_off = end, None
+            while 0 <= k < len(off) and abs(cu[k] - cu[end]) <= most:
+                if off[k]:
+                    last_off = k
+                elif last_off is None or abs(k - last_off) > 1:
+                    break
+                k += sign
+            if last_off is not None:
+                mine.append((min(cu[end], cu[last_off]), max(cu[end], cu[last_off])))
+        if mine:
+            cuts[f] = mine
+    return _cut(pixels, cuts, p, pixel)
+
+
 def _chains(boxes: np.ndarray, ext: np.ndarray, gap: float):
     """Collinear fragments joined across gaps up to ``gap`` px: boxes, extents, fragment counts and
     the length the fragments cover."""
@@ -425,6 +482,9 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
                 frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
         if p.split_at_flanges:
             pb, pe = _flange_pieces(whole, pixels, mask, p, pixel)
+            frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
+        if p.split_at_bends:
+            pb, pe = _bent_end_pieces(whole, pixels, p, pixel)
             frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
         for gap_m in p.chain_gaps:
             cb, ce, nfrag, covered = _chains(frag, fext, gap_m / pixel)

@@ -101,6 +101,9 @@ class DetectorTrainingParams:
         Cut strip candidates at flange collars too
         (:attr:`~slicetrack.detection.strips.StripParams.split_at_flanges`; not yet in the shipped
         model).
+    strip_bends : bool
+        Propose strip candidates without their bent ends too
+        (:attr:`~slicetrack.detection.strips.StripParams.split_at_bends`).
     verifier_bands : tuple of float
         Edges (px, the window's longest side) of the size bands that each get their own verifier
         threshold, calibrated together for the most held-back hits at ``max_false_per_frame``
@@ -137,6 +140,7 @@ class DetectorTrainingParams:
     strip_frame_step: int = 1
     strip_context: bool = True
     strip_flanges: bool = False
+    strip_bends: bool = False
     verifier_bands: tuple[float, ...] = (10.0, 30.0, 100.0)
     contained: float = 0.8
 
@@ -350,7 +354,8 @@ def _strip_stage(detector: CascadeDetector, frames: list, held: list, params: De
     """The strip stage fitted on training frames ``(folder, frame, truth)`` (read one at a time)."""
     train = [(lambda fo=fo, f=f: fo.read_image(f), tr, str(fo.path)) for fo, f, tr in frames]
     return fit_strip_stage(detector, train, held, pixel=pixel,
-                           params=StripParams(split_at_flanges=params.strip_flanges),
+                           params=StripParams(split_at_flanges=params.strip_flanges,
+                                              split_at_bends=params.strip_bends),
                            trees=params.strip_trees, seed=params.seed,
                            max_added_false=params.strip_false_per_frame, context=params.strip_context,
                            progress=progress)
@@ -593,7 +598,8 @@ def train_strips(
     prov["training"] = {**prov.get("training", {}), **{k: getattr(params, k) for k in
                                                         ("strips", "strip_trees", "strip_false_per_frame",
                                                          "strip_frame_step", "strip_context", "strip_flanges",
-                                                         "verifier_bands", "max_false_per_frame", "contained")}}
+                                                         "strip_bends", "verifier_bands", "max_false_per_frame",
+                                                         "contained")}}
     prov["thresholds"] = asdict(detector.thresholds)
     prov["strips_seconds"] = round(time.perf_counter() - t0, 1)
     prov["summary"] = _summary(prov["validation"])
