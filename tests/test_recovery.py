@@ -702,9 +702,12 @@ def test_a_horizontal_tank_seen_from_one_side_in_z_slices_is_recovered():
     assert c.radius == pytest.approx(r, rel=0.05) and angle_deg(c.p1 - c.p0, (0, 1, 0)) < 1.0
     mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
     assert np.hypot(mid[0], mid[2] - 1.5) < 0.05
-    # each of the three changes is needed here
-    (old_start,) = recover_tracks([track], *args, params=RecoveryParams(variant_circle_start=False)).cylinders
+    # each of the three changes is needed here (the circle start when the gaps' points are not read)
+    (old_start,) = recover_tracks([track], *args, params=RecoveryParams(variant_circle_start=False,
+                                                                         refit_across_gaps=0)).cylinders
     assert abs(old_start.radius - r) > 0.05 * r
+    (gaps,) = recover_tracks([track], *args, params=RecoveryParams(variant_circle_start=False)).cylinders
+    assert gaps.radius == pytest.approx(r, rel=0.05)         # the gaps' points take the fit to the tank
     flat = recover_tracks([track], *args, params=RecoveryParams(narrow_arc_round=0))
     assert flat.cylinders == [] and "flat" in flat.failures[0].reason
     boxed = recover_tracks([track], *args, params=RecoveryParams(variant_span=False))
@@ -712,6 +715,42 @@ def test_a_horizontal_tank_seen_from_one_side_in_z_slices_is_recovered():
     # the frames count only where the tracker saw the strip: bridged frames are guesses
     seen = replace(track, online=np.arange(len(track.frames)) % 3 == 0)
     assert recover_tracks([seen], *args).cylinders == []
+
+
+def _pipe_across_slabs(seed: int):
+    """A horizontal 0.1 m pipe along y, seen from below one side (an arc of 120 degrees) at 10 %
+    noise, centred in a z slab so that the slabs hold its middle band and graze its top and bottom
+    (a floor at z = 1 fixes the slabs' phase). Returns ``(xyz, slicing result, track)``."""
+    rng = np.random.default_rng(seed)
+    r, zc = 0.1, 1.55
+    p = cylinder_surface((0.0, 1.0, zc), (0.0, 4.0, zc), r, 600.0, rng)
+    up = np.degrees(np.arctan2(p[:, 2] - zc, -p[:, 0]))
+    p = p[(up > -90) & (up < 30)]
+    p = p + rng.normal(0, 0.1 * r, p.shape)
+    floor = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(0, 5, 4000), np.full(4000, 1.0)]
+    xyz = np.concatenate([p, floor]).astype(np.float32)
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    owner = np.r_[np.ones(len(p), int), np.zeros(len(floor), int)]
+    return xyz, result, gt_track(result, xyz, owner, 1, variant=True)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_pipe_the_slabs_cut_along_is_fitted_with_the_points_between_them(seed):
+    """``refit_across_gaps``: the slabs hold three bands of a horizontal pipe's arc, through which a
+    narrower circle passes nearly as well (fitted 15-21 % narrow, no match, or refused as out of
+    round); with the points between the slabs in the track's boxes the radius comes within 5 %."""
+    xyz, result, track = _pipe_across_slabs(seed)
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+    slabs = recover_tracks([track], *args, params=RecoveryParams(refit_across_gaps=0)).cylinders
+    assert not any(abs(c.radius - 0.1) <= 0.015 for c in slabs)
+    (c,) = recover_tracks([track], *args).cylinders
+    assert c.radius == pytest.approx(0.1, rel=0.05)
+    assert angle_deg(np.asarray(c.p1) - np.asarray(c.p0), (0, 1, 0)) < 1.0
+    mid = (np.asarray(c.p0) + np.asarray(c.p1)) / 2
+    assert np.hypot(mid[0], mid[2] - 1.55) < 0.02
+    # kept only when it holds the old fit's inliers: none holds every one of them
+    strict = recover_tracks([track], *args, params=RecoveryParams(refit_keep_inliers=1.0)).cylinders
+    assert [x.radius for x in strict] == [x.radius for x in slabs]
 
 
 def test_the_edge_of_a_tees_branch_is_no_flange():
@@ -1312,7 +1351,8 @@ def test_frames_ordered_by_row_give_the_points_a_frame_read_whole_gives():
 
 @pytest.mark.parametrize("bad", [dict(narrow_arc_round=-0.1), dict(radius_change_band=0.0), dict(margin=-1),
                                  dict(join_cover=0.0), dict(other_side_points=10), dict(max_two_face_ratio=-1.0),
-                                 dict(two_face_true_arc=0.5)])
+                                 dict(two_face_true_arc=0.5), dict(refit_across_gaps=-0.5),
+                                 dict(refit_keep_inliers=1.5)])
 def test_recovery_params_refuse_bad_values_naming_them(bad):
     from slicetrack.errors import ParameterError
 

@@ -234,6 +234,23 @@ class RecoveryParams:
         passes every test (medium plant 30 at 3 %: a vessel of r 1.96 m). Runs shorter than
         ``min_length`` are not: followed, the short runs of thin pipes mostly grew into pieces of
         pipes that their slices hardly hold (three false detections more on plant 29).
+    refit_across_gaps : float
+        A variant track's standing fit lying across the slices (more than 60 degrees from the
+        slicing axis) is fitted again on its points and the points between the slabs in its boxes
+        within this many radii (plus 2 cm) of its axis, then once more with the gaps' points
+        gathered the same way around the new axis, and the last fit is kept when it stands (0:
+        off). The slabs cut such a pipe along its length in two or three bands of its arc, through
+        which a narrower circle passes nearly as well; the gaps hold the rest of the arc the
+        scanner saw (medium plant 777 at 10 %: a 0.1 m rack pipe fitted at 0.045 m and two 0.065 m
+        pipes at 0.043 m are found). Over thirteen replayed scenes: two more cylinders found, two
+        false detections fewer, no scene worse. Keeping only the gaps' points on the first new
+        fit's surface let circles through racks pass the shape checks (three more false
+        detections); reaching 2 radii, neighbours and supports.
+    refit_keep_inliers : float
+        The new fit of ``refit_across_gaps`` is kept only when this share of the old fit's inliers
+        are inliers of it too: the same surface better seen, not another one the gaps' points drew
+        the fit to (at 0.9 a rack pipe's better fit was refused and a circle through its rack
+        stood in its place).
     fit : CylinderFitParams
     """
 
@@ -291,6 +308,8 @@ class RecoveryParams:
     split_strips: bool = True
     stray_share: float = 0.05
     stray_gap: float = 0.5
+    refit_across_gaps: float = 1.3
+    refit_keep_inliers: float = 0.8
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -309,6 +328,9 @@ class RecoveryParams:
         if not 0 <= self.stray_share < 0.5 or not self.stray_gap > 0:
             raise ParameterError(f"0 <= stray_share < 0.5 and stray_gap > 0 are required (got {self.stray_share}, "
                                  f"{self.stray_gap})")
+        if self.refit_across_gaps < 0 or not 0 <= self.refit_keep_inliers <= 1:
+            raise ParameterError(f"refit_across_gaps >= 0 and 0 <= refit_keep_inliers <= 1 are required (got "
+                                 f"{self.refit_across_gaps}, {self.refit_keep_inliers})")
         if self.max_two_face_ratio < 0 or self.two_face_true_arc < 1:
             raise ParameterError(f"max_two_face_ratio >= 0 and two_face_true_arc >= 1 are required (got "
                                  f"{self.max_two_face_ratio}, {self.two_face_true_arc})")

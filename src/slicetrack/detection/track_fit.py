@@ -442,6 +442,8 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     pts = np.asarray(xyz[idx], dtype=np.float64)
     axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping, rp)
     rec = fit_points(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
+    if rec.ok and track.variant and rp.refit_across_gaps > 0:
+        rec = _refit_across_gaps(rec, idx, track, frame_points, rp)
     if rec.ok and rp.min_end_share > 0 and not track.variant:
         # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
         # sides, they do not reach past its ends)
@@ -479,6 +481,41 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     # the flanges are looked for around the frames the run was followed into too
     wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
     return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp, track)), xyz, rp, known=known)
+
+
+def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_points: FramePoints,
+                       rp: RecoveryParams) -> Recovered:
+    """``rec`` (a standing fit of ``track``'s points ``idx``) fitted again with the points between
+    the slabs in the track's boxes near its axis (``rp.refit_across_gaps``), when the fit lies
+    across the slices; ``rec`` itself when it does not, when the gaps add no point, when a new fit
+    fails, or when it holds under ``rp.refit_keep_inliers`` of ``rec``'s inliers."""
+    fit = rec.fit
+    if abs(float(fit.axis @ frame_points.mapping.axis)) >= _ACROSS_COS:
+        return rec
+    gaps = frame_points.gaps_of(track, margin=rp.margin)
+    if not len(gaps):
+        return rec
+    _, off, _ = axial_radial(np.asarray(frame_points.xyz[gaps], dtype=np.float64), fit)
+    near = gaps[off <= rp.refit_across_gaps * fit.radius + 0.02]
+    if not len(near):
+        return rec
+    xyz = frame_points.xyz
+    again = fit_points(union_indices(idx, near), xyz, rec.tracks, rec.orientation, rec.score, rp,
+                       axis=fit.axis, centre=fit.p0, radius=fit.radius)
+    if not again.ok:
+        return rec
+    # the gaps' points gathered again around the new axis, all of them (not only those on its
+    # surface: the checks of its shape must see what is off it, as they do in the slabs)
+    _, off, _ = axial_radial(np.asarray(xyz[gaps], dtype=np.float64), again.fit)
+    near = gaps[off <= rp.refit_across_gaps * again.fit.radius + 0.02]
+    again = fit_points(union_indices(idx, near), xyz, rec.tracks, rec.orientation, rec.score, rp,
+                       axis=again.fit.axis, centre=again.fit.p0, radius=again.fit.radius)
+    if not again.ok:
+        return rec
+    # the same surface better seen, not another one the gaps' points drew the fit to
+    _, rho, _ = axial_radial(np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64), again.fit)
+    share = float(np.mean(np.abs(rho - again.fit.radius) <= rp.fit.inlier_threshold(again.fit.radius)))
+    return again if share >= rp.refit_keep_inliers else rec
 
 
 def _wider_than_boxes(rec: Recovered, track: Track, m: SliceMapping, rp: RecoveryParams) -> str:
@@ -631,6 +668,8 @@ def trimmed_track(track: Track, head: int, tail: int) -> Track:
 
 def fit_points(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, rp: RecoveryParams, *,
          axis=None, centre=None, radius=None) -> Recovered:
+    """Fit the points ``xyz[idx]`` (from ``axis``, ``centre``, ``radius`` when given) and judge the
+    fit's shape (:func:`shape_failure`); one object of several is kept (``rp.one_object``)."""
     if len(idx) < rp.min_points:
         return Recovered(key, None, idx, f"{len(idx)} points (fewer than {rp.min_points})", orientation, score)
     pts = np.asarray(xyz[idx], dtype=np.float64)
