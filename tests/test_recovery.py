@@ -737,7 +737,7 @@ def _pipe_across_slabs(seed: int):
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_a_pipe_the_slabs_cut_along_is_fitted_with_the_points_between_them(seed):
     """``refit_across_gaps``: the slabs hold three bands of a horizontal pipe's arc, through which a
-    narrower circle passes nearly as well (fitted 15-21 % narrow, no match, or refused as out of
+    narrower circle passes nearly as well (fitted 17-30 % narrow, no match, or refused as out of
     round); with the points between the slabs in the track's boxes the radius comes within 5 %."""
     xyz, result, track = _pipe_across_slabs(seed)
     args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
