@@ -7,6 +7,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -172,3 +173,17 @@ def test_a_cloud_changed_before_it_is_read_again_is_refused(out, tmp_path):
 
     with pytest.raises(CloudFormatError, match="changed while"):
         detect_cloud(cloud, tmp_path / "out", params=DetectParams(), progress=touch)
+
+
+def test_the_recovery_benchmark_replays_a_detection_exactly(out):
+    """``benchmarks/bench_recovery.py``: the saved proposals tracked again and recovered with the
+    detection's own parameters give its cylinders exactly (what makes a replayed change stand for a
+    detection run with it), and a changed parameter is applied."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_recovery import replay
+
+    args = (str(out / "out"), str(out / "scene" / "scene.json"), str(out / "scene" / "cloud.ply"))
+    row = replay(*args, {})
+    assert row["same"] and row["replayed"] == row["saved"] and row["saved"]["n_detected"] > 0
+    thin = replay(*args, {"max_radius": 0.02})
+    assert not thin["same"] and thin["replayed"]["n_detected"] < row["saved"]["n_detected"]
