@@ -12,10 +12,12 @@ and ``--cloud`` name them otherwise). ``--scenes SEED-NOISE`` names the benchmar
 Per detection the saved proposals are tracked again with the detection's model (the tracker is
 deterministic, so its tracks are the detection's own), every track is recovered with the detection's
 recovery parameters changed by ``--set`` (``RecoveryParams`` field names; ``fit.NAME`` for the fit's
-``CylinderFitParams``), the fits are fused and checked as ``detect`` does, and the cylinders are
+``CylinderFitParams``; fields the detection's ``run.json`` lacks, added since it was made, take
+their current defaults), the fits are fused and checked as ``detect`` does, and the cylinders are
 scored against the truth: strict recall, recall over all and precision, beside the detection's own
-``cylinders.json`` scored the same way. Without ``--set`` the replay must give the detection's
-cylinders exactly (the ``same`` column says whether it does): that is what makes a replayed
+``cylinders.json`` scored the same way. Without ``--set``, and with the code the detection was made
+with, the replay gives the detection's cylinders exactly (the ``same`` column says whether it
+does; tests/test_detect_cli.py checks it): that is what makes a replayed
 change's figures stand for a detection run with it, at a fraction of the time (the proposals are
 three quarters of a detection).
 
@@ -128,7 +130,7 @@ def _saved_cylinders(path: Path) -> list:
 
 
 def _same(a: list, b: list) -> bool:
-    """Whether two cylinder lists agree to the precision ``cylinders.json`` keeps (1e-9 m)."""
+    """Whether two cylinder lists agree, in order, within 1e-9 m (ends and radius)."""
     if len(a) != len(b):
         return False
     for x, y in zip(a, b):
