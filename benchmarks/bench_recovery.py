@@ -89,7 +89,7 @@ def replay(detection: str, truth: str, cloud: str, sets: dict[str, object]) -> d
     from slicetrack.datasets.sequence import SequenceFolder
     from slicetrack.detection.mdp import MDPTracker
     from slicetrack.detection.pipeline import axis_name
-    from slicetrack.detection.recovery import assemble, fuse, recover_sequence, refuse_misfits
+    from slicetrack.detection.recovery import fuse_and_check, recover_sequence
     from slicetrack.detection.tracker_files import load_tracker
     from slicetrack.slicing.mapping import SliceMapping
 
@@ -110,10 +110,7 @@ def replay(detection: str, truth: str, cloud: str, sets: dict[str, object]) -> d
                                      sequence=axis_name(axis))
         recovered += good
         failures += bad
-    if rp.fuse:
-        recovered = fuse(recovered, rp, xyz=loaded.xyz, failures=failures)
-    recovered, _ = refuse_misfits(recovered, loaded.xyz, rp)
-    cylinders, _, _ = assemble(recovered, loaded.origin, len(loaded))
+    cylinders, _, _, _ = fuse_and_check(recovered, failures, loaded.xyz, loaded.origin, rp)
     seconds = time.perf_counter() - t0
     axes = tuple(run["parameters"]["axes"])
     saved = _saved_cylinders(det / "cylinders.json")

@@ -28,8 +28,7 @@ from slicetrack.datasets.sequence import SequenceFolder
 from slicetrack.detection.heap import give_back
 from slicetrack.detection.mdp import MDPTracker, write_results
 from slicetrack.detection.proposals import default_model_dir, propose_sequence, sequence_detector
-from slicetrack.detection.recovery import (Recovered, RecoveryParams, assemble, fuse, recover_sequence,
-                                          refuse_misfits)
+from slicetrack.detection.recovery import Recovered, RecoveryParams, fuse_and_check, recover_sequence
 from slicetrack.detection.tracker_files import load_tracker
 from slicetrack.errors import CloudFormatError, EmptyCloudError, ParameterError
 from slicetrack.geometry.cylinders import Cylinder
@@ -228,11 +227,8 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         counts[name] = {"frames": m.frames, "proposals": len(props), "tracks": len(res.tracks),
                         "fitted": len(good), "not_fitted": len(bad), **res.counts}
     t = time.perf_counter()
-    if params.recovery.fuse:
-        recovered = fuse(recovered, params.recovery, xyz=cloud.xyz, failures=failures)
-    recovered, refused = refuse_misfits(recovered, cloud.xyz, params.recovery)
-    failures += refused
-    cylinders, labels, cyl_of = assemble(recovered, cloud.origin, len(cloud))
+    cylinders, labels, cyl_of, failures = fuse_and_check(recovered, failures, cloud.xyz, cloud.origin,
+                                                         params.recovery)
     timings["fusion"] = time.perf_counter() - t
     t = time.perf_counter()
     for name, (folder, res) in sequences.items():

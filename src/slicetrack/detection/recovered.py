@@ -245,7 +245,7 @@ class RecoveryParams:
         pipes at 0.043 m are found). Over thirteen replayed scenes: two more cylinders found, two
         false detections fewer, no scene worse. Keeping only the gaps' points on the first new
         fit's surface let circles through racks pass the shape checks (three more false
-        detections); reaching 2 radii, neighbours and supports.
+        detections); reaching 2 radii drew fits to neighbours and supports.
     refit_keep_inliers : float
         The new fit of ``refit_across_gaps`` is kept only when this share of the old fit's inliers
         are inliers of it too: the same surface better seen, not another one the gaps' points drew

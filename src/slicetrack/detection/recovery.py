@@ -35,7 +35,8 @@ from slicetrack.slicing.mapping import SliceMapping
 from slicetrack.slicing.slicer import between_slices
 
 __all__ = ["RecoveryParams", "Recovered", "RecoveryResult", "track_points", "recover_track", "recover_sequence",
-           "join_failed_strips", "split_failed_strips", "recover_boxes", "recovered_cylinders", "recover_tracks",
+           "fuse_and_check", "join_failed_strips", "split_failed_strips", "recover_boxes", "recovered_cylinders",
+           "recover_tracks",
            "fuse", "cut_at_shared_flanges", "assemble", "reject_rms_outliers", "reject_out_of_round", "reject_filled",
            "reject_coaxial_duplicates", "refuse_misfits", "shape_failure", "flange_breaks", "radius_change",
            "arc_and_flatness"]
@@ -145,6 +146,21 @@ def assemble(recovered: list[Recovered], origin: np.ndarray, n_points: int
     return cylinders, labels, cyl_of
 
 
+def fuse_and_check(good: list[Recovered], bad: list[Recovered], xyz: np.ndarray, origin: np.ndarray,
+                   params: RecoveryParams | None = None
+                   ) -> tuple[list[Cylinder], np.ndarray, dict[tuple[str, int], int], list[Recovered]]:
+    """The fits of every sequence of a cloud (``good``; ``bad`` their failures) fused (when
+    ``params.fuse``), checked scene-wide (:func:`~slicetrack.detection.misfits.refuse_misfits`) and
+    assembled (:func:`assemble`): ``(cylinders, labels (N,), track -> cylinder, failures)``, the
+    failures with the refused fits after them."""
+    rp = params or RecoveryParams()
+    if rp.fuse:
+        good = fuse(good, rp, xyz=xyz, failures=bad)
+    good, refused = refuse_misfits(good, xyz, rp)
+    cylinders, labels, cyl_of = assemble(good, origin, len(xyz))
+    return cylinders, labels, cyl_of, bad + refused
+
+
 def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, mapping: SliceMapping,
                    offsets: np.ndarray, indices: np.ndarray, *, params: RecoveryParams | None = None,
                    progress: Callable[[str, int, int], None] | None = None) -> RecoveryResult:
@@ -165,9 +181,5 @@ def recover_tracks(tracks: list[Track], xyz: np.ndarray, origin: np.ndarray, map
     """
     rp = params or RecoveryParams()
     good, bad = recover_sequence(tracks, xyz, mapping, offsets, indices, params=rp, progress=progress)
-    if rp.fuse:
-        good = fuse(good, rp, xyz=xyz, failures=bad)
-    good, refused = refuse_misfits(good, xyz, rp)
-    cylinders, labels, cyl_of = assemble(good, origin, len(xyz))
-    bad = bad + refused
+    cylinders, labels, cyl_of, bad = fuse_and_check(good, bad, xyz, origin, rp)
     return RecoveryResult(cylinders, {t: c for (_, t), c in cyl_of.items()}, labels, bad)

@@ -495,20 +495,24 @@ def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_poin
     gaps = frame_points.gaps_of(track, margin=rp.margin)
     if not len(gaps):
         return rec
-    _, off, _ = axial_radial(np.asarray(frame_points.xyz[gaps], dtype=np.float64), fit)
-    near = gaps[off <= rp.refit_across_gaps * fit.radius + 0.02]
+    xyz = frame_points.xyz
+    gap_pts = np.asarray(xyz[gaps], dtype=np.float64)
+
+    def around(f: CylinderFit) -> np.ndarray:
+        """All the gaps' points within the reach of ``f``'s axis (not only those on its surface:
+        the checks of a fit's shape must see what is off it, as they do in the slabs)."""
+        _, off, _ = axial_radial(gap_pts, f)
+        return gaps[off <= rp.refit_across_gaps * f.radius + 0.02]
+
+    near = around(fit)
     if not len(near):
         return rec
-    xyz = frame_points.xyz
     again = fit_points(union_indices(idx, near), xyz, rec.tracks, rec.orientation, rec.score, rp,
                        axis=fit.axis, centre=fit.p0, radius=fit.radius)
     if not again.ok:
         return rec
-    # the gaps' points gathered again around the new axis, all of them (not only those on its
-    # surface: the checks of its shape must see what is off it, as they do in the slabs)
-    _, off, _ = axial_radial(np.asarray(xyz[gaps], dtype=np.float64), again.fit)
-    near = gaps[off <= rp.refit_across_gaps * again.fit.radius + 0.02]
-    again = fit_points(union_indices(idx, near), xyz, rec.tracks, rec.orientation, rec.score, rp,
+    # the gaps' points gathered again around the new axis
+    again = fit_points(union_indices(idx, around(again.fit)), xyz, rec.tracks, rec.orientation, rec.score, rp,
                        axis=again.fit.axis, centre=again.fit.p0, radius=again.fit.radius)
     if not again.ok:
         return rec
