@@ -1352,7 +1352,7 @@ def test_frames_ordered_by_row_give_the_points_a_frame_read_whole_gives():
 @pytest.mark.parametrize("bad", [dict(narrow_arc_round=-0.1), dict(radius_change_band=0.0), dict(margin=-1),
                                  dict(join_cover=0.0), dict(other_side_points=10), dict(max_two_face_ratio=-1.0),
                                  dict(two_face_true_arc=0.5), dict(refit_across_gaps=-0.5),
-                                 dict(refit_keep_inliers=1.5)])
+                                 dict(refit_keep_inliers=1.5), dict(head_drop=-0.1), dict(head_drop=1.0)])
 def test_recovery_params_refuse_bad_values_naming_them(bad):
     from slicetrack.errors import ParameterError
 
@@ -1745,3 +1745,91 @@ def test_a_circle_through_the_corner_of_a_beam_is_refused_and_pipes_seen_over_na
         assert (len(refused), len(kept)) == ((1, 0) if k == 0 else (0, 1)), (k, ratios[k])
     assert "corner of a beam" in reject_two_faces([recs[0]], corner.astype(np.float32))[1][0].reason
     assert reject_two_faces([recs[0]], corner.astype(np.float32), RecoveryParams(max_two_face_ratio=0))[0] == [recs[0]]
+
+
+def _tank_with_heads(noise: float, seed: int, *, heads: bool = True):
+    """A horizontal tank (r 0.41 m, shell 2.13 m along x at z = 1) with hemispherical heads, seen
+    from above one side as the small plant's scanners saw it (seed 21), Gaussian noise of
+    ``noise`` radii; the head at one end faces a scanner and is seen ten times as densely.
+    Returns ``(points (n, 3), shell length)``."""
+    from slicetrack.geometry.sampling import sphere_surface
+
+    rng = np.random.default_rng(seed)
+    r, length, zc = 0.41, 2.13, 1.0
+    shell = cylinder_surface((0.0, 0.0, zc), (length, 0.0, zc), r, 2500.0, rng)
+    parts = [shell[shell[:, 2] > zc - 0.3 * r]]
+    if heads:
+        for end, out, density in ((0.0, -1.0, 2500.0), (length, 1.0, 25000.0)):
+            h = sphere_surface((end, 0.0, zc), r, density, rng)
+            parts.append(h[((h[:, 0] - end) * out > 0) & (h[:, 2] > zc - 0.3 * r)])
+    p = np.vstack(parts)
+    return p + rng.normal(0.0, noise * r, p.shape), length
+
+
+@pytest.mark.parametrize("noise, seed", [(0.01, 0), (0.01, 1), (0.05, 2), (0.1, 3)])
+def test_a_tanks_heads_are_cut_off_its_fit(noise, seed):
+    """Small plant 21 at 1 %: a 0.41 m tank's fit ran into its hemispherical heads, whose points
+    tilted its axis and tripled its rms. Without the heads (:func:`without_heads`) the fit is level,
+    its rms near the noise, its ends within 0.15 m of the shell's, the shell's points kept and the
+    heads' beyond the knuckles left out."""
+    from slicetrack.detection.track_fit import fit_points, without_heads
+
+    pts, length = _tank_with_heads(noise, seed)
+    old = fit_points(np.arange(len(pts)), pts, (("z", 1),), "variant", 0.9, RecoveryParams(), axis=(1, 0, 0),
+                     centre=(0.0, 0.0, 1.0), radius=0.41).fit
+    assert old.ok and old.length > length + 0.3
+    fit, sel = without_heads(old, pts, RecoveryParams())
+    assert fit.radius == pytest.approx(0.41, rel=0.02)
+    assert angle_deg(fit.axis, (1, 0, 0)) < 0.3
+    ends = sorted([fit.p0[0], fit.p1[0]])
+    assert abs(ends[0]) < 0.15 and abs(ends[1] - length) < 0.15
+    assert fit.rms < max(1.5 * noise, 0.02) * 0.41                        # the noise's, and the knuckles'
+    assert noise > 0.02 or fit.rms < 0.6 * old.rms
+    assert sel[np.abs(pts[:, 0] - length / 2) < length / 2 - 0.2].all() and not sel[pts[:, 0] > length + 0.2].any()
+    assert without_heads(old, pts, RecoveryParams(head_drop=0.0)) is None
+
+
+def test_a_tank_refused_for_the_rms_of_its_heads_stands_without_them():
+    """In the scene-wide rms check (:func:`reject_rms_outliers` with the cloud), the tank's fit with
+    its heads is above the bar that five clean pipes set; fitted again without them it stands,
+    level. Without the cloud, or with ``head_drop`` 0, it is refused as before."""
+    from slicetrack.detection.recovery import reject_rms_outliers
+    from slicetrack.detection.track_fit import fit_points
+
+    pts, length = _tank_with_heads(0.01, 8)
+    tank = fit_points(np.arange(len(pts)), pts, (("z", 9),), "variant", 0.9, RecoveryParams(), axis=(1, 0, 0),
+                      centre=(0.0, 0.0, 1.0), radius=0.41)
+    rng = np.random.default_rng(8)
+    xyz, pipes = [pts], []
+    for k in range(5):
+        p = cylinder_surface((5.0 + k, 0.0, 0.0), (5.0 + k, 0.0, 2.0), 0.1, 3000.0, rng)
+        p = p + rng.normal(0.0, 0.001, p.shape)
+        start = sum(len(x) for x in xyz)
+        xyz.append(p)
+        pipes.append(fit_points(np.arange(start, start + len(p)), np.vstack(xyz), (("z", k + 1),), "invariant",
+                                0.9, RecoveryParams(), axis=(0, 0, 1), centre=(5.0 + k, 0.0, 0.0), radius=0.1))
+    xyz = np.vstack(xyz)
+    assert tank.ok and all(p.ok for p in pipes)
+    off = RecoveryParams(head_drop=0.0)
+    for kw, stands in ((dict(xyz=xyz), True), ({}, False), (dict(xyz=xyz, params=off), False)):
+        kept, refused = reject_rms_outliers(pipes + [tank], **kw)
+        assert len(kept) == 5 + stands and len(refused) == 1 - stands
+        if stands:
+            (t,) = [r for r in kept if r.tracks == (("z", 9),)]
+            assert angle_deg(t.fit.axis, (1, 0, 0)) < 0.3 and t.fit.rms < 0.75 * tank.fit.rms
+            assert len(t.points) < len(tank.points)                    # the heads' points left out
+        else:
+            assert "rms" in refused[0].reason
+
+
+@pytest.mark.parametrize("noise, seed", [(0.01, 4), (0.05, 5), (0.1, 6)])
+def test_a_shell_without_heads_keeps_its_fit(noise, seed):
+    """The same tank without heads (a pipe's open ends): nothing is cut, the fit is unchanged."""
+    from slicetrack.detection.track_fit import fit_points, without_heads
+
+    pts, length = _tank_with_heads(noise, seed, heads=False)
+    idx = np.arange(len(pts))
+    rec = fit_points(idx, pts, (("z", 1),), "variant", 0.9, RecoveryParams(head_drop=0.0), axis=(1, 0, 0),
+                     centre=(0.0, 0.0, 1.0), radius=0.41)
+    assert rec.ok and abs(rec.fit.length - length) < 0.05 + 6 * noise * 0.41    # the ends' noise
+    assert without_heads(rec.fit, pts, RecoveryParams()) is None

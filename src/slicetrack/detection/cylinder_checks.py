@@ -4,6 +4,8 @@
   truth's cylinders end there);
 * :func:`radius_change`: how much the distance from the axis changes along it (spheres and cones
   change, cylinders do not);
+* :func:`head_ends`: how far a fit's ends reach into the heads closing a vessel or a tank (where
+  the surface curves in towards the axis);
 * :func:`arc_and_flatness`: the arc the points cover around the axis and how much worse a plane
   fits them (a platform or a beam in a slice can be fitted by a huge cylinder);
 * :func:`out_of_round`: how far, beyond the noise, the surface the points were seen on departs from
@@ -17,7 +19,7 @@ import numpy as np
 from slicetrack.geometry.cylinder_fit import CylinderFit
 
 __all__ = ["axial_radial", "sector_of", "across_axis", "across_frame", "flange_breaks", "interior_share",
-           "radius_change", "arc_and_flatness", "arc_clusters", "out_of_round"]
+           "radius_change", "head_ends", "arc_and_flatness", "arc_clusters", "out_of_round"]
 
 
 def sector_of(angle: np.ndarray, sectors: int = 12) -> np.ndarray:
@@ -397,6 +399,68 @@ def radius_change(fit: CylinderFit, pts: np.ndarray, *, band: float = 0.5) -> fl
         return 0.0
     med = [float(np.median(rho[m])) for m in thirds]
     return max(abs(med[0] - med[1]), abs(med[2] - med[1]))
+
+
+def head_ends(fit: CylinderFit, pts: np.ndarray, *, min_drop: float = 0.03, band: float = 0.5,
+              depth: float = 1.2, min_points: int = 8) -> tuple[float, float]:
+    """``(t0, t1)``: the part of the fit's extent ``[0, length]`` (m along the axis from ``p0``) left
+    when the heads closing it are cut off, ``(0, length)`` when there are none.
+
+    A vessel's or a tank's head curves in from the shell towards the axis, and the fit's inliers
+    reach into its first part, where the surface is still within the inlier band: on the small
+    plant of seed 21 a 0.41 m tank's fit ran 0.19 and 0.25 m past its shell into the heads, whose
+    points (a third of them where a head faced a scanner) tilted the axis 1.6 degrees and tripled
+    the rms. The points within ``band`` radii of the surface and within ``depth`` radii of an end
+    (a hemispherical head is one radius deep) are binned along the axis (bins of ``max(0.05 m, r /
+    8)``); walking in from each end, a bin whose median distance from the axis is short of the
+    radius by more than ``min_drop`` radii and three standard errors of the median (from the
+    inliers' noise) is head, bins under ``min_points`` points are passed over, and the first other
+    bin ends the walk.
+
+    Parameters
+    ----------
+    fit : CylinderFit
+        A successful fit of ``pts``.
+    pts : (n, 3) float64
+        The points it was fitted on (``fit.inliers`` indexes them).
+    min_drop, band, depth : float
+        Radii.
+    min_points : int
+
+    Returns
+    -------
+    (float, float)
+    """
+    r, length = float(fit.radius), float(fit.length)
+    t, rho, _ = axial_radial(np.asarray(pts, dtype=np.float64), fit)
+    inl = np.asarray(fit.inliers, dtype=bool)
+    if not inl.any() or not length > 0:
+        return 0.0, length
+    sigma = 1.4826 * float(np.median(np.abs(rho[inl] - r)))
+    size = max(0.05, r / 8)
+    reach = min(depth * r, length / 3)
+    near = np.abs(rho - r) < band * r
+
+    def cut(s: np.ndarray) -> float:            # s: distance in from the end, of the band's points
+        m = near & (s >= 0) & (s < reach)
+        if not m.any():
+            return 0.0
+        k = np.floor(s[m] / size).astype(np.int64)
+        order = np.lexsort((rho[m], k))
+        ks, rs = k[order], rho[m][order]
+        starts = np.flatnonzero(np.r_[True, np.diff(ks) > 0])
+        counts = np.diff(np.r_[starts, len(ks)])
+        depth_cut = 0.0
+        for b, st, n in zip(ks[starts], starts, counts):
+            if n < min_points:
+                continue
+            median = 0.5 * (rs[st + (n - 1) // 2] + rs[st + n // 2])
+            if r - median <= max(min_drop * r, 3.0 * 1.2533 * sigma / np.sqrt(n)):
+                break
+            depth_cut = min(float(b + 1) * size, reach)
+        return depth_cut
+
+    return cut(t), length - cut(length - t)
 
 
 def arc_clusters(fit: CylinderFit, pts: np.ndarray, *, cell_fraction: float = 0.2, min_cell: float = 0.01

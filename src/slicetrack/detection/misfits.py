@@ -11,7 +11,7 @@ import numpy as np
 
 from slicetrack.detection.cylinder_checks import axial_radial, interior_share, two_face_ratio
 from slicetrack.detection.recovered import Recovered, RecoveryParams
-from slicetrack.detection.track_fit import fit_points, roundness
+from slicetrack.detection.track_fit import fit_points, roundness, shape_failure, without_heads
 from slicetrack.geometry.cylinder_fit import CylinderFit
 from slicetrack.geometry.orientation import axis_angle_deg
 
@@ -32,14 +32,22 @@ def _inlier_sample(r: Recovered, rng: np.random.Generator) -> np.ndarray:
     return idx
 
 
-def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None
-                        ) -> tuple[list[Recovered], list[Recovered]]:
+def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | None = None, *,
+                        xyz: np.ndarray | None = None) -> tuple[list[Recovered], list[Recovered]]:
     """``(kept, refused)``: fits whose rms is far above the scene's own (a box edge or a rail fitted
     as a thin cylinder, a cylinder through several objects).
 
     Noise differs from scan to scan, so the bar is the median of rms / radius over the fitted
     cylinders (most of them pipes), times ``rms_outlier_factor`` but at least ``rms_outlier_floor``,
     plus 0.5 mm; with fewer than 5 fits nothing is refused.
+
+    With ``xyz`` (the cloud the fits' ``points`` index) and ``params.head_drop`` > 0, a refused fit
+    is fitted again without the heads closing it (:func:`.without_heads`) and kept when that fit
+    passes the shape checks and the bar: a vessel's or a tank's heads curve in from its shell, and
+    the inliers in their first part widen the rms and tilt the axis (the small plant of seed 21: a
+    0.41 m tank, 0.038 radii with its heads, 0.018 without). Only refused fits are refitted: every
+    fit refitted without its heads lost two flanges on medium plant 12 at 10 % and, on plant 27, the
+    ends that refuse a 0.88 m circle through a rack's pipes as tapering.
     """
     rp = params or RecoveryParams()
     good = [r for r in recovered if r.ok]
@@ -55,7 +63,21 @@ def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | Non
             return ""
         return f"rms {r.fit.rms * 1000:.1f} mm = {r.fit.rms / max(r.fit.radius, 1e-9):.3f} radii, above {why}"
 
-    return _refuse_where(good, reason)
+    kept, refused = _refuse_where(good, reason)
+    if xyz is None or rp.head_drop <= 0:
+        return kept, refused
+    still = []
+    for r in refused:
+        pts = np.asarray(xyz[r.points], dtype=np.float64)
+        headless = without_heads(r.fit, pts, rp)
+        if headless is not None:
+            fit, sel = headless
+            again = replace(r, fit=fit, points=r.points[sel], reason=shape_failure(fit, pts[sel], rp))
+            if again.ok and not reason(again):
+                kept.append(again)
+                continue
+        still.append(r)
+    return kept, still
 
 
 def _refuse_where(recovered: list[Recovered], reason: Callable[[Recovered], str], *, on: bool = True
@@ -345,7 +367,7 @@ def refuse_misfits(recovered: list[Recovered], xyz: np.ndarray, params: Recovery
     """``(kept, refused)``: the scene-wide checks of the fused fits, :func:`reject_rms_outliers`,
     :func:`reject_out_of_round`, :func:`reject_filled`, :func:`reject_two_faces`,
     :func:`reject_coaxial_duplicates` and :func:`reject_shared_support`."""
-    kept, refused = reject_rms_outliers(recovered, params)
+    kept, refused = reject_rms_outliers(recovered, params, xyz=xyz)
     kept, round_refused = reject_out_of_round(kept, xyz, params)
     kept, filled = reject_filled(kept, xyz, params)
     kept, faces = reject_two_faces(kept, xyz, params)

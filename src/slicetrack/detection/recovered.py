@@ -251,6 +251,11 @@ class RecoveryParams:
         are inliers of it too: the same surface better seen, not another one the gaps' points drew
         the fit to (at 0.9 a rack pipe's better fit was refused and a circle through its rack
         stood in its place).
+    head_drop : float
+        A fit refused as far noisier than the scene is fitted again without its ends where its
+        surface curves in towards the axis by more than this many radii (and three standard errors
+        of the noise) within a radius of an end, a vessel's or a tank's heads, and kept when that
+        fit stands (see :func:`.reject_rms_outliers`; 0: off).
     fit : CylinderFitParams
     """
 
@@ -310,6 +315,7 @@ class RecoveryParams:
     stray_gap: float = 0.5
     refit_across_gaps: float = 1.3
     refit_keep_inliers: float = 0.8
+    head_drop: float = 0.03
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
     def __post_init__(self) -> None:
@@ -331,6 +337,8 @@ class RecoveryParams:
         if self.refit_across_gaps < 0 or not 0 <= self.refit_keep_inliers <= 1:
             raise ParameterError(f"refit_across_gaps >= 0 and 0 <= refit_keep_inliers <= 1 are required (got "
                                  f"{self.refit_across_gaps}, {self.refit_keep_inliers})")
+        if not 0 <= self.head_drop < 1:
+            raise ParameterError(f"0 <= head_drop < 1 is required (got {self.head_drop})")
         if self.max_two_face_ratio < 0 or self.two_face_true_arc < 1:
             raise ParameterError(f"max_two_face_ratio >= 0 and two_face_true_arc >= 1 are required (got "
                                  f"{self.max_two_face_ratio}, {self.two_face_true_arc})")

@@ -21,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
-    axial_radial, flange_breaks, out_of_round, radius_change, sector_of
+    axial_radial, flange_breaks, head_ends, out_of_round, radius_change, sector_of
 from slicetrack.detection.mdp import Track
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_along, circle_fit_2d, \
@@ -31,8 +31,8 @@ from slicetrack.slicing.kernels import point_pixels
 from slicetrack.slicing.mapping import SliceMapping
 
 __all__ = ["FramePoints", "track_points", "end_frames_off", "recover_track", "extend_run", "fit_points",
-           "trimmed_track", "without_stray_ends", "shape_failure", "roundness", "cut_at_flanges", "unique_indices",
-           "union_indices"]
+           "trimmed_track", "without_stray_ends", "without_heads", "shape_failure", "roundness", "cut_at_flanges",
+           "unique_indices", "union_indices"]
 
 
 def unique_indices(a: np.ndarray, *, return_index: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
@@ -741,6 +741,50 @@ def without_stray_ends(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams
     a = fit.axis
     rms = float(np.sqrt(np.mean((rho[kept] - fit.radius) ** 2)))
     return replace(fit, p0=fit.p0 + t0 * a, p1=fit.p0 + t1 * a, inliers=inliers, n_inliers=int(kept.sum()), rms=rms)
+
+
+def without_heads(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None, *, rounds: int = 3
+                  ) -> tuple[CylinderFit, np.ndarray] | None:
+    """``(fit, selection)``: ``fit`` again on the points between its heads (:func:`.head_ends`),
+    ``selection`` (n,) bool of ``pts`` those points; None when it has no heads, or when the new
+    fit fails or is another cylinder (its radius 10 % off, its axis 5 degrees).
+
+    The points of a head pull the axis and widen the rms, so the fit is redone without them and
+    the heads looked for again on the new fit, up to ``rounds`` times (the small plant of seed 21:
+    a 0.41 m tank's fit, 1.6 degrees off level with an rms of 0.038 radii with its heads, is level
+    within 0.1 degree at 0.018 radii without them).
+
+    Parameters
+    ----------
+    fit : CylinderFit
+        A successful fit of ``pts``.
+    pts : (n, 3) float64
+    params : RecoveryParams, optional
+        ``head_drop`` (0: off) is :func:`.head_ends`' ``min_drop``.
+    rounds : int
+    """
+    rp = params or RecoveryParams()
+    if rp.head_drop <= 0 or not fit.ok:
+        return None
+    sel = np.ones(len(pts), dtype=bool)
+    cur = fit
+    for _ in range(rounds):
+        t0, t1 = head_ends(cur, pts[sel], min_drop=rp.head_drop)
+        if t0 <= 0 and t1 >= cur.length:
+            break
+        t = axial_radial(pts, cur)[0]
+        keep = sel & (t >= t0) & (t <= t1)
+        if keep.sum() < rp.min_points:
+            return None
+        again = fit_cylinder(pts[keep], axis=cur.axis, centre=cur.p0 + t0 * cur.axis, radius=cur.radius,
+                             params=rp.fit)
+        if (not again.ok or abs(again.radius - fit.radius) > 0.1 * fit.radius
+                or abs(float(again.axis @ fit.axis)) < np.cos(np.radians(5.0))):
+            return None
+        sel, cur = keep, again
+    if cur is fit:
+        return None
+    return cur, sel
 
 
 def shape_failure(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | None = None, *,
