@@ -20,11 +20,12 @@ from slicetrack.evaluation.cylinders import evaluate_cylinders
 from slicetrack.geometry.cylinders import Cylinder
 
 #: Strict recall (truth crossing >= 4 frames) and precision the shipped model reaches on this plant
-#: with z slices, less a margin: a regression guard (measured 0.545 and 0.857; the issue's guard of
-#: 0.8 is not reached yet: of the 11 strict cylinders, 3 are horizontal, 2 have a 2 cm radius and
-#: 2 are barely scanned).
-RECALL_GUARD = 0.45
-PRECISION_GUARD = 0.6
+#: with z slices: the issue's regression guard of 0.8 (measured 0.818, 9 of the 11 strict cylinders,
+#: at precision 1.000; the two missed are a 2 cm pipe and a 45-degree one, 127 and 63 points in the
+#: cloud). Small plants vary: seeds 1-8 give 0.33-0.82, mostly for strict cylinders the scanners
+#: barely saw (up to 3 with no point at all).
+RECALL_GUARD = 0.8
+PRECISION_GUARD = 0.8
 
 
 def run(*args: str) -> subprocess.CompletedProcess:

@@ -889,7 +889,7 @@ def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_fla
     rho, phi = np.sqrt(rng.uniform(0.06 ** 2, 0.096 ** 2, 600)), rng.uniform(0, 2 * np.pi, 600)
     faces = np.c_[1 + rho * np.cos(phi), 1 + rho * np.sin(phi), np.where(np.arange(600) % 2, 1.98, 2.02)]
 
-    def run(xyz, owner):
+    def run(xyz, owner, params=None):
         result = slice_cloud(PointCloud(xyz), params=SliceParams())
         full = gt_track(result, xyz, owner, 1)
         z = np.array([np.median(xyz[result.indices[result.offsets[f - 1]:result.offsets[f]], 2]) for f in full.frames])
@@ -901,7 +901,8 @@ def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_fla
         by_hand = recover_boxes(part.frames, part.boxes, xyz, result.mapping, result.offsets, result.indices,
                                 orientation="invariant")
         assert [max(r.fit.p0[2], r.fit.p1[2]) < 1.7 for r in by_hand if r.ok] == [True]
-        return ends(recover_tracks([part], *args)), ends(recover_tracks([part], *args, params=RecoveryParams(extend_share=0)))
+        return (ends(recover_tracks([part], *args, params=params)),
+                ends(recover_tracks([part], *args, params=RecoveryParams(extend_share=0))))
 
     plain = pipe.astype(np.float32)
     grown, held = run(plain, np.ones(len(plain), int))
@@ -912,6 +913,14 @@ def test_a_run_the_tracker_lost_is_followed_to_its_pipes_ends_and_stops_at_a_fla
     seen = ((z < 1.9) | (z > 2.2)) & ((z < 2.2) | (np.arange(len(pipe)) % 2 == 0))
     grown, _ = run(pipe[seen].astype(np.float32), np.ones(int(seen.sum()), int))
     assert len(grown) == 1 and grown[0][0] < 0.3 and grown[0][1] > 2.7, grown
+    # hidden for 0.6 m (six slices), and seen at a third of its density beyond (the small plant of
+    # seed 21: a 4 cm pipe hidden for 0.5 m): followed across, but not when 5 frames without end it
+    seen = ((z < 1.75) | (z > 2.35)) & ((z < 2.35) | (np.arange(len(pipe)) % 3 == 0))
+    xyz, owner = pipe[seen].astype(np.float32), np.ones(int(seen.sum()), int)
+    grown, _ = run(xyz, owner)
+    assert len(grown) == 1 and grown[0][0] < 0.3 and grown[0][1] > 2.7, grown
+    grown, _ = run(xyz, owner, RecoveryParams(extend_gap=5))
+    assert len(grown) == 1 and grown[0][1] < 1.8, grown
     # a flange above: followed down to the pipe's end and up to the flange, not across it
     xyz = np.concatenate([pipe, rim, faces]).astype(np.float32)
     grown, _ = run(xyz, np.r_[np.ones(len(pipe), int), np.full(len(rim) + len(faces), 2)])
@@ -1352,7 +1361,8 @@ def test_frames_ordered_by_row_give_the_points_a_frame_read_whole_gives():
 @pytest.mark.parametrize("bad", [dict(narrow_arc_round=-0.1), dict(radius_change_band=0.0), dict(margin=-1),
                                  dict(join_cover=0.0), dict(other_side_points=10), dict(max_two_face_ratio=-1.0),
                                  dict(two_face_true_arc=0.5), dict(refit_across_gaps=-0.5),
-                                 dict(refit_keep_inliers=1.5), dict(head_drop=-0.1), dict(head_drop=1.0)])
+                                 dict(refit_keep_inliers=1.5), dict(refit_min_change=-0.1), dict(refit_max_growth=0.5),
+                                 dict(head_drop=-0.1), dict(head_drop=1.0)])
 def test_recovery_params_refuse_bad_values_naming_them(bad):
     from slicetrack.errors import ParameterError
 
@@ -1833,3 +1843,74 @@ def test_a_shell_without_heads_keeps_its_fit(noise, seed):
                      centre=(0.0, 0.0, 1.0), radius=0.41)
     assert rec.ok and abs(rec.fit.length - length) < 0.05 + 6 * noise * 0.41    # the ends' noise
     assert without_heads(rec.fit, pts, RecoveryParams()) is None
+
+
+def test_the_flanges_of_the_fit_before_a_refit_across_the_gaps_still_cut_the_run(monkeypatch):
+    """Medium plant 29 at 3 %: the gaps hold the faces of a flange's discs, which drew a 0.25 m
+    pipe's refit to 0.272 m and along into the next pipe, and its ring went unseen there; the
+    pipes on either side were fused as one. The flanges found on the fit before the refit cut the
+    run too: here the refit is made 9 % wider and blind to the flange, and the run (a 0.1 m pipe
+    along y seen over 300 degrees, a flange at y = 2) is still cut there; without the flanges of
+    the fit before, it is not."""
+    import slicetrack.detection.track_fit as track_fit
+
+    rng = np.random.default_rng(29)
+    r, zc, yf = 0.1, 1.55, 2.0
+    pipe = cylinder_surface((0.0, 0.5, zc), (0.0, 3.5, zc), r, 6000.0, rng)
+    rim = cylinder_surface((0.0, yf - 0.04, zc), (0.0, yf + 0.04, zc), 0.16, 20000.0, rng)
+    rho, phi = np.sqrt(rng.uniform(r ** 2, 0.16 ** 2, 3000)), rng.uniform(0, 2 * np.pi, 3000)
+    faces = np.c_[rho * np.cos(phi), np.where(np.arange(3000) % 2, yf - 0.04, yf + 0.04), zc + rho * np.sin(phi)]
+    p = np.vstack([pipe, rim, faces])
+    up = np.degrees(np.arctan2(p[:, 2] - zc, -p[:, 0]))
+    p = p[(up > -150) & (up < 150)] + rng.normal(0, 0.01 * r, (int(((up > -150) & (up < 150)).sum()), 3))
+    floor = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(0, 4, 4000), np.full(4000, 1.0)]
+    xyz = np.concatenate([p, floor]).astype(np.float32)
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    track = gt_track(result, xyz, np.r_[np.ones(len(p), int), np.zeros(len(floor), int)], 1, variant=True)
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+
+    def ends(rec):
+        return sorted((min(c.p0[1], c.p1[1]), max(c.p0[1], c.p1[1])) for c in rec.cylinders)
+
+    refits = []
+
+    def wider(rec, *a, **k):
+        refits.append(replace(rec, fit=replace(rec.fit, radius=1.09 * rec.fit.radius)))
+        return refits[-1]
+
+    flanges = track_fit._flanges
+    monkeypatch.setattr(track_fit, "_refit_across_gaps", wider)
+    monkeypatch.setattr(track_fit, "_flanges", lambda fit, pts, rp: (np.zeros(0) if any(fit is x.fit for x in refits)
+                                                                    else flanges(fit, pts, rp)))
+    cut = ends(recover_tracks([track], *args))
+    assert refits and len(cut) == 2 and cut[0][1] < yf < cut[1][0], cut
+    split = track_fit._split
+    monkeypatch.setattr(track_fit, "_split", lambda *p, known=None, **k: split(*p, **k))
+    assert len(ends(recover_tracks([track], *args))) < 2
+
+
+def test_a_refit_across_the_gaps_that_confirms_the_slabs_circle_leaves_the_fit_as_it_was():
+    """``refit_min_change``: a pipe seen over 300 degrees, whose slabs already give its circle, keeps
+    the slabs' fit (medium plant 12 at 0 %: the gaps' points added a rack's supports to a 0.08 m
+    pipe refitted at 0.081 m, and its pieces at a flange were refused); with ``refit_min_change``
+    0 the new fit is taken."""
+    from slicetrack.detection.track_fit import FramePoints, _refit_across_gaps, fit_points, track_points
+
+    rng = np.random.default_rng(12)
+    r, zc = 0.08, 1.55
+    p = cylinder_surface((0.0, 0.5, zc), (0.0, 3.5, zc), r, 6000.0, rng)
+    up = np.degrees(np.arctan2(p[:, 2] - zc, -p[:, 0]))
+    p = p[(up > -150) & (up < 150)]
+    p = p + rng.normal(0, 0.01 * r, p.shape)
+    floor = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(0, 4, 4000), np.full(4000, 1.0)]
+    xyz = np.concatenate([p, floor]).astype(np.float32)
+    result = slice_cloud(PointCloud(xyz), params=SliceParams())
+    track = gt_track(result, xyz, np.r_[np.ones(len(p), int), np.zeros(len(floor), int)], 1, variant=True)
+    fp = FramePoints(xyz, result.mapping, result.offsets, result.indices, between=between_slices(xyz, result.mapping))
+    idx = track_points(track, fp)
+    rec = fit_points(idx, xyz, (("z", 1),), "variant", 0.9, RecoveryParams(), axis=(0, 1, 0), centre=(0, 0, zc),
+                     radius=r)
+    assert rec.ok and rec.fit.radius == pytest.approx(r, rel=0.03)
+    assert _refit_across_gaps(rec, idx, track, fp, RecoveryParams()) is rec
+    taken = _refit_across_gaps(rec, idx, track, fp, RecoveryParams(refit_min_change=0.0))
+    assert taken is not rec and taken.ok and len(taken.points) > len(rec.points)

@@ -227,6 +227,10 @@ class RecoveryParams:
         inliers a track frame holds (median) around half as many sectors, over at most
         ``extend_gap`` frames without, and up to a frame with as many points off the surface as on
         it within a flange's reach, around it (``extend_share`` 0: off); see :func:`.extend_run`.
+        ``extend_gap`` 7 (it was 5): on the small plant of seed 21 a 4 cm pipe hidden for 0.5 m
+        behind another and seen sparsely beyond (5-9 points a slice) was found as its lower
+        quarter; over the thirteen medium scenes 7 found one strict cylinder more (plant 28) and
+        lost none.
     extend_short : bool
         A run at least ``min_length`` long that fails only for being shorter than
         ``min_length_over_radius`` radii (a vessel or a wide pipe the proposals lost after a few
@@ -251,6 +255,15 @@ class RecoveryParams:
         are inliers of it too: the same surface better seen, not another one the gaps' points drew
         the fit to (at 0.9 a rack pipe's better fit was refused and a circle through its rack
         stood in its place).
+    refit_min_change : float
+        The new fit is kept only when its radius differs from the old fit's by more than this share
+        of it: the refit corrects circles too narrow for their pipe (17-55 % on medium plant 777),
+        and where the gaps' points confirm the old circle they only add what lies around the pipe.
+    refit_max_growth : float
+        Nor is it kept when its radius is more than this many times the old one: the narrow circles the
+        refit corrects were 0.45-0.66 of their pipe's radius (2.2 and 1.5 times), while a 0.04 m
+        rack pipe (medium plant 12 at 0 %) was refitted as a 0.285 m circle through its rack (7
+        times), then refused as wider than its frames, and the pipe was lost.
     head_drop : float
         A fit refused as far noisier than the scene is fitted again without its ends where its
         surface curves in towards the axis by more than this many radii (and three standard errors
@@ -303,7 +316,7 @@ class RecoveryParams:
     max_part_radius: float = 1.5
     min_end_share: float = 0.3
     extend_share: float = 0.3
-    extend_gap: int = 5
+    extend_gap: int = 7
     extend_short: bool = True
     other_side_points: int = 2000
     join_strips: bool = True
@@ -315,6 +328,8 @@ class RecoveryParams:
     stray_gap: float = 0.5
     refit_across_gaps: float = 1.3
     refit_keep_inliers: float = 0.8
+    refit_min_change: float = 0.05
+    refit_max_growth: float = 3.0
     head_drop: float = 0.03
     fit: CylinderFitParams = field(default_factory=CylinderFitParams)
 
@@ -334,9 +349,11 @@ class RecoveryParams:
         if not 0 <= self.stray_share < 0.5 or not self.stray_gap > 0:
             raise ParameterError(f"0 <= stray_share < 0.5 and stray_gap > 0 are required (got {self.stray_share}, "
                                  f"{self.stray_gap})")
-        if self.refit_across_gaps < 0 or not 0 <= self.refit_keep_inliers <= 1:
-            raise ParameterError(f"refit_across_gaps >= 0 and 0 <= refit_keep_inliers <= 1 are required (got "
-                                 f"{self.refit_across_gaps}, {self.refit_keep_inliers})")
+        if (self.refit_across_gaps < 0 or not 0 <= self.refit_keep_inliers <= 1 or self.refit_min_change < 0
+                or self.refit_max_growth < 1):
+            raise ParameterError(f"refit_across_gaps >= 0, 0 <= refit_keep_inliers <= 1, refit_min_change >= 0 and "
+                                 f"refit_max_growth >= 1 are required (got {self.refit_across_gaps}, "
+                                 f"{self.refit_keep_inliers}, {self.refit_min_change}, {self.refit_max_growth})")
         if not 0 <= self.head_drop < 1:
             raise ParameterError(f"0 <= head_drop < 1 is required (got {self.head_drop})")
         if self.max_two_face_ratio < 0 or self.two_face_true_arc < 1:

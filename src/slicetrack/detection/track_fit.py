@@ -443,7 +443,20 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping, rp)
     rec = fit_points(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
     if rec.ok and track.variant and rp.refit_across_gaps > 0:
+        before = rec
         rec = _refit_across_gaps(rec, idx, track, frame_points, rp)
+        if rec is not before and rp.split_at_flanges and before.fit.radius <= rp.max_flange_pipe_radius:
+            # the flanges are looked for on the fit before too: the gaps hold the faces of a
+            # flange's discs, which draw the new fit wider and along into the next pipe, and its
+            # ring then goes unseen (medium plant 29 at 3 %: a 0.25 m pipe fitted at 0.272 m
+            # across its flange, the pipes on either side fused as one). They are measured from the
+            # new radius, by the collar rule too: from the old, narrower one a tee's collar is a
+            # ring (medium plant 28 at 3 %: a 0.125 m pipe fitted at 0.114 m, cut at its tee)
+            wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
+                                 _between(before.fit, frame_points, rp, track))
+            brk = _flanges(replace(before.fit, radius=rec.fit.radius), np.asarray(xyz[wide], dtype=np.float64),
+                           replace(rp, flange_not_collar=True))
+            known = before.fit.p0 + brk[:, None] * before.fit.axis
     if rec.ok and rp.min_end_share > 0 and not track.variant:
         # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
         # sides, they do not reach past its ends)
@@ -488,7 +501,8 @@ def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_poin
     """``rec`` (a standing fit of ``track``'s points ``idx``) fitted again with the points between
     the slabs in the track's boxes near its axis (``rp.refit_across_gaps``), when the fit lies
     across the slices; ``rec`` itself when it does not, when the gaps add no point, when a new fit
-    fails, or when it holds under ``rp.refit_keep_inliers`` of ``rec``'s inliers."""
+    fails, when it holds under ``rp.refit_keep_inliers`` of ``rec``'s inliers, when its radius is
+    more than ``rp.refit_max_growth`` times the old one, or within ``rp.refit_min_change`` of it."""
     fit = rec.fit
     if abs(float(fit.axis @ frame_points.mapping.axis)) >= _ACROSS_COS:
         return rec
@@ -519,7 +533,13 @@ def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_poin
     # the same surface better seen, not another one the gaps' points drew the fit to
     _, rho, _ = axial_radial(np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64), again.fit)
     share = float(np.mean(np.abs(rho - again.fit.radius) <= rp.fit.inlier_threshold(again.fit.radius)))
-    return again if share >= rp.refit_keep_inliers else rec
+    if share < rp.refit_keep_inliers or again.fit.radius > rp.refit_max_growth * fit.radius:
+        return rec
+    # where the gaps confirm the slabs' circle, the slabs' fit stands: the gaps' points add a
+    # rack's supports and neighbours to it, off which its pieces at a flange were refused
+    # (medium plant 12 at 0 %: a 0.08 m rack pipe refitted at 0.081 m, its pieces then at 0.081 m
+    # out of round and at 0.104 m)
+    return again if abs(again.fit.radius - fit.radius) > rp.refit_min_change * fit.radius else rec
 
 
 def _wider_than_boxes(rec: Recovered, track: Track, m: SliceMapping, rp: RecoveryParams) -> str:
