@@ -13,7 +13,8 @@ Per detection the saved proposals are tracked again with the detection's model (
 deterministic, so its tracks are the detection's own), every track is recovered with the detection's
 recovery parameters changed by ``--set`` (``RecoveryParams`` field names; ``fit.NAME`` for the fit's
 ``CylinderFitParams``; fields the detection's ``run.json`` lacks, added since it was made, take
-their current defaults), the fits are fused and checked as ``detect`` does, and the cylinders are
+their current defaults, and the fields it holds keep its values: each whose default has changed
+since is listed under the scene, to be ``--set`` for the change to be measured), the fits are fused and checked as ``detect`` does, and the cylinders are
 scored against the truth: strict recall, recall over all and precision, beside the detection's own
 ``cylinders.json`` scored the same way. Without ``--set``, and with the code the detection was made
 with, the replay gives the detection's cylinders exactly (the ``same`` column says whether it
@@ -51,6 +52,9 @@ def parse_sets(items: list[str]) -> dict[str, object]:
         name, sep, value = item.partition("=")
         if not sep or not name:
             raise SystemExit(f"--set {item!r}: expected NAME=VALUE")
+        if value.strip().lower() in ("true", "false"):
+            out[name.strip()] = value.strip().lower() == "true"
+            continue
         try:
             out[name.strip()] = ast.literal_eval(value.strip())
         except (ValueError, SyntaxError):
@@ -77,6 +81,25 @@ def recovery_params(base: dict, sets: dict[str, object]):
         else:
             raise SystemExit(f"--set {name}: RecoveryParams has no field {name!r}")
     return RecoveryParams(**top, fit=FitParams(**fit))
+
+
+def stale_fields(base: dict, sets: dict[str, object]) -> list[str]:
+    """The fields whose value in the detection's ``run.json`` differs from today's default and that
+    ``sets`` leaves alone, as ``name=value (today default)``: the replay keeps the detection's value,
+    so a change of that default is not measured unless it is ``--set``."""
+    from dataclasses import asdict
+
+    from slicetrack.detection.recovery import RecoveryParams
+
+    today = asdict(RecoveryParams())
+    out = []
+    for group, saved, now, prefix in (("", base, today, ""), ("fit", base.get("fit", {}), today["fit"], "fit.")):
+        for k, v in saved.items():
+            if k == "fit" and not group or k not in now or prefix + k in sets:
+                continue
+            if _tuple(v) != _tuple(now[k]):
+                out.append(f"{prefix}{k}={v!r} (today {now[k]!r})")
+    return out
 
 
 def _tuple(v):
@@ -116,7 +139,7 @@ def replay(detection: str, truth: str, cloud: str, sets: dict[str, object]) -> d
     saved = _saved_cylinders(det / "cylinders.json")
     return {"detection": str(det), "seconds": round(seconds, 1), "sets": {k: repr(v) for k, v in sets.items()},
             "replayed": score(cylinders, truth, axes), "saved": score(saved, truth, axes),
-            "same": _same(cylinders, saved)}
+            "same": _same(cylinders, saved), "stale": stale_fields(run["parameters"]["recovery"], sets)}
 
 
 def _saved_cylinders(path: Path) -> list:
@@ -206,6 +229,8 @@ def main() -> int:
             name = f"{d.parent.name}/{d.name}"
             print(f"{name[-44:]:<44} {fmt(row['saved']):>21} {fmt(row['replayed']):>21} "
                   f"{'yes' if row['same'] else 'no':>5} {row['seconds']:6.1f}", flush=True)
+            if row["stale"]:
+                print(f"    kept from the detection, not today's defaults: {', '.join(row['stale'])}")
             if args.diff:
                 a, b = row["saved"], row["replayed"]
                 for label, xs in (("found", sorted(set(b["found"]) - set(a["found"]))),
