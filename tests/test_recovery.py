@@ -1779,7 +1779,7 @@ def _tank_with_heads(noise: float, seed: int, *, heads: bool = True):
 @pytest.mark.parametrize("noise, seed", [(0.01, 0), (0.01, 1), (0.05, 2), (0.1, 3)])
 def test_a_tanks_heads_are_cut_off_its_fit(noise, seed):
     """Small plant 21 at 1 %: a 0.41 m tank's fit ran into its hemispherical heads, whose points
-    tilted its axis and tripled its rms. Without the heads (:func:`without_heads`) the fit is level,
+    tilted its axis and doubled its rms. Without the heads (:func:`without_heads`) the fit is level,
     its rms near the noise, its ends within 0.15 m of the shell's, the shell's points kept and the
     heads' beyond the knuckles left out."""
     from slicetrack.detection.track_fit import fit_points, without_heads

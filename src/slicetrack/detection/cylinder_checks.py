@@ -409,13 +409,13 @@ def head_ends(fit: CylinderFit, pts: np.ndarray, *, min_drop: float = 0.03, band
     A vessel's or a tank's head curves in from the shell towards the axis, and the fit's inliers
     reach into its first part, where the surface is still within the inlier band: on the small
     plant of seed 21 a 0.41 m tank's fit ran 0.19 and 0.25 m past its shell into the heads, whose
-    points (a third of them where a head faced a scanner) tilted the axis 1.6 degrees and tripled
-    the rms. The points within ``band`` radii of the surface and within ``depth`` radii of an end
-    (a hemispherical head is one radius deep) are binned along the axis (bins of ``max(0.05 m, r /
-    8)``); walking in from each end, a bin whose median distance from the axis is short of the
-    radius by more than ``min_drop`` radii and three standard errors of the median (from the
-    inliers' noise) is head, bins under ``min_points`` points are passed over, and the first other
-    bin ends the walk.
+    points (over a quarter of them, where a head faced a scanner) tilted the axis 1.6 degrees and
+    doubled the rms (0.038 radii, three times the scene's median; 0.018 without them). The points
+    within ``band`` radii of the surface and within ``depth`` radii of an end (a hemispherical head
+    is one radius deep) are binned along the axis (bins of ``max(0.05 m, r / 8)``); walking in from
+    each end, a bin whose median distance from the axis is short of the radius by more than
+    ``min_drop`` radii and three standard errors of the median (from the inliers' noise) is head,
+    bins under ``min_points`` points are passed over, and the first other bin ends the walk.
 
     Parameters
     ----------
