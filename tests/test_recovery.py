@@ -717,21 +717,28 @@ def test_a_horizontal_tank_seen_from_one_side_in_z_slices_is_recovered():
     assert recover_tracks([seen], *args).cylinders == []
 
 
-def _pipe_across_slabs(seed: int):
-    """A horizontal 0.1 m pipe along y, seen from below one side (an arc of 120 degrees) at 10 %
-    noise, centred in a z slab so that the slabs hold its middle band and graze its top and bottom
-    (a floor at z = 1 fixes the slabs' phase). Returns ``(xyz, slicing result, track)``."""
-    rng = np.random.default_rng(seed)
-    r, zc = 0.1, 1.55
-    p = cylinder_surface((0.0, 1.0, zc), (0.0, 4.0, zc), r, 600.0, rng)
+def _pipe_along_y(rng, r: float, *, y: tuple[float, float], density: float, arc: tuple[float, float],
+                  noise: float, extra: list | None = None, zc: float = 1.55):
+    """A horizontal pipe of radius ``r`` along y at ``x = 0, z = zc`` (with ``extra`` points of its
+    own: a flange), seen over ``arc`` degrees around it (0 towards -x, up positive) with Gaussian
+    noise of ``noise`` radii, above a floor at z = 1 that fixes the z slabs' phase, sliced along z.
+    Returns ``(xyz, slicing result, the pipe's track)``."""
+    p = np.vstack([cylinder_surface((0.0, y[0], zc), (0.0, y[1], zc), r, density, rng)] + (extra or []))
     up = np.degrees(np.arctan2(p[:, 2] - zc, -p[:, 0]))
-    p = p[(up > -90) & (up < 30)]
-    p = p + rng.normal(0, 0.1 * r, p.shape)
-    floor = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(0, 5, 4000), np.full(4000, 1.0)]
+    p = p[(up > arc[0]) & (up < arc[1])]
+    p = p + rng.normal(0, noise * r, p.shape)
+    floor = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(0, y[1] + 1.0, 4000), np.full(4000, 1.0)]
     xyz = np.concatenate([p, floor]).astype(np.float32)
     result = slice_cloud(PointCloud(xyz), params=SliceParams())
     owner = np.r_[np.ones(len(p), int), np.zeros(len(floor), int)]
     return xyz, result, gt_track(result, xyz, owner, 1, variant=True)
+
+
+def _pipe_across_slabs(seed: int):
+    """A horizontal 0.1 m pipe along y, seen from below one side (an arc of 120 degrees) at 10 %
+    noise, centred in a z slab so that the slabs hold its middle band and graze its top and bottom.
+    Returns ``(xyz, slicing result, track)``."""
+    return _pipe_along_y(np.random.default_rng(seed), 0.1, y=(1.0, 4.0), density=600.0, arc=(-90, 30), noise=0.1)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -1856,17 +1863,11 @@ def test_the_flanges_of_the_fit_before_a_refit_across_the_gaps_still_cut_the_run
 
     rng = np.random.default_rng(29)
     r, zc, yf = 0.1, 1.55, 2.0
-    pipe = cylinder_surface((0.0, 0.5, zc), (0.0, 3.5, zc), r, 6000.0, rng)
     rim = cylinder_surface((0.0, yf - 0.04, zc), (0.0, yf + 0.04, zc), 0.16, 20000.0, rng)
     rho, phi = np.sqrt(rng.uniform(r ** 2, 0.16 ** 2, 3000)), rng.uniform(0, 2 * np.pi, 3000)
     faces = np.c_[rho * np.cos(phi), np.where(np.arange(3000) % 2, yf - 0.04, yf + 0.04), zc + rho * np.sin(phi)]
-    p = np.vstack([pipe, rim, faces])
-    up = np.degrees(np.arctan2(p[:, 2] - zc, -p[:, 0]))
-    p = p[(up > -150) & (up < 150)] + rng.normal(0, 0.01 * r, (int(((up > -150) & (up < 150)).sum()), 3))
-    floor = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(0, 4, 4000), np.full(4000, 1.0)]
-    xyz = np.concatenate([p, floor]).astype(np.float32)
-    result = slice_cloud(PointCloud(xyz), params=SliceParams())
-    track = gt_track(result, xyz, np.r_[np.ones(len(p), int), np.zeros(len(floor), int)], 1, variant=True)
+    xyz, result, track = _pipe_along_y(rng, r, y=(0.5, 3.5), density=6000.0, arc=(-150, 150), noise=0.01,
+                                       extra=[rim, faces], zc=zc)
     args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
 
     def ends(rec):
@@ -1896,16 +1897,9 @@ def test_a_refit_across_the_gaps_that_confirms_the_slabs_circle_leaves_the_fit_a
     0 the new fit is taken."""
     from slicetrack.detection.track_fit import FramePoints, _refit_across_gaps, fit_points, track_points
 
-    rng = np.random.default_rng(12)
     r, zc = 0.08, 1.55
-    p = cylinder_surface((0.0, 0.5, zc), (0.0, 3.5, zc), r, 6000.0, rng)
-    up = np.degrees(np.arctan2(p[:, 2] - zc, -p[:, 0]))
-    p = p[(up > -150) & (up < 150)]
-    p = p + rng.normal(0, 0.01 * r, p.shape)
-    floor = np.c_[rng.uniform(-1, 1, 4000), rng.uniform(0, 4, 4000), np.full(4000, 1.0)]
-    xyz = np.concatenate([p, floor]).astype(np.float32)
-    result = slice_cloud(PointCloud(xyz), params=SliceParams())
-    track = gt_track(result, xyz, np.r_[np.ones(len(p), int), np.zeros(len(floor), int)], 1, variant=True)
+    xyz, result, track = _pipe_along_y(np.random.default_rng(12), r, y=(0.5, 3.5), density=6000.0, arc=(-150, 150),
+                                       noise=0.01, zc=zc)
     fp = FramePoints(xyz, result.mapping, result.offsets, result.indices, between=between_slices(xyz, result.mapping))
     idx = track_points(track, fp)
     rec = fit_points(idx, xyz, (("z", 1),), "variant", 0.9, RecoveryParams(), axis=(0, 1, 0), centre=(0, 0, zc),
