@@ -14,13 +14,13 @@ deterministic, so its tracks are the detection's own), every track is recovered 
 recovery parameters changed by ``--set`` (``RecoveryParams`` field names; ``fit.NAME`` for the fit's
 ``CylinderFitParams``; fields the detection's ``run.json`` lacks, added since it was made, take
 their current defaults, and the fields it holds keep its values: each whose default has changed
-since is listed under the scene, to be ``--set`` for the change to be measured), the fits are fused and checked as ``detect`` does, and the cylinders are
-scored against the truth: strict recall, recall over all and precision, beside the detection's own
-``cylinders.json`` scored the same way. Without ``--set``, and with the code the detection was made
-with, the replay gives the detection's cylinders exactly (the ``same`` column says whether it
-does; tests/test_detect_cli.py checks it): that is what makes a replayed
-change's figures stand for a detection run with it, at a fraction of the time (the proposals are
-three quarters of a detection).
+since is listed under the scene, to be ``--set`` for the change to be measured), the fits are
+fused and checked as ``detect`` does, and the cylinders are scored against the truth: strict
+recall, recall over all and precision, beside the detection's own ``cylinders.json`` scored the
+same way. Without ``--set``, and with the code the detection was made with, the replay gives the
+detection's cylinders exactly (the ``same`` column says whether it does; tests/test_detect_cli.py
+checks it): that is what makes a replayed change's figures stand for a detection run with it, at
+a fraction of the time (the proposals are three quarters of a detection).
 
 ``--diff`` lists, per scene, the truth cylinders found or lost and the false detections added or
 gone against the detection. Figures go to stdout and ``benchmarks/out/recovery.json``.
@@ -92,14 +92,9 @@ def stale_fields(base: dict, sets: dict[str, object]) -> list[str]:
     from slicetrack.detection.recovery import RecoveryParams
 
     today = asdict(RecoveryParams())
-    out = []
-    for group, saved, now, prefix in (("", base, today, ""), ("fit", base.get("fit", {}), today["fit"], "fit.")):
-        for k, v in saved.items():
-            if k == "fit" and not group or k not in now or prefix + k in sets:
-                continue
-            if _tuple(v) != _tuple(now[k]):
-                out.append(f"{prefix}{k}={v!r} (today {now[k]!r})")
-    return out
+    pairs = [(k, v, today.get(k)) for k, v in base.items() if k != "fit" and k in today]
+    pairs += [(f"fit.{k}", v, today["fit"].get(k)) for k, v in base.get("fit", {}).items() if k in today["fit"]]
+    return [f"{k}={v!r} (today {now!r})" for k, v, now in pairs if k not in sets and _tuple(v) != _tuple(now)]
 
 
 def _tuple(v):

@@ -452,11 +452,8 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
             # across its flange, the pipes on either side fused as one). They are measured from the
             # new radius, by the collar rule too: from the old, narrower one a tee's collar is a
             # ring (medium plant 28 at 3 %: a 0.125 m pipe fitted at 0.114 m, cut at its tee)
-            wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
-                                 _between(before.fit, frame_points, rp, track))
-            brk = _flanges(replace(before.fit, radius=rec.fit.radius), np.asarray(xyz[wide], dtype=np.float64),
-                           replace(rp, flange_not_collar=True))
-            known = before.fit.p0 + brk[:, None] * before.fit.axis
+            known = _run_flanges(before.fit, track, frame_points, replace(rp, flange_not_collar=True),
+                                 radius=rec.fit.radius)
     if rec.ok and rp.min_end_share > 0 and not track.variant:
         # (a variant track's frames cross its pipe: its first and last slices graze the pipe's
         # sides, they do not reach past its ends)
@@ -466,10 +463,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         if (head or tail) and rp.split_at_flanges and rec.fit.radius <= rp.max_flange_pipe_radius:
             # a flange's slice holds few of the pipe's inliers too, and may be among the frames
             # left out: the flanges are looked for on the whole run, and kept with what is left
-            wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
-                                 _between(rec.fit, frame_points, rp, track))
-            brk = _flanges(rec.fit, np.asarray(xyz[wide], dtype=np.float64), rp)
-            known = rec.fit.p0 + brk[:, None] * rec.fit.axis
+            known = _run_flanges(rec.fit, track, frame_points, rp)
         if head or tail:
             trimmed = trimmed_track(track, head, tail)
             again = fit_points(track_points(trimmed, frame_points, margin=rp.margin), xyz, key, track.orientation,
@@ -575,6 +569,18 @@ def _flanges(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> np.ndarra
     """:func:`.flange_breaks` of a fit's run with the rules ``rp`` asks for."""
     return flange_breaks(fit, pts, must_end=rp.flange_must_end, surface_rms=fit.rms if rp.flange_thickness else None,
                          not_flat=rp.flange_not_flat, not_collar=rp.flange_not_collar)
+
+
+def _run_flanges(fit: CylinderFit, track: Track, frame_points: FramePoints, rp: RecoveryParams, *,
+                 radius: float | None = None) -> np.ndarray:
+    """(k, 3) the flanges on ``fit``'s axis among the points of ``track``'s whole run (its boxes
+    grown by their size, and between the slabs), the rings measured from ``radius`` (the fit's own
+    when None): those a later fit of the run keeps (``known`` of :func:`_split`)."""
+    wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
+                         _between(fit, frame_points, rp, track))
+    at = fit if radius is None else replace(fit, radius=radius)
+    brk = _flanges(at, np.asarray(frame_points.xyz[wide], dtype=np.float64), rp)
+    return fit.p0 + brk[:, None] * fit.axis
 
 
 def _between(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams, track: Track | None = None
