@@ -1464,6 +1464,73 @@ def test_a_tracks_points_in_the_gaps_are_those_inside_its_boxes_beside_its_frame
     assert len(FramePoints(xyz, m, result.offsets, result.indices).gaps_of(track)) == 0
 
 
+def test_the_points_around_an_axis_are_those_of_the_slabs_and_gaps_within_reach(scene):
+    """``FramePoints.around``: every point of a slab or a gap within ``reach`` of a fit's axis, over
+    its length and ``beyond`` past its ends, read frame by frame in rectangles of pixels; the same
+    points as measuring every point of the slabs and gaps, for a level, an oblique and a vertical
+    axis (the scene's three cylinders), with and without the gaps."""
+    from slicetrack.detection.cylinder_checks import axial_radial
+    from slicetrack.detection.track_fit import FramePoints
+    from slicetrack.geometry.cylinder_fit import CylinderFit
+
+    cloud, result, _, cyls = scene
+    m = result.mapping
+    xyz = cloud.xyz
+    between = between_slices(xyz, m)
+    sliced = np.unique(result.indices.astype(np.int64))
+    gaps = np.unique(between[1].astype(np.int64))
+    for a, b, r in cyls:
+        fit = CylinderFit(ok=True, reason="", p0=np.asarray(a, float), p1=np.asarray(b, float), radius=r)
+        reach = 2.2 * r + 0.02
+        for source, pool in ((FramePoints(xyz, m, result.offsets, result.indices, between=between),
+                              np.union1d(sliced, gaps)),
+                             (FramePoints(xyz, m, result.offsets, result.indices), sliced)):
+            t, off, _ = axial_radial(np.asarray(xyz[pool], np.float64), fit)
+            want = pool[(off <= reach) & (t >= -0.05) & (t <= fit.length + 0.05)]
+            got = source.around(fit, reach=reach)
+            assert len(want) > 200 and np.array_equal(got, want), (a, b, len(got), len(want))
+
+
+def _two_level_pipes_and_flange(rng, *, r=0.2, rf=0.32, yf=3.5, noise=0.03):
+    """Two pipes of radius ``r`` end to end along y at x = 0, z = 1.55 (y 0.5 to ``yf`` to 6.5) and
+    the flange between them (rim of radius ``rf``, 0.1 m long, and its faces), seen from -x (over
+    180 degrees) with ``noise`` radii of noise, over a floor at z = 1, sliced along z; and a track
+    of the middle three of the seven slabs the pipes and flange cross: the tracker follows a level
+    pipe's strip in the slabs that hold it best (medium plant 31 at 3 %: its tracks of the 0.2 m
+    pipes 17 and 18 held two and three of the flange's). Returns ``(xyz, slicing result, track)``."""
+    from slicetrack.detection.track_fit import trimmed_track
+
+    rim = cylinder_surface((0.0, yf - 0.05, 1.55), (0.0, yf + 0.05, 1.55), rf, 6000.0, rng)
+    n = 3000
+    rho, phi = np.sqrt(rng.uniform(r ** 2, rf ** 2, n)), rng.uniform(0, 2 * np.pi, n)
+    faces = np.c_[rho * np.cos(phi), np.where(np.arange(n) % 2, yf - 0.05, yf + 0.05), 1.55 + rho * np.sin(phi)]
+    xyz, result, track = _pipe_along_y(rng, r, y=(0.5, 6.5), density=3000.0, arc=(-90, 90), noise=noise,
+                                       extra=[rim, faces])
+    assert len(track.frames) == 7
+    return xyz, result, trimmed_track(track, 2, 2)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_a_level_runs_flange_is_read_from_all_the_points_around_its_axis(seed):
+    """``flanges_around_across``: a track of three of the seven slabs two level 0.2 m pipes on one
+    line and their flange cross sees the flange's rim in a few sectors only among its points, and
+    the two pipes were fitted as one run across it; with every point of the slabs and gaps around
+    the axis the run is cut at the flange."""
+    xyz, result, track = _two_level_pipes_and_flange(np.random.default_rng(seed))
+    args = (xyz, np.zeros(3), result.mapping, result.offsets, result.indices)
+
+    def spans(params):
+        return sorted((min(c.p0[1], c.p1[1]), max(c.p0[1], c.p1[1]))
+                      for c in recover_tracks([track], *args, params=params).cylinders)
+
+    blind = spans(RecoveryParams(flanges_around_across=False))
+    assert len(blind) == 1 and blind[0][0] < 3.0 and blind[0][1] > 4.0, blind
+    cut = spans(RecoveryParams())
+    assert len(cut) == 2, cut
+    assert cut[0][1] == pytest.approx(3.45, abs=0.1) and cut[1][0] == pytest.approx(3.55, abs=0.1), cut
+    assert cut[0][0] < 0.7 and cut[1][1] > 6.3, cut
+
+
 def _crop(name: str):
     """A crop of a detection in ``tests/data``: its points in mm from ``base`` with their frames, its
     ``slices.json`` and its variant tracks' rows (frame, id, box): ``(xyz, mapping, offsets, indices,

@@ -147,6 +147,13 @@ class RecoveryParams:
         and its flange's wider ring at different angles around the axis, so the ring seemed to lie
         where the pipe was not seen (medium plant 27: a rack pipe's flange in 5 of 12 sectors, the
         pipe in 9).
+    flanges_around_across : bool
+        For runs more than 60 degrees from the slicing axis, look for flanges among every point of
+        the slabs and gaps within 2.2 radii + 2 cm of the axis, not only those in the track's boxes
+        (grown by their size): a level pipe's track follows its strip in a slab or two, where a
+        flange's rim is two short arcs on either side (medium plant 31 at 3 %: the flange between
+        two 0.2 m pipes on one line lay in 2 of 12 sectors among each track's points, in 6 among
+        all the points around the axis, and the two pipes were fitted as one 13 m run).
     flange_must_end : bool
         A ring counts as a flange only where it ends along the axis as a flange does (at most half
         a radius long, :func:`.flange_breaks`): two parallel rack pipes either side of a pipe, as
@@ -304,6 +311,7 @@ class RecoveryParams:
     split_at_flanges: bool = True
     flanges_between_slabs: bool = True
     flanges_across_gaps: bool = True
+    flanges_around_across: bool = True
     flange_must_end: bool = True
     flange_thickness: bool = True
     flange_not_flat: bool = True

@@ -136,6 +136,69 @@ class FramePoints:
         t, off, _ = axial_radial(np.asarray(self.xyz[idx], dtype=np.float64), fit)
         return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
 
+    def around(self, fit: CylinderFit, *, reach: float, beyond: float = 0.05) -> np.ndarray:
+        """Indices of the points of every slab, and of the gaps between them when kept, within
+        ``reach`` metres of a fit's axis, over its length and ``beyond`` past each end; increasing.
+
+        Each frame (and gap) near enough to the axis is read once, in the rectangle of pixels that
+        holds the part of the axis within ``reach`` of it, grown by ``reach`` (:meth:`rect`); the
+        points are then kept by their distance from the axis. Meant for runs across the slicing
+        axis, which cross few frames: along one, :meth:`along` and the track's boxes are cheaper.
+        """
+        m = self.mapping
+        a, d = fit.axis, np.asarray(m.axis, np.float64)
+        p0 = fit.p0 - beyond * a
+        length = fit.length + 2 * beyond
+        c0, ad = float(p0 @ d), float(a @ d)
+        grow = reach / m.pixel + 1
+        out = []
+        for source, centre, half in ((self, 0.0, m.half_width), (self.between, 0.5 * m.interval,
+                                                                 0.5 * m.interval - m.half_width)):
+            if source is None:
+                continue
+            lo_c, hi_c = sorted((c0, c0 + ad * length))
+            k0 = max(1, int(np.ceil((lo_c - reach - half - m.c_min - centre) / m.interval)))
+            k1 = min(m.frames, int(np.floor((hi_c + reach + half - m.c_min - centre) / m.interval)))
+            for k in range(k0, k1 + 1):
+                plane = m.c_min + k * m.interval + centre
+                # the stretch of the axis within reach of this plane (all of it for a level axis)
+                if abs(ad) > 1e-9:
+                    ta, tb = sorted(((plane - reach - half - c0) / ad, (plane + reach + half - c0) / ad))
+                    ta, tb = max(ta, 0.0), min(tb, length)
+                    if ta > tb:
+                        continue
+                else:
+                    ta, tb = 0.0, length
+                ends = p0 + np.outer([ta, tb], a)
+                cols = (ends @ m.u - m.a_min) / m.pixel
+                rows = (m.b_max - ends @ m.v) / m.pixel
+                out.append(source.rect(k, (cols.min() - grow, cols.max() + grow),
+                                       (rows.min() - grow, rows.max() + grow)))
+        if not out:
+            return np.zeros(0, np.int64)
+        idx = unique_indices(np.concatenate(out))
+        if not len(idx):
+            return idx
+        t, off, _ = axial_radial(np.asarray(self.xyz[idx], dtype=np.float64), fit)
+        return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
+
+    def rect(self, frame: int, cols: tuple[float, float], rows: tuple[float, float]) -> np.ndarray:
+        """Indices of frame ``frame``'s points whose pixel (clipped to the image, as the slicer
+        clips it) lies in ``cols[0] .. cols[1]`` and ``rows[0] .. rows[1]`` (continuous pixel
+        bounds), increasing. A frame ordered by row is read in the run of those rows only."""
+        m = self.mapping
+        if cols[1] < 0 or rows[1] < 0 or cols[0] > m.width or rows[0] > m.height:
+            return np.zeros(0, np.int64)
+        r0 = int(np.clip(np.floor(rows[0]), 0, m.height - 1))
+        r1 = int(np.clip(np.floor(rows[1]), 0, m.height - 1))
+        starts = self.rows(frame)
+        idx = self.band(frame, starts, r0, r1) if starts is not None else self.get(frame)[0]
+        cc, rr = self.pixels(idx)
+        np.clip(cc, 0, m.width - 1, out=cc)
+        np.clip(rr, 0, m.height - 1, out=rr)
+        keep = ((cc >= np.floor(cols[0])) & (cc <= np.floor(cols[1])) & (rr >= r0) & (rr <= r1))
+        return np.sort(idx[keep].astype(np.int64))
+
     def gaps_of(self, track: Track, *, margin: int = 1, grow: float = 0.0) -> np.ndarray:
         """Indices of the points between the slabs inside a track's boxes, increasing (empty without
         the gaps' points).
@@ -485,9 +548,10 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         rec, around = extend_run(rec, frames, frame_points, rp)
     if not rec.ok or not rp.split_at_flanges:
         return [rec]
-    # the flanges are looked for around the frames the run was followed into too
-    wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0), around)
-    return _split(rec, union_indices(wide, _between(rec.fit, frame_points, rp, track)), xyz, rp, known=known)
+    # the flanges are looked for around the frames the run was followed into too, and among all the
+    # points around a run across the slicing axis
+    known = np.concatenate([known, _across_flanges(rec.fit, frame_points, rp)])
+    return _split(rec, _ring_points(rec.fit, track, frame_points, rp, around=around), xyz, rp, known=known)
 
 
 def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_points: FramePoints,
@@ -573,13 +637,44 @@ def _flanges(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> np.ndarra
 
 def _run_flanges(fit: CylinderFit, track: Track, frame_points: FramePoints, rp: RecoveryParams, *,
                  radius: float | None = None) -> np.ndarray:
-    """(k, 3) the flanges on ``fit``'s axis among the points of ``track``'s whole run (its boxes
-    grown by their size, and between the slabs), the rings measured from ``radius`` (the fit's own
-    when None): those a later fit of the run keeps (``known`` of :func:`_split`)."""
-    wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
-                         _between(fit, frame_points, rp, track))
+    """(k, 3) the flanges on ``fit``'s axis among the points of ``track``'s whole run
+    (:func:`_ring_points`; and around it, :func:`_across_flanges`), the rings measured from
+    ``radius`` (the fit's own when None): those a later fit of the run keeps (``known`` of
+    :func:`_split`)."""
+    wide = _ring_points(fit, track, frame_points, rp)
     at = fit if radius is None else replace(fit, radius=radius)
     brk = _flanges(at, np.asarray(frame_points.xyz[wide], dtype=np.float64), rp)
+    return np.concatenate([fit.p0 + brk[:, None] * fit.axis, _across_flanges(at, frame_points, rp)])
+
+
+def _ring_points(fit: CylinderFit, track: Track, frame_points: FramePoints, rp: RecoveryParams, *,
+                 around: np.ndarray | None = None) -> np.ndarray:
+    """The points a run's flanges are looked for among, increasing: ``track``'s boxes grown by
+    their size, ``around`` (those of the frames the run was followed into) and the points between
+    the slabs (:func:`_between`)."""
+    wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
+                         _between(fit, frame_points, rp, track))
+    return wide if around is None or not len(around) else union_indices(wide, around)
+
+
+def _across_flanges(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams) -> np.ndarray:
+    """(k, 3) the flanges on the axis of a run more than 60 degrees from the slicing axis among
+    every point of the slabs and gaps within 2.2 radii + 2 cm of it (:meth:`FramePoints.around`;
+    ``rp.flanges_around_across``); none for other runs, for wider ones than
+    ``rp.max_flange_pipe_radius`` and when it is off.
+
+    They add to those found among the track's own points (:func:`_ring_points`), not replace them:
+    all the points around a flange hold its faces too, the annuli between pipe and rim, which make
+    its ring less concentric, and more of the pipe beside it (medium plant 12: an 8 cm rack pipe's
+    flange, found among its track's points, was not among all of them, at 0, 3, 5 and 10 % noise).
+    A tee's collar all round its pipe is among them too: the rings are read with the collar rule
+    (``flange_not_collar``; medium plant 27 at 3 %: a 0.15 m rack pipe was cut at its tee without).
+    """
+    if (not rp.flanges_around_across or fit.radius > rp.max_flange_pipe_radius
+            or abs(float(fit.axis @ frame_points.mapping.axis)) >= _ACROSS_COS):
+        return np.zeros((0, 3))
+    idx = frame_points.around(fit, reach=2.2 * fit.radius + 0.02)
+    brk = _flanges(fit, np.asarray(frame_points.xyz[idx], dtype=np.float64), replace(rp, flange_not_collar=True))
     return fit.p0 + brk[:, None] * fit.axis
 
 
