@@ -1468,7 +1468,8 @@ def test_the_points_around_an_axis_are_those_of_the_slabs_and_gaps_within_reach(
     """``FramePoints.around``: every point of a slab or a gap within ``reach`` of a fit's axis, over
     its length and ``beyond`` past its ends, read frame by frame in rectangles of pixels; the same
     points as measuring every point of the slabs and gaps, for a level, an oblique and a vertical
-    axis (the scene's three cylinders), with and without the gaps."""
+    axis (the scene's three cylinders), with and without the gaps, and from frames not ordered by
+    row (read whole)."""
     from slicetrack.detection.cylinder_checks import axial_radial
     from slicetrack.detection.track_fit import FramePoints
     from slicetrack.geometry.cylinder_fit import CylinderFit
@@ -1479,12 +1480,19 @@ def test_the_points_around_an_axis_are_those_of_the_slabs_and_gaps_within_reach(
     between = between_slices(xyz, m)
     sliced = np.unique(result.indices.astype(np.int64))
     gaps = np.unique(between[1].astype(np.int64))
+    rng = np.random.default_rng(3)
+    shuffled = result.indices.copy()
+    for f in range(1, m.frames + 1):
+        lo, hi = result.offsets[f - 1], result.offsets[f]
+        shuffled[lo:hi] = rng.permutation(shuffled[lo:hi])
+    unordered = FramePoints(xyz, m, result.offsets, shuffled)
+    assert any(unordered.rows(f) is None for f in range(1, m.frames + 1))
     for a, b, r in cyls:
         fit = CylinderFit(ok=True, reason="", p0=np.asarray(a, float), p1=np.asarray(b, float), radius=r)
         reach = 2.2 * r + 0.02
         for source, pool in ((FramePoints(xyz, m, result.offsets, result.indices, between=between),
                               np.union1d(sliced, gaps)),
-                             (FramePoints(xyz, m, result.offsets, result.indices), sliced)):
+                             (FramePoints(xyz, m, result.offsets, result.indices), sliced), (unordered, sliced)):
             t, off, _ = axial_radial(np.asarray(xyz[pool], np.float64), fit)
             want = pool[(off <= reach) & (t >= -0.05) & (t <= fit.length + 0.05)]
             got = source.around(fit, reach=reach)

@@ -170,10 +170,9 @@ class FramePoints:
                 else:
                     ta, tb = 0.0, length
                 ends = p0 + np.outer([ta, tb], a)
-                cols = (ends @ m.u - m.a_min) / m.pixel
-                rows = (m.b_max - ends @ m.v) / m.pixel
-                out.append(source.rect(k, (cols.min() - grow, cols.max() + grow),
-                                       (rows.min() - grow, rows.max() + grow)))
+                col = (ends @ m.u - m.a_min) / m.pixel
+                row = (m.b_max - ends @ m.v) / m.pixel
+                out.append(source.rect(k, (col.min() - grow, col.max() + grow), (row.min() - grow, row.max() + grow)))
         if not out:
             return np.zeros(0, np.int64)
         idx = unique_indices(np.concatenate(out))
@@ -182,21 +181,23 @@ class FramePoints:
         t, off, _ = axial_radial(np.asarray(self.xyz[idx], dtype=np.float64), fit)
         return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
 
-    def rect(self, frame: int, cols: tuple[float, float], rows: tuple[float, float]) -> np.ndarray:
+    def rect(self, frame: int, col_span: tuple[float, float], row_span: tuple[float, float]) -> np.ndarray:
         """Indices of frame ``frame``'s points whose pixel (clipped to the image, as the slicer
-        clips it) lies in ``cols[0] .. cols[1]`` and ``rows[0] .. rows[1]`` (continuous pixel
-        bounds), increasing. A frame ordered by row is read in the run of those rows only."""
+        clips it) lies in columns ``col_span[0] .. col_span[1]`` and rows ``row_span[0] ..
+        row_span[1]`` (continuous pixel bounds), increasing. A frame ordered by row is read in the
+        run of those rows only."""
         m = self.mapping
-        if cols[1] < 0 or rows[1] < 0 or cols[0] > m.width or rows[0] > m.height:
+        (c_lo, c_hi), (r_lo, r_hi) = col_span, row_span
+        if c_hi < 0 or r_hi < 0 or c_lo > m.width or r_lo > m.height:
             return np.zeros(0, np.int64)
-        r0 = int(np.clip(np.floor(rows[0]), 0, m.height - 1))
-        r1 = int(np.clip(np.floor(rows[1]), 0, m.height - 1))
+        r0 = int(np.clip(np.floor(r_lo), 0, m.height - 1))
+        r1 = int(np.clip(np.floor(r_hi), 0, m.height - 1))
         starts = self.rows(frame)
         idx = self.band(frame, starts, r0, r1) if starts is not None else self.get(frame)[0]
         cc, rr = self.pixels(idx)
         np.clip(cc, 0, m.width - 1, out=cc)
         np.clip(rr, 0, m.height - 1, out=rr)
-        keep = ((cc >= np.floor(cols[0])) & (cc <= np.floor(cols[1])) & (rr >= r0) & (rr <= r1))
+        keep = (cc >= np.floor(c_lo)) & (cc <= np.floor(c_hi)) & (rr >= r0) & (rr <= r1)
         return np.sort(idx[keep].astype(np.int64))
 
     def gaps_of(self, track: Track, *, margin: int = 1, grow: float = 0.0) -> np.ndarray:
