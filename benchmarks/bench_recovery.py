@@ -23,7 +23,10 @@ checks it): that is what makes a replayed change's figures stand for a detection
 a fraction of the time (the proposals are three quarters of a detection).
 
 ``--diff`` lists, per scene, the truth cylinders found or lost and the false detections added or
-gone against the detection. Figures go to stdout and ``benchmarks/out/recovery.json``.
+gone against the detection. ``--why`` says what each replayed false detection lies on (the
+semantic classes of its points in the synthetic cloud) and, for each strict miss, its points and
+the reasons the fits that would have matched it were refused. Figures go to stdout and
+``benchmarks/out/recovery.json``.
 """
 
 from __future__ import annotations
@@ -101,8 +104,9 @@ def _tuple(v):
     return tuple(v) if isinstance(v, list) else v
 
 
-def replay(detection: str, truth: str, cloud: str, sets: dict[str, object]) -> dict:
-    """One detection replayed (see the module docstring): its figures and cylinders, both ways."""
+def replay(detection: str, truth: str, cloud: str, sets: dict[str, object], *, why: bool = False) -> dict:
+    """One detection replayed (see the module docstring): its figures and cylinders, both ways, and
+    with ``why`` what its false detections lie on and why its strict misses' fits were refused."""
     from slicetrack.datasets.clouds import open_cloud
     from slicetrack.datasets.sequence import SequenceFolder
     from slicetrack.detection.mdp import MDPTracker
@@ -128,13 +132,65 @@ def replay(detection: str, truth: str, cloud: str, sets: dict[str, object]) -> d
                                      sequence=axis_name(axis))
         recovered += good
         failures += bad
-    cylinders, _, _, _ = fuse_and_check(recovered, failures, loaded.xyz, loaded.origin, rp)
+    cylinders, labels, _, refused = fuse_and_check(recovered, failures, loaded.xyz, loaded.origin, rp)
     seconds = time.perf_counter() - t0
     axes = tuple(run["parameters"]["axes"])
     saved = _saved_cylinders(det / "cylinders.json")
-    return {"detection": str(det), "seconds": round(seconds, 1), "sets": {k: repr(v) for k, v in sets.items()},
-            "replayed": score(cylinders, truth, axes), "saved": score(saved, truth, axes),
-            "same": _same(cylinders, saved), "stale": stale_fields(run["parameters"]["recovery"], sets)}
+    row = {"detection": str(det), "seconds": round(seconds, 1), "sets": {k: repr(v) for k, v in sets.items()},
+           "replayed": score(cylinders, truth, axes), "saved": score(saved, truth, axes),
+           "same": _same(cylinders, saved), "stale": stale_fields(run["parameters"]["recovery"], sets)}
+    if why:
+        row["why"] = explain(cylinders, labels, refused, truth, cloud, axes, origin=loaded.origin)
+    return row
+
+
+def explain(cylinders: list, labels: np.ndarray, refused: list, truth: str, cloud: str, axes: tuple, *,
+            origin: np.ndarray) -> dict:
+    """What the false detections lie on and why the strict misses were not found.
+
+    Returns ``{"false": [...], "missed": [...]}``: per false detection its place (:func:`_key`),
+    its labelled points and their count per semantic class of the synthetic cloud (most first) and
+    per instance (the truth cylinder it is a piece of, when one holds most of them); per strict
+    miss its id, radius, its points in the cloud and the reasons of the refused fits that satisfy
+    the matching rule against it.
+    """
+    from slicetrack.datasets.clouds import read_cloud
+    from slicetrack.datasets.cylinders_file import read_truth_cylinders
+    from slicetrack.evaluation.cylinders import evaluate_cylinders
+    from slicetrack.geometry.cylinders import Cylinder, admissible_matrix
+
+    meta = json.loads(Path(truth).read_text(encoding="utf-8"))
+    names = meta.get("semantic_names", {})
+    ref = [Cylinder.from_json(r) for r in read_truth_cylinders(truth)]
+    ev = evaluate_cylinders(cylinders, ref, slicing_axes=axes)
+    fields_ = read_cloud(cloud).fields
+    semantic, instance = np.asarray(fields_["semantic"]), np.asarray(fields_["instance"])
+    by_id = {c.id: c for c in cylinders}
+    labels = np.asarray(labels)
+
+    def counted(values: np.ndarray) -> list[tuple[int, int]]:
+        v, n = np.unique(values, return_counts=True)
+        return [(int(a), int(b)) for a, b in sorted(zip(v, n), key=lambda x: -x[1])]
+
+    def name(k: int) -> str:
+        return str(names.get(str(k), k)) if isinstance(names, dict) else str(names[k])
+
+    false = []
+    for fid in ev.false_ids:
+        on = labels == fid
+        false.append({"where": _key(by_id[fid]), "points": int(on.sum()),
+                      "classes": [(name(k), n) for k, n in counted(semantic[on])],
+                      "instances": counted(instance[on])[:3]})
+    fits = [(r.reason, r.fit) for r in refused if r.fit is not None and np.all(np.isfinite(r.fit.p0))
+            and np.all(np.isfinite(r.fit.p1)) and r.fit.length > 0 and np.isfinite(r.fit.radius)]
+    strict = [c for c in ref if c.id in set(ev.missed_strict)]
+    hits = (admissible_matrix([Cylinder(id=i + 1, p0=f.p0 + origin, p1=f.p1 + origin, radius=f.radius)
+                               for i, (_, f) in enumerate(fits)], strict)
+            if fits and strict else np.zeros((len(fits), len(strict)), bool))
+    points = np.bincount(instance[instance > 0].astype(np.int64)) if np.any(instance > 0) else np.zeros(1, int)
+    missed = [{"id": c.id, "radius": c.radius, "points": int(points[c.id]) if c.id < len(points) else 0,
+               "refused": [fits[i][0] for i in np.flatnonzero(hits[:, j])]} for j, c in enumerate(strict)]
+    return {"false": false, "missed": missed}
 
 
 def _saved_cylinders(path: Path) -> list:
@@ -209,6 +265,8 @@ def main() -> int:
     ap.add_argument("--cloud", default=None, help="the cloud (default: cloud.ply beside the detection folder)")
     ap.add_argument("--workers", type=int, default=2, help="detections replayed at once (processes)")
     ap.add_argument("--diff", action="store_true", help="list what changed against the saved detection")
+    ap.add_argument("--why", action="store_true",
+                    help="what the false detections lie on, and why the strict misses' fits were refused")
     args = ap.parse_args()
     sets = parse_sets(args.sets)
     recovery_params({}, sets)                       # a misspelt name fails before any work
@@ -216,7 +274,7 @@ def main() -> int:
     print(f"{'detection':<44} {'saved':>21} {'replayed':>21} {'same':>5} {'s':>6}")
     rows = []
     with ProcessPoolExecutor(max(1, args.workers)) as ex:
-        futures = [ex.submit(replay, d, t, c, sets) for d, t, c in jobs]
+        futures = [ex.submit(replay, d, t, c, sets, why=args.why) for d, t, c in jobs]
         for fut in futures:
             row = fut.result()
             rows.append(row)
@@ -234,6 +292,14 @@ def main() -> int:
                                   ("false gone", sorted(set(a["false"]) - set(b["false"])))):
                     if xs:
                         print(f"    {label}: {', '.join(map(str, xs))}")
+            if args.why:
+                for f in row["why"]["false"]:
+                    classes = ", ".join(f"{k} {n}" for k, n in f["classes"])
+                    print(f"    false {f['where']}: {f['points']} points ({classes}); instances "
+                          f"{', '.join(f'{k}: {n}' for k, n in f['instances'])}")
+                for m in row["why"]["missed"]:
+                    refused = "; ".join(m["refused"]) or "no refused fit matches it"
+                    print(f"    missed {m['id']} (r {m['radius']:.3f} m, {m['points']} points): {refused}")
     totals = {k: sum(len(r[k]["false"]) for r in rows) for k in ("saved", "replayed")}
     print(f"false detections over the {len(rows)} detections: saved {totals['saved']}, "
           f"replayed {totals['replayed']}")

@@ -188,3 +188,13 @@ def test_the_recovery_benchmark_replays_a_detection_exactly(out):
     assert row["same"] and row["replayed"] == row["saved"] and row["saved"]["n_detected"] > 0
     thin = replay(*args, {"max_radius": 0.02})
     assert not thin["same"] and thin["replayed"]["n_detected"] < row["saved"]["n_detected"]
+    # --why: the strict misses the bound made are explained by the refused fits that match them,
+    # and every false detection by the classes of its points
+    why = replay(*args, {"max_radius": 0.02}, why=True)["why"]
+    found = set(row["replayed"]["found"])
+    made = [m for m in why["missed"] if m["id"] in found]
+    assert made and all(m["points"] > 0 for m in made)
+    assert any(any("above 0.02 m" in r for r in m["refused"]) for m in made), made
+    assert len(why["false"]) == len(thin["replayed"]["false"])
+    for f in why["false"]:
+        assert f["points"] == sum(n for _, n in f["classes"]) > 0 and f["where"] in thin["replayed"]["false"]
