@@ -150,13 +150,13 @@ class FramePoints:
         p0 = fit.p0 - beyond * a
         length = fit.length + 2 * beyond
         c0, ad = float(p0 @ d), float(a @ d)
+        lo_c, hi_c = sorted((c0, c0 + ad * length))
         grow = reach / m.pixel + 1
         out = []
         for source, centre, half in ((self, 0.0, m.half_width), (self.between, 0.5 * m.interval,
                                                                  0.5 * m.interval - m.half_width)):
             if source is None:
                 continue
-            lo_c, hi_c = sorted((c0, c0 + ad * length))
             k0 = max(1, int(np.ceil((lo_c - reach - half - m.c_min - centre) / m.interval)))
             k1 = min(m.frames, int(np.floor((hi_c + reach + half - m.c_min - centre) / m.interval)))
             for k in range(k0, k1 + 1):
@@ -552,7 +552,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
     # the flanges are looked for around the frames the run was followed into too, and among all the
     # points around a run across the slicing axis
     known = np.concatenate([known, _across_flanges(rec.fit, frame_points, rp)])
-    return _split(rec, _ring_points(rec.fit, track, frame_points, rp, around=around), xyz, rp, known=known)
+    return _split(rec, _ring_points(rec.fit, track, frame_points, rp, followed=around), xyz, rp, known=known)
 
 
 def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_points: FramePoints,
@@ -639,23 +639,24 @@ def _flanges(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> np.ndarra
 def _run_flanges(fit: CylinderFit, track: Track, frame_points: FramePoints, rp: RecoveryParams, *,
                  radius: float | None = None) -> np.ndarray:
     """(k, 3) the flanges on ``fit``'s axis among the points of ``track``'s whole run
-    (:func:`_ring_points`; and around it, :func:`_across_flanges`), the rings measured from
-    ``radius`` (the fit's own when None): those a later fit of the run keeps (``known`` of
-    :func:`_split`)."""
+    (:func:`_ring_points`), the rings measured from ``radius`` (the fit's own when None): those a
+    later fit of the run keeps (``known`` of :func:`_split`). (Those among all the points around a
+    run across the slicing axis, :func:`_across_flanges`, are read from the last fit of the run,
+    whatever was trimmed or refitted before.)"""
     wide = _ring_points(fit, track, frame_points, rp)
     at = fit if radius is None else replace(fit, radius=radius)
     brk = _flanges(at, np.asarray(frame_points.xyz[wide], dtype=np.float64), rp)
-    return np.concatenate([fit.p0 + brk[:, None] * fit.axis, _across_flanges(at, frame_points, rp)])
+    return fit.p0 + brk[:, None] * fit.axis
 
 
 def _ring_points(fit: CylinderFit, track: Track, frame_points: FramePoints, rp: RecoveryParams, *,
-                 around: np.ndarray | None = None) -> np.ndarray:
+                 followed: np.ndarray | None = None) -> np.ndarray:
     """The points a run's flanges are looked for among, increasing: ``track``'s boxes grown by
-    their size, ``around`` (those of the frames the run was followed into) and the points between
-    the slabs (:func:`_between`)."""
+    their size, ``followed`` (those around the axis in the frames the run was followed into,
+    :func:`extend_run`) and the points between the slabs (:func:`_between`)."""
     wide = union_indices(track_points(track, frame_points, margin=rp.margin, grow=1.0),
                          _between(fit, frame_points, rp, track))
-    return wide if around is None or not len(around) else union_indices(wide, around)
+    return wide if followed is None or not len(followed) else union_indices(wide, followed)
 
 
 def _across_flanges(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryParams) -> np.ndarray:
