@@ -212,6 +212,27 @@ def test_degenerate_inputs_are_returned_failures(name):
         fit.to_cylinder(1)
 
 
+def test_a_fit_running_off_on_a_plate_stops_early_and_fails_as_it_would_have():
+    """A cylinder started on a flat plate (1 x 0.3 m, 3 mm noise) flattens out towards an ever larger
+    radius: the round stops once the radius passes ``runaway_radius`` times the points' extent, and
+    the fit fails as degenerate in fewer evaluations than it took to fail without the bound."""
+    rng = np.random.default_rng(5)
+    n = 800
+    pts = np.column_stack([rng.uniform(0, 1.0, n), rng.uniform(-0.15, 0.15, n), rng.normal(0, 0.003, n)])
+    start = dict(axis=(1, 0, 0), centre=(0.5, 0, -0.2), radius=0.2)
+    bounded = fit_cylinder(pts, **start)
+    free = fit_cylinder(pts, **start, params=CylinderFitParams(runaway_radius=0))
+    assert not bounded.ok and "ran past 100 times the points' extent" in bounded.reason
+    assert not free.ok and "degenerate" in free.reason and free.radius > 100 * 1.05
+    assert bounded.nfev < free.nfev
+    # a true cylinder's fit is the same either way
+    arc, w = arc_points(np.random.default_rng(0), radius=0.1, length=1.0)
+    a, b = fit_cylinder(arc), fit_cylinder(arc, params=CylinderFitParams(runaway_radius=0))
+    assert a.ok and b.ok and a.radius == b.radius and np.array_equal(a.inliers, b.inliers)
+    with pytest.raises(ParameterError, match="runaway-radius"):
+        CylinderFitParams(runaway_radius=-1.0)
+
+
 def test_bad_input_raises():
     with pytest.raises(ParameterError, match=r"\(n, 3\)"):
         fit_cylinder(np.zeros((10, 2)))

@@ -112,3 +112,16 @@ def test_cylinder_least_squares_stops_at_max_nfev_with_status_0():
     pts, model, x0, fs = _cylinder_problem(np.random.default_rng(3), "soft_l1")
     x, nfev, status = cylinder_least_squares(pts, model.frame, x0 * 1.3, f_scale=fs, max_nfev=2)
     assert nfev == 2 and status == 0 and np.all(np.isfinite(x))
+
+
+def test_cylinder_least_squares_stops_with_status_minus_2_once_the_radius_passes_max_radius():
+    from slicetrack.geometry.trf import cylinder_least_squares
+
+    pts, model, x0, fs = _cylinder_problem(np.random.default_rng(3), "soft_l1")
+    free = cylinder_least_squares(pts, model.frame, x0, f_scale=fs, max_nfev=200)
+    assert free[2] >= 1                                     # converges at its radius
+    x, nfev, status = cylinder_least_squares(pts, model.frame, x0, f_scale=fs, max_nfev=200,
+                                             max_radius=0.5 * abs(free[0][4]))
+    assert status == -2 and abs(x[4]) > 0.5 * abs(free[0][4]) and nfev < free[1]
+    same = cylinder_least_squares(pts, model.frame, x0, f_scale=fs, max_nfev=200, max_radius=2 * abs(free[0][4]))
+    assert np.array_equal(same[0], free[0]) and same[1:] == free[1:]

@@ -78,6 +78,16 @@ class CylinderFitParams:
     max_points : int
         The initial guess and the least-squares rounds use at most this many of the points (evenly
         spaced in the input order); the inliers, the ends and the rms are computed on all of them.
+    runaway_radius : float
+        A least-squares round stops, and the fit fails as degenerate, once its radius passes this
+        many times the points' extent (the diagonal of their bounding box; 0: never): the cylinder
+        is flattening out on a patch of a plane or a beam's face. Such rounds took every one of the
+        ``max_iterations`` evaluations before failing as not converged: on medium plant 31 at 3 %
+        noise 240 of the recovery's 1 679 rounds, 44 % of its least-squares time. Some come back:
+        at 4 times the extent seven fits of medium plant 777 at 3 % that had run past it converged
+        later on true pipes, at 20 times two. At 100 the ten replayed medium scenes of 2026-12-25
+        keep every cylinder to 1e-9 m, and the recovery of plant 31 takes 20.3 s instead of 24.9 s
+        (plant 12 at 3 %: 23.4 s instead of 25.1 s).
     """
 
     loss: str = "soft_l1"
@@ -93,12 +103,16 @@ class CylinderFitParams:
     elongation: float = 1.5
     max_radius_over_extent: float = 1.0
     max_points: int = 20000
+    runaway_radius: float = 100.0
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
             raise ParameterError(f"cylinder fit loss {self.loss!r}: expected one of {', '.join(LOSSES)}")
         require_positive(self, ("f_scale", "f_scale_fraction", "gate", "inlier_fraction", "inlier_floor",
                                 "elongation", "max_radius_over_extent"), what="cylinder fit")
+        r = self.runaway_radius
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not r >= 0:
+            raise ParameterError(f"cylinder fit runaway-radius {r!r}: must be a number >= 0 (0: never)")
         for name, low in (("max_iterations", 1), ("rounds", 1), ("min_points", 5), ("max_points", 5)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -567,6 +581,8 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
     threshold = params.inlier_threshold
 
     f_scale = min(params.f_scale, params.f_scale_fraction * r0)
+    runaway = (params.runaway_radius * float(np.linalg.norm(full.max(axis=0) - full.min(axis=0)))
+               if params.runaway_radius > 0 else np.inf)
     model = _Model(a0, c0)
     x = np.array([0.0, 0.0, 0.0, 0.0, float(r0)])
     nfev, status = 0, 1
@@ -587,10 +603,13 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
         # least_squares(model.residuals, x, jac=model.jacobian, loss=params.loss, f_scale=f_scale,
         # max_nfev=params.max_iterations, x_scale="jac", method="trf"), compiled
         x_new, used, status = cylinder_least_squares(q[near], model.frame, x, loss=params.loss, f_scale=f_scale,
-                                                     max_nfev=params.max_iterations)
+                                                     max_nfev=params.max_iterations, max_radius=runaway)
         nfev += int(used)
         if not np.all(np.isfinite(x_new)):
             return _fail("degenerate: the fit diverged (non-finite parameters)", n, nfev)
+        if status == -2:
+            return _fail(f"degenerate: the radius ran past {params.runaway_radius:g} times the points' extent "
+                         f"({runaway:.3g} m): a flat patch, not a cylinder", n, nfev, radius=float(abs(x_new[4])))
         x = x_new
         if status <= 0:
             break

@@ -56,12 +56,13 @@ def huber_circle(xy: np.ndarray, start, *, f_scale: float = 1.0, max_nfev: int =
     p = np.ascontiguousarray(xy, np.float64).reshape(-1, 2)
     x0 = np.array(start, np.float64).reshape(3)
     x, _, _ = _trf(_CIRCLE, p, np.zeros((4, 3)), x0, 1, float(f_scale), int(max_nfev), False, False,
-                   1e-8, 1e-8, 1e-8, float(f_scale) ** 2, _HALF[0])
+                   1e-8, 1e-8, 1e-8, float(f_scale) ** 2, _HALF[0], np.inf)
     return x
 
 
 def cylinder_least_squares(points: np.ndarray, frame: np.ndarray, start, *, loss: str = "soft_l1",
-                           f_scale: float = 1.0, max_nfev: int = 200) -> tuple[np.ndarray, int, int]:
+                           f_scale: float = 1.0, max_nfev: int = 200, max_radius: float = np.inf
+                           ) -> tuple[np.ndarray, int, int]:
     """The cylinder minimising a robust loss of the residuals ``distance to axis - radius``, on the
     5-number chart of :class:`~slicetrack.geometry.cylinder_fit` (``x_scale="jac"``).
 
@@ -75,6 +76,10 @@ def cylinder_least_squares(points: np.ndarray, frame: np.ndarray, start, *, loss
     loss : {"linear", "huber", "soft_l1", "cauchy"}
     f_scale : float
     max_nfev : int
+    max_radius : float
+        The iteration stops, with status -2, once an accepted step's radius ``|x4|`` exceeds this
+        (a patch the cylinder flattens out on runs off to ever larger radii, and would spend every
+        one of ``max_nfev`` evaluations doing so). Infinite: SciPy's iteration, step for step.
 
     Returns
     -------
@@ -82,13 +87,14 @@ def cylinder_least_squares(points: np.ndarray, frame: np.ndarray, start, *, loss
     nfev : int
         Residual evaluations.
     status : int
-        SciPy's termination status (0: ``max_nfev`` reached; 1-4 converged).
+        SciPy's termination status (0: ``max_nfev`` reached; 1-4 converged), or -2: the radius ran
+        past ``max_radius``.
     """
     p = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     fr = np.ascontiguousarray(frame, np.float64).reshape(4, 3)
     x0 = np.array(start, np.float64).reshape(5)
     return _trf(_CYLINDER, p, fr, x0, LOSS_CODES[loss], float(f_scale), int(max_nfev), True, True,
-                1e-8, 1e-8, 1e-8, float(f_scale) ** 2, _HALF[0])
+                1e-8, 1e-8, 1e-8, float(f_scale) ** 2, _HALF[0], float(max_radius))
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -361,9 +367,10 @@ def _trust_region_step(n, m, uf, s, V, delta, alpha, half):  # pragma: no cover 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol,
-         fs2, half):  # pragma: no cover - compiled
+         fs2, half, max_radius):  # pragma: no cover - compiled
     """SciPy's trf_no_bounds, tr_solver "exact": (x, nfev, status). ``tall``: the SVD of the scaled
-    Jacobian through its QR factorisation (SciPy takes it directly)."""
+    Jacobian through its QR factorisation (SciPy takes it directly). A cylinder whose accepted
+    radius ``|x[4]|`` passes ``max_radius`` stops there, with status -2."""
     x = x0.copy()
     n = len(x)
     f = _residuals(kind, p, fr, x)
@@ -446,6 +453,8 @@ def _trf(kind, p, fr, x0, loss, fs, max_nfev, jac_scale, tall, ftol, xtol, gtol,
             x = x_new
             f = f_new
             cost = cost_new
+            if kind == _CYLINDER and abs(x[4]) > max_radius:
+                return x, nfev, -2
             J = _jacobian(kind, p, fr, x)
             _robust(loss, J, f, fs, fs2)
             g = np.dot(J.T, f)
