@@ -85,8 +85,8 @@ class CylinderFitParams:
         ``max_iterations`` evaluations before failing as not converged: on medium plant 31 at 3 %
         noise 240 of the recovery's 1 679 rounds, 44 % of its least-squares time. Some come back:
         at 4 times the extent seven fits of medium plant 777 at 3 % that had run past it converged
-        later on true pipes, at 20 times two. At 100 the ten replayed medium scenes of 2026-12-25
-        keep every cylinder to 1e-9 m, and the recovery of plant 31 takes 20.3 s instead of 24.9 s
+        later on true pipes, at 20 times two. At 100 the thirteen medium scenes of the benchmark
+        keep every cylinder to 1e-9 m (replayed on 2026-12-25), and the recovery of plant 31 takes 20.3 s instead of 24.9 s
         (plant 12 at 3 %: 23.4 s instead of 25.1 s).
     """
 
