@@ -1983,3 +1983,33 @@ def test_a_refit_across_the_gaps_that_confirms_the_slabs_circle_leaves_the_fit_a
     assert _refit_across_gaps(rec, idx, track, fp, RecoveryParams()) is rec
     taken = _refit_across_gaps(rec, idx, track, fp, RecoveryParams(refit_min_change=0.0))
     assert taken is not rec and taken.ok and len(taken.points) > len(rec.points)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_axial_radial_is_the_numpy_formula_and_can_leave_the_angles_out(dtype):
+    """``axial_radial``'s compiled pass gives the axial positions, distances and angles of the
+    plain numpy formula (to rounding), from float32 points as from their float64 copy, and without
+    angles when asked."""
+    from slicetrack.detection.cylinder_checks import across_frame, axial_radial
+
+    rng = np.random.default_rng(11)
+    fit = fit_cylinder(cylinder_surface((0.3, -0.2, 0.1), (1.0, 2.0, 1.5), 0.2, 4000, rng))
+    assert fit.ok
+    pts = (rng.normal(size=(3000, 3)) + 1).astype(dtype)
+    q = pts.astype(np.float64) - fit.p0
+    t = q @ fit.axis
+    perp = q - t[:, None] * fit.axis
+    e1, e2 = across_frame(fit)
+    got = axial_radial(pts, fit)
+    for g, e in zip(got, (t, np.linalg.norm(perp, axis=1), np.arctan2(perp @ e2, perp @ e1))):
+        assert g.dtype == np.float64
+        np.testing.assert_allclose(g, e, rtol=0, atol=1e-12)
+    same = axial_radial(pts.astype(np.float64), fit)
+    for g, s in zip(got, same):
+        np.testing.assert_array_equal(g, s)              # float32 in: the same values as its float64 copy
+    t2, rho2, ang2 = axial_radial(pts, fit, angles=False)
+    np.testing.assert_array_equal(t2, got[0])
+    np.testing.assert_array_equal(rho2, got[1])
+    assert ang2.shape == (0,)
+    empty = axial_radial(np.zeros((0, 3)), fit)
+    assert all(len(v) == 0 for v in empty)

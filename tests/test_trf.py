@@ -125,3 +125,28 @@ def test_cylinder_least_squares_stops_with_status_minus_2_once_the_radius_passes
     assert status == -2 and abs(x[4]) > 0.5 * abs(free[0][4]) and nfev < free[1]
     same = cylinder_least_squares(pts, model.frame, x0, f_scale=fs, max_nfev=200, max_radius=2 * abs(free[0][4]))
     assert np.array_equal(same[0], free[0]) and same[1:] == free[1:]
+
+
+def test_cylinder_residuals_are_the_numpy_formulas_on_the_chart():
+    """``cylinder_residuals``: ``distance to the line - radius`` on the 5-number chart, as the numpy
+    formula gives them (to rounding: that one's dot products go through BLAS)."""
+    from slicetrack.geometry.sampling import orthonormal_frame
+    from slicetrack.geometry.trf import cylinder_residuals
+
+    rng = np.random.default_rng(3)
+    a0 = np.array([0.2, -0.4, 0.9]) / np.linalg.norm([0.2, -0.4, 0.9])
+    u, v, a0 = orthonormal_frame(a0)
+    c0 = np.array([0.5, -1.0, 2.0])
+    frame = np.stack([u, v, a0, c0])
+    x = np.array([0.03, -0.02, 0.1, -0.05, 0.4])
+    pts = rng.normal(size=(5000, 3)) * 2
+    nvec = a0 + x[0] * u + x[1] * v
+    a = nvec / np.linalg.norm(nvec)
+    c = c0 + x[2] * u + x[3] * v
+    w = pts - c
+    expected = np.sqrt(np.clip(np.einsum("ij,ij->i", w, w) - (w @ a) ** 2, 0, None)) - x[4]
+    got = cylinder_residuals(pts, frame, x)
+    assert got.shape == (5000,) and got.dtype == np.float64
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    # a point on the line: distance 0, not the square root of a rounding error below it
+    assert cylinder_residuals(c[None, :] + 3.0 * a, frame, x)[0] == pytest.approx(-x[4], abs=1e-7)

@@ -293,7 +293,7 @@ def _coaxial_overlap(a: CylinderFit, b: CylinderFit) -> bool:
 def on_surface(fit: CylinderFit, pts: np.ndarray) -> np.ndarray:
     """(n,) bool: which of ``pts`` (n, 3) lie on the surface of ``fit`` within its length (radial
     distance from its circle at most max(1 cm, 0.1 radii))."""
-    t, d, _ = axial_radial(np.asarray(pts, float), fit)
+    t, d, _ = axial_radial(np.asarray(pts, float), fit, angles=False)
     return (np.abs(d - fit.radius) <= max(0.01, 0.1 * fit.radius)) & (t >= 0) & (t <= fit.length)
 
 

@@ -133,7 +133,7 @@ class FramePoints:
         idx = np.concatenate(out)
         if not len(idx):
             return idx
-        t, off, _ = axial_radial(np.asarray(self.xyz[idx], dtype=np.float64), fit)
+        t, off, _ = axial_radial(self.xyz[idx], fit, angles=False)
         return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
 
     def around(self, fit: CylinderFit, *, reach: float, beyond: float = 0.05) -> np.ndarray:
@@ -178,7 +178,7 @@ class FramePoints:
         idx = unique_indices(np.concatenate(out))
         if not len(idx):
             return idx
-        t, off, _ = axial_radial(np.asarray(self.xyz[idx], dtype=np.float64), fit)
+        t, off, _ = axial_radial(self.xyz[idx], fit, angles=False)
         return idx[(off <= reach) & (t >= -beyond) & (t <= fit.length + beyond)]
 
     def rect(self, frame: int, col_span: tuple[float, float], row_span: tuple[float, float]) -> np.ndarray:
@@ -293,10 +293,11 @@ class FramePoints:
             return self._rows[frame]
         idx = self.indices[self.offsets[frame - 1]:self.offsets[frame]]
         h = self.mapping.height
-        _, row = self.pixels(idx)
+        row = self.pixels(idx)[1]                  # the columns go at once (the floor's frame: 3.5 M points)
         np.clip(row, 0, h - 1, out=row)
         ordered = len(row) < 2 or bool((row[1:] >= row[:-1]).all())
-        starts = np.searchsorted(row, np.arange(h + 1)) if ordered else None
+        # the rows searched in their own dtype: with int64 keys numpy made an int64 copy of them
+        starts = np.searchsorted(row, np.arange(h + 1, dtype=row.dtype)) if ordered else None
         del row
         self._rows[frame] = starts
         return starts
@@ -503,8 +504,10 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         return [Recovered(key, None, idx, f"{len(idx)} points in its boxes (fewer than {rp.min_points})",
                           track.orientation, score)]
     xyz = frame_points.xyz
-    pts = np.asarray(xyz[idx], dtype=np.float64)
-    axis, centre, radius = start if start is not None else _initial(track, pts, frame_points.mapping, rp)
+    if start is not None:
+        axis, centre, radius = start
+    else:        # the points go before the fit gathers its own (a track holds up to 700 000)
+        axis, centre, radius = _initial(track, np.asarray(xyz[idx], dtype=np.float64), frame_points.mapping, rp)
     rec = fit_points(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
     if rec.ok and track.variant and rp.refit_across_gaps > 0:
         before = rec
@@ -574,7 +577,7 @@ def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_poin
     def around(f: CylinderFit) -> np.ndarray:
         """All the gaps' points within the reach of ``f``'s axis (not only those on its surface:
         the checks of a fit's shape must see what is off it, as they do in the slabs)."""
-        _, off, _ = axial_radial(gap_pts, f)
+        _, off, _ = axial_radial(gap_pts, f, angles=False)
         return gaps[off <= rp.refit_across_gaps * f.radius + 0.02]
 
     near = around(fit)
@@ -590,7 +593,7 @@ def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_poin
     if not again.ok:
         return rec
     # the same surface better seen, not another one the gaps' points drew the fit to
-    _, rho, _ = axial_radial(np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64), again.fit)
+    _, rho, _ = axial_radial(xyz[rec.points[fit.inliers]], again.fit, angles=False)
     share = float(np.mean(np.abs(rho - again.fit.radius) <= rp.fit.inlier_threshold(again.fit.radius)))
     if share < rp.refit_keep_inliers or again.fit.radius > rp.refit_max_growth * fit.radius:
         return rec
@@ -763,7 +766,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
             # where the axis crosses frame k's plane, in its pixels
             col0, row0 = axis_pixel(fit, m, float(m.frame_c(k)))
             cand = frame_points.near(k, col0, row0, reach_px)
-            _, rho, ang_k = axial_radial(np.asarray(xyz[cand], dtype=np.float64), fit)
+            _, rho, ang_k = axial_radial(xyz[cand], fit)
             on = np.abs(rho - r) < band
             off = (rho >= r + band) & (rho <= 2.2 * r + 0.01)
             sec_k = sector_of(ang_k)
@@ -843,7 +846,7 @@ def without_stray_ends(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams
     if rp.stray_share <= 0 or not fit.ok:
         return fit
     inl = np.flatnonzero(fit.inliers)
-    t, rho, _ = axial_radial(pts[inl], fit)
+    t, rho, _ = axial_radial(pts[inl], fit, angles=False)
     ts = np.sort(t)
     cuts = np.flatnonzero(np.diff(ts) > max(rp.stray_gap, 2.0 * fit.radius))
     if not len(cuts):
@@ -895,7 +898,7 @@ def without_heads(fit: CylinderFit, pts: np.ndarray, params: RecoveryParams | No
         t0, t1 = head_ends(cur, pts[sel], min_drop=rp.head_drop)
         if t0 <= 0 and t1 >= cur.length:
             break
-        t = axial_radial(pts, cur)[0]
+        t = axial_radial(pts, cur, angles=False)[0]
         keep = sel & (t >= t0) & (t <= t1)
         if keep.sum() < rp.min_points:
             return None
@@ -1004,7 +1007,7 @@ def _other_side(fit: CylinderFit, pts: np.ndarray, rp: RecoveryParams) -> Cylind
 
 def _inliers_of(fit: CylinderFit, pts: np.ndarray, params: CylinderFitParams) -> int:
     """How many of ``pts`` ((n, 3)) are inliers of ``fit`` by the fit's own rule."""
-    _, rho, _ = axial_radial(pts, fit)
+    _, rho, _ = axial_radial(pts, fit, angles=False)
     return int((np.abs(rho - fit.radius) <= params.inlier_threshold(fit.radius)).sum())
 
 
@@ -1118,7 +1121,7 @@ def cut_at_flanges(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: Recover
         return [replace(rec, breaks=break_points, reason=f"a flange {where} m inside a {fit.length:.2f} m run "
                         "and no piece long enough: the stubs of two pipes")]
     pts = np.asarray(xyz[rec.points], dtype=np.float64)
-    t, _, _ = axial_radial(pts, fit)
+    t, _, _ = axial_radial(pts, fit, angles=False)
     edges = np.concatenate([[-np.inf], inner, [np.inf]])
     pieces = []
     for lo, hi in zip(edges[:-1], edges[1:]):

@@ -31,7 +31,7 @@ import numpy as np
 from slicetrack.errors import ParameterError, require_positive
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.geometry.sampling import orthonormal_frame
-from slicetrack.geometry.trf import cylinder_least_squares
+from slicetrack.geometry.trf import cylinder_least_squares, cylinder_residuals
 
 __all__ = ["LOSSES", "CylinderFitParams", "CylinderFit", "fit_cylinder", "circle_fit_2d", "geometric_circle_2d"]
 
@@ -86,8 +86,8 @@ class CylinderFitParams:
         noise 240 of the recovery's 1 679 rounds, 44 % of its least-squares time. Some come back:
         at 4 times the extent seven fits of medium plant 777 at 3 % that had run past it converged
         later on true pipes, at 20 times two. At 100 the thirteen medium scenes of the benchmark
-        keep every cylinder to 1e-9 m (replayed on 2026-12-25), and the recovery of plant 31 takes 20.3 s instead of 24.9 s
-        (plant 12 at 3 %: 23.4 s instead of 25.1 s).
+        keep every cylinder to 1e-9 m (replayed on 2026-12-25), and the recovery of plant 31 takes
+        20.3 s instead of 24.9 s (plant 12 at 3 %: 23.4 s instead of 25.1 s).
     """
 
     loss: str = "soft_l1"
@@ -419,11 +419,7 @@ class _Model:
         return nvec / norm, self.c0 + x[2] * self.u + x[3] * self.v, norm
 
     def residuals(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
-        a, c, _ = self.line(x)
-        w = q - c
-        wa = w @ a
-        d2 = np.einsum("ij,ij->i", w, w) - wa * wa
-        return np.sqrt(np.clip(d2, 0.0, None)) - x[4]
+        return cylinder_residuals(q, self.frame, x)
 
     def jacobian(self, x: np.ndarray, q: np.ndarray) -> np.ndarray:
         a, c, norm = self.line(x)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["LOSS_CODES", "huber_circle", "cylinder_least_squares"]
+__all__ = ["LOSS_CODES", "huber_circle", "cylinder_least_squares", "cylinder_residuals"]
 
 _EPS = float(np.finfo(float).eps)
 
@@ -58,6 +58,28 @@ def huber_circle(xy: np.ndarray, start, *, f_scale: float = 1.0, max_nfev: int =
     x, _, _ = _trf(_CIRCLE, p, np.zeros((4, 3)), x0, 1, float(f_scale), int(max_nfev), False, False,
                    1e-8, 1e-8, 1e-8, float(f_scale) ** 2, _HALF[0], np.inf)
     return x
+
+
+def cylinder_residuals(points: np.ndarray, frame: np.ndarray, x) -> np.ndarray:
+    """The residuals ``distance to axis - radius`` of points from the cylinder ``x`` on the chart
+    ``frame``, as :func:`cylinder_least_squares` computes them: one compiled pass, no (n, 3)
+    temporaries (on a track of 700 000 points the numpy version's held 0.3 times the cloud's xyz
+    array at the recovery's peak).
+
+    Parameters
+    ----------
+    points : (n, 3) float64
+    frame : (4, 3)
+        ``u, v, a0, c0`` of the chart.
+    x : (5,)
+        The cylinder on it.
+
+    Returns
+    -------
+    (n,) float64
+    """
+    return _cylinder_residuals(np.ascontiguousarray(points, dtype=np.float64),
+                               np.ascontiguousarray(frame, dtype=np.float64), np.asarray(x, dtype=np.float64))
 
 
 def cylinder_least_squares(points: np.ndarray, frame: np.ndarray, start, *, loss: str = "soft_l1",
