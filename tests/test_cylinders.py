@@ -18,7 +18,7 @@ from slicetrack.evaluation.cylinders import evaluate_cylinders, evaluate_files, 
 from slicetrack.geometry.cylinder_fit import CylinderFitParams, circle_along, circle_fit_2d, fit_cylinder
 from slicetrack.geometry.cylinders import (Cylinder, admissible_matrix, crosses_frames, crossing_extent,
                                            cylinders_match, match_cylinders)
-from slicetrack.geometry.sampling import orthonormal_frame
+from slicetrack.geometry.sampling import cylinder_surface, orthonormal_frame
 
 
 def cyl(p0, p1, r, id=1, **kw) -> Cylinder:
@@ -426,3 +426,31 @@ def test_perpendicular_basis_is_orthonormal_for_one_axis_or_many():
     np.testing.assert_allclose(np.linalg.norm(e2, axis=1), 1)
     one1, one2 = perpendicular_basis(d[7])
     assert one1.shape == (3,) and np.allclose(one1, e1[7]) and np.allclose(one2, e2[7])
+
+
+@pytest.mark.parametrize("n", [500, 30000])             # under and over params.max_points
+def test_fitting_with_overwrite_points_gives_the_same_fit_with_one_copy_fewer(n):
+    """``overwrite_points``: the fit centres a writable float64 array in place instead of copying it,
+    and gives the same cylinder, bit for bit; other inputs are left as they were."""
+    rng = np.random.default_rng(4)
+    pts = cylinder_surface((0.2, 0.1, -0.3), (1.5, -0.5, 2.0), 0.15, n, rng)
+    pts += rng.normal(0, 0.002, pts.shape)
+    pts = np.r_[pts, rng.uniform(-1, 2, (n // 10, 3))]           # outliers
+    start = dict(axis=(1.3, -0.6, 2.3), centre=(0.2, 0.1, -0.3), radius=0.12)
+    for kw in ({}, start):
+        ref = fit_cylinder(pts.copy(), **kw)
+        mine = pts.copy()
+        got = fit_cylinder(mine, overwrite_points=True, **kw)
+        assert ref.ok and got.ok
+        for name in ("p0", "p1", "radius", "rms", "n_inliers", "nfev"):
+            assert np.array_equal(getattr(ref, name), getattr(got, name)), name
+        np.testing.assert_array_equal(ref.inliers, got.inliers)
+        assert not np.array_equal(mine, pts)                     # centred in place
+        np.testing.assert_allclose(mine.mean(axis=0), 0, atol=1e-12)
+    single = pts.astype(np.float32)
+    before = single.copy()
+    assert fit_cylinder(single, overwrite_points=True).ok        # a float32 array is converted, not written
+    np.testing.assert_array_equal(single, before)
+    strided = np.asfortranarray(pts)
+    fit_cylinder(strided, overwrite_points=True)
+    np.testing.assert_array_equal(strided, pts)

@@ -22,9 +22,10 @@ import numpy as np
 
 from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
     axial_radial, flange_breaks, head_ends, out_of_round, radius_change, sector_of
+from slicetrack.detection.gathered import CHUNK, gather64, gathered_mean
 from slicetrack.detection.mdp import Track
 from slicetrack.detection.recovered import Recovered, RecoveryParams
-from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_along, circle_fit_2d, \
+from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_along_sample, circle_fit_2d, \
     fit_cylinder
 from slicetrack.geometry.orientation import orientation_of
 from slicetrack.slicing.kernels import point_pixels
@@ -440,9 +441,9 @@ def _box_centres_3d(track: Track, mapping: SliceMapping) -> np.ndarray:
     return mapping.pixel_to_world(col, row, track.frames.astype(float)) - mapping.origin
 
 
-def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping, rp: RecoveryParams | None = None
+def _initial(track: Track, xyz: np.ndarray, idx: np.ndarray, mapping: SliceMapping, rp: RecoveryParams | None = None
              ) -> tuple[np.ndarray | None, np.ndarray, float]:
-    """(axis, centre, radius) to start the fit from.
+    """(axis, centre, radius) to start the fit of the points ``xyz[idx]`` from.
 
     An invariant track starts from its boxes' centres and sizes. A variant track's axis lies along
     its strips, in the slice plane (the points' principal direction there); with
@@ -451,7 +452,12 @@ def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping, rp: RecoveryP
     sample its circle: a horizontal tank of r 0.9 m seen from one side in 14 z slices was started
     at r 0.125 m on its wall and fitted at r 0.57 m, and from its circle at 0.88 m). Where that circle
     is degenerate, or without the option, at the points' centroid with half the widest box's
-    narrow side."""
+    narrow side.
+
+    The points are read a chunk at a time (:mod:`.gathered`): a group of strips joined held 830 000
+    points, whose float64 copy, centred copy and projections held 0.6 times the cloud's xyz array.
+    The values are those of the whole copy's numpy formulas, bit for bit.
+    """
     px = mapping.pixel
     if not track.variant:
         centres = _box_centres_3d(track, mapping)
@@ -466,17 +472,33 @@ def _initial(track: Track, pts: np.ndarray, mapping: SliceMapping, rp: RecoveryP
         return mapping.axis.copy(), centres[0], radius
     # a strip: the axis lies along the strip, in the slice plane: the points' principal direction there
     b = track.boxes
-    q = pts - pts.mean(axis=0)
-    cov = np.cov(np.stack([q @ mapping.u, q @ mapping.v])) if len(q) > 2 else np.eye(2)
+    n = len(idx)
+    mean = gathered_mean(xyz, idx)
+    if n > 2:
+        uv = np.empty((2, n))                      # (q @ u, q @ v) of the centred points q, chunk by chunk
+        for s in range(0, n, CHUNK):
+            q = gather64(xyz, idx[s:s + CHUNK]) - mean
+            uv[0, s:s + CHUNK] = q @ mapping.u
+            uv[1, s:s + CHUNK] = q @ mapping.v
+        # np.cov(uv) in place: its copy of the rows less their mean, their products over n - 1
+        uv -= uv.mean(axis=1)[:, None]
+        cov = np.dot(uv, uv.T.conj())
+        cov *= np.true_divide(1, n - 1)
+        del uv
+    else:
+        cov = np.eye(2)
     _, v = np.linalg.eigh(cov)
     d2 = v[:, -1]
     axis = d2[0] * mapping.u + d2[1] * mapping.v
-    if rp is not None and rp.variant_circle_start:
-        circle = circle_along(pts, axis, params=rp.fit)
+    if rp is not None and rp.variant_circle_start and n >= rp.fit.min_points:
+        # circle_along of the points, from the same sample of them
+        a = np.asarray(axis, dtype=np.float64)
+        sample = idx if n <= rp.fit.max_points else idx[np.linspace(0, n - 1, rp.fit.max_points).astype(np.int64)]
+        circle = circle_along_sample(gather64(xyz, sample) - mean, mean, a / float(np.linalg.norm(a)), rp.fit)
         if circle is not None:
             return axis, circle[0], circle[1]
     radius = float((np.minimum(b[:, 2], b[:, 3]) * px).max()) / 2
-    return axis, pts.mean(axis=0), max(radius, px)
+    return axis, mean, max(radius, px)
 
 
 def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryParams | None = None,
@@ -504,10 +526,7 @@ def recover_track(track: Track, frame_points: FramePoints, *, params: RecoveryPa
         return [Recovered(key, None, idx, f"{len(idx)} points in its boxes (fewer than {rp.min_points})",
                           track.orientation, score)]
     xyz = frame_points.xyz
-    if start is not None:
-        axis, centre, radius = start
-    else:        # the points go before the fit gathers its own (a track holds up to 700 000)
-        axis, centre, radius = _initial(track, np.asarray(xyz[idx], dtype=np.float64), frame_points.mapping, rp)
+    axis, centre, radius = start if start is not None else _initial(track, xyz, idx, frame_points.mapping, rp)
     rec = fit_points(idx, xyz, key, track.orientation, score, rp, axis=axis, centre=centre, radius=radius)
     if rec.ok and track.variant and rp.refit_across_gaps > 0:
         before = rec
@@ -802,12 +821,14 @@ def fit_points(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: f
     fit's shape (:func:`shape_failure`); one object of several is kept (``rp.one_object``)."""
     if len(idx) < rp.min_points:
         return Recovered(key, None, idx, f"{len(idx)} points (fewer than {rp.min_points})", orientation, score)
-    pts = np.asarray(xyz[idx], dtype=np.float64)
-    fit = fit_cylinder(pts, axis=axis, centre=centre, radius=radius, params=rp.fit)
+    # each fit centres its own gathered copy in place (one copy of up to 800 000 points fewer)
+    fit = fit_cylinder(gather64(xyz, idx), axis=axis, centre=centre, radius=radius, params=rp.fit,
+                       overwrite_points=True)
     if not fit.ok and axis is not None:        # a bad start: the fit's own initial guess
-        fit = fit_cylinder(pts, params=rp.fit)
+        fit = fit_cylinder(gather64(xyz, idx), params=rp.fit, overwrite_points=True)
     if not fit.ok:
         return Recovered(key, fit, idx, f"fit failed: {fit.reason}", orientation, score)
+    pts = gather64(xyz, idx)
     fit = _other_side(fit, pts, rp)
     if rp.one_object:
         single = _one_object(fit, pts, rp)

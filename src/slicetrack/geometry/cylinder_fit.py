@@ -463,10 +463,16 @@ def circle_along(points: np.ndarray, axis: np.ndarray, *, params: CylinderFitPar
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < params.min_points or not norm > 0:
         return None
     origin = pts.mean(axis=0)
-    q = pts - origin
-    if len(q) > params.max_points:
-        q = q[np.linspace(0, len(q) - 1, params.max_points).astype(np.int64)]
-    guess = _start_circle(q, np.eye(3), params, a / norm)
+    if len(pts) > params.max_points:         # the sample less the origin: (pts - origin)[sample], bit for bit
+        pts = pts[np.linspace(0, len(pts) - 1, params.max_points).astype(np.int64)]
+    return circle_along_sample(pts - origin, origin, a / norm, params)
+
+
+def circle_along_sample(q: np.ndarray, origin: np.ndarray, axis: np.ndarray, params: CylinderFitParams
+                        ) -> tuple[np.ndarray, float] | None:
+    """:func:`circle_along` from its sample: ``q`` (m, 3) the points, or ``params.max_points`` of
+    them evenly spread, less ``origin``, their mean; ``axis`` of unit length."""
+    guess = _start_circle(q, np.eye(3), params, axis)
     if isinstance(guess, str):
         return None
     return origin + guess[1], float(guess[2])
@@ -485,7 +491,8 @@ def _start_circle(q: np.ndarray, evecs: np.ndarray, params: CylinderFitParams, a
 
 
 def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: np.ndarray | None = None,
-                 radius: float | None = None, params: CylinderFitParams | None = None) -> CylinderFit:
+                 radius: float | None = None, params: CylinderFitParams | None = None,
+                 overwrite_points: bool = False) -> CylinderFit:
     """Robust least-squares fit of one cylinder to 3D points.
 
     Parameters
@@ -503,6 +510,10 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
         Initial radius. Without it: that circle's radius (or, given ``centre``, the median distance
         of the points to the initial axis).
     params : CylinderFitParams, optional
+    overwrite_points : bool
+        ``points``, when a C-ordered writable float64 array, may be overwritten (centred on their
+        mean) instead of copied: the same fit with one copy of the points fewer (a recovered track
+        holds up to 800 000 of them). Their values are undefined afterwards.
 
     Returns
     -------
@@ -538,14 +549,19 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
         return _fail(f"too few points ({n} < {params.min_points})", n)
 
     origin = pts.mean(axis=0)
-    q = pts - origin
+    if overwrite_points and pts is points and pts.flags.c_contiguous and pts.flags.writeable:
+        q = pts
+        q -= origin                  # pts - origin, in place
+        src, off = q, None           # where the end reads the points less the origin from
+    else:
+        q = pts - origin
+        src, off = pts, origin
     evals, evecs = np.linalg.eigh(q.T @ q / n)
     evals = np.clip(evals, 0.0, None)
     if not evals[1] > 1e-12 * max(evals[2], 1e-300):
         return _fail("degenerate: collinear points", n)
 
-    full = q
-    if n > params.max_points:
+    if n > params.max_points:     # the rest reads the points less the origin from ``src`` (no copy of all)
         q = q[np.linspace(0, n - 1, params.max_points).astype(np.int64)]
 
     # ------------------------------------------------------------ initial guess
@@ -577,8 +593,9 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
     threshold = params.inlier_threshold
 
     f_scale = min(params.f_scale, params.f_scale_fraction * r0)
-    runaway = (params.runaway_radius * float(np.linalg.norm(full.max(axis=0) - full.min(axis=0)))
-               if params.runaway_radius > 0 else np.inf)
+    # (the extent of pts - origin: rounding is monotonic, so its max and min are those of pts less origin)
+    extent = src.max(axis=0) - src.min(axis=0) if off is None else (src.max(axis=0) - off) - (src.min(axis=0) - off)
+    runaway = params.runaway_radius * float(np.linalg.norm(extent)) if params.runaway_radius > 0 else np.inf
     model = _Model(a0, c0)
     x = np.array([0.0, 0.0, 0.0, 0.0, float(r0)])
     nfev, status = 0, 1
@@ -616,8 +633,8 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
         return _fail("degenerate: radius not finite", n, nfev)
     if status <= 0:
         return _fail(f"not converged in {params.max_iterations} evaluations", n, nfev, radius=r)
-    q = full
-    resid = model.residuals(x, q) + (x[4] - r)
+    resid = cylinder_residuals(src, model.frame, x, origin=off)         # of pts - origin
+    resid += x[4] - r
     inliers = np.abs(resid) <= threshold(r)
     n_in = int(inliers.sum())
     if n_in < params.min_points:
@@ -625,7 +642,7 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
     if n_in < params.min_inlier_fraction * n:
         return _fail(f"too few inliers ({n_in} of {n} points, under {params.min_inlier_fraction:g})", n, nfev,
                      radius=r)
-    qi = q[inliers]
+    qi = src[inliers] if off is None else src[inliers] - off
     xi, yi, _ = _project(qi - c, a)
     chord = _chord(xi, yi)
     if r > params.max_radius_over_extent * chord:

@@ -60,7 +60,7 @@ def huber_circle(xy: np.ndarray, start, *, f_scale: float = 1.0, max_nfev: int =
     return x
 
 
-def cylinder_residuals(points: np.ndarray, frame: np.ndarray, x) -> np.ndarray:
+def cylinder_residuals(points: np.ndarray, frame: np.ndarray, x, *, origin: np.ndarray | None = None) -> np.ndarray:
     """The residuals ``distance to axis - radius`` of points from the cylinder ``x`` on the chart
     ``frame``, as :func:`cylinder_least_squares` computes them: one compiled pass, no (n, 3)
     temporaries (on a track of 700 000 points the numpy version's held 0.3 times the cloud's xyz
@@ -73,13 +73,19 @@ def cylinder_residuals(points: np.ndarray, frame: np.ndarray, x) -> np.ndarray:
         ``u, v, a0, c0`` of the chart.
     x : (5,)
         The cylinder on it.
+    origin : (3,), optional
+        The chart is relative to it: the residuals of ``points - origin``, bit for bit, without
+        that copy of the points.
 
     Returns
     -------
     (n,) float64
     """
-    return _cylinder_residuals(np.ascontiguousarray(points, dtype=np.float64),
-                               np.ascontiguousarray(frame, dtype=np.float64), np.asarray(x, dtype=np.float64))
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    fr, xv = np.ascontiguousarray(frame, dtype=np.float64), np.asarray(x, dtype=np.float64)
+    if origin is None:
+        return _cylinder_residuals(p, fr, xv)
+    return _cylinder_residuals_from(p, np.ascontiguousarray(origin, dtype=np.float64), fr, xv)
 
 
 def cylinder_least_squares(points: np.ndarray, frame: np.ndarray, start, *, loss: str = "soft_l1",
@@ -230,6 +236,19 @@ def _cylinder_residuals(p, fr, x):  # pragma: no cover - compiled
     f = np.empty(len(p))
     for i in range(len(p)):
         w0, w1, w2 = p[i, 0] - c[0], p[i, 1] - c[1], p[i, 2] - c[2]
+        wa = w0 * a[0] + w1 * a[1] + w2 * a[2]
+        d2 = (w0 * w0 + w1 * w1 + w2 * w2) - wa * wa
+        f[i] = np.sqrt(max(d2, 0.0)) - x[4]
+    return f
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _cylinder_residuals_from(p, o, fr, x):  # pragma: no cover - compiled
+    """:func:`_cylinder_residuals` of ``p - o``, each point's difference made as numpy makes it."""
+    a, c, _ = _line(fr, x)
+    f = np.empty(len(p))
+    for i in range(len(p)):
+        w0, w1, w2 = (p[i, 0] - o[0]) - c[0], (p[i, 1] - o[1]) - c[1], (p[i, 2] - o[2]) - c[2]
         wa = w0 * a[0] + w1 * a[1] + w2 * a[2]
         d2 = (w0 * w0 + w1 * w1 + w2 * w2) - wa * wa
         f[i] = np.sqrt(max(d2, 0.0)) - x[4]
