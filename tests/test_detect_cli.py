@@ -176,6 +176,27 @@ def test_a_cloud_changed_before_it_is_read_again_is_refused(out, tmp_path):
         detect_cloud(cloud, tmp_path / "out", params=DetectParams(), progress=touch)
 
 
+def test_a_point_index_changed_before_it_is_read_back_is_refused(out, tmp_path):
+    """The slices' index is let go after slicing and read back from ``points.npz`` for the recovery:
+    one that no longer fits the slices (here: a frame short) fails in one line, not in the fit."""
+    from slicetrack.datasets.sequence import write_point_index
+    from slicetrack.detection.pipeline import DetectParams, detect_cloud
+    from slicetrack.errors import SequenceError
+
+    swapped = []
+
+    def swap(stage, done, total):               # between the slicing and the recovery
+        if stage == "tracking" and not swapped:
+            path = tmp_path / "out" / "seq-z" / "points.npz"
+            offsets, indices = SequenceFolder(path.parent).point_index()
+            write_point_index(path, offsets[:-1], indices[:offsets[-2]])
+            swapped.append(stage)
+
+    with pytest.raises(SequenceError, match="points.npz"):
+        detect_cloud(out / "scene" / "cloud.ply", tmp_path / "out", params=DetectParams(), progress=swap)
+    assert swapped
+
+
 def test_the_recovery_benchmark_replays_a_detection_exactly(out):
     """``benchmarks/bench_recovery.py``: the saved proposals tracked again and recovered with the
     detection's own parameters give its cylinders exactly (what makes a replayed change stand for a

@@ -30,7 +30,7 @@ from slicetrack.detection.mdp import MDPTracker, write_results
 from slicetrack.detection.proposals import default_model_dir, propose_sequence, sequence_detector
 from slicetrack.detection.recovery import Recovered, RecoveryParams, fuse_and_check, recover_sequence
 from slicetrack.detection.tracker_files import load_tracker
-from slicetrack.errors import CloudFormatError, EmptyCloudError, ParameterError
+from slicetrack.errors import CloudFormatError, EmptyCloudError, ParameterError, SequenceError
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.params import SliceParams, parse_axis
 
@@ -192,9 +192,11 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
             cloud = read_again()
         seq_path, result = slice_file(cloud_path, out / f"seq-{name}", params=sp, cloud=cloud, progress=progress)
         timings[f"slice {name}"] = time.perf_counter() - t
-        # the slices' points are all the rest reads; their pixels (4 bytes an in-slice point, a
-        # quarter of the xyz array) only made the images
-        m, offsets, indices = result.mapping, result.offsets, result.indices
+        # the slices' pixels (4 bytes an in-slice point, a quarter of the xyz array) only made the
+        # images, and their points are read back from points.npz for the recovery: the proposals
+        # and the tracking read only the images (the index held through them was 0.27 times the
+        # xyz array at the proposals' peak, on medium plant 12)
+        m = result.mapping
         del result
         if m.frames < params.min_frames:
             raise EmptyCloudError(f"{cloud_path}: {m.frames} frames of {sp.interval} m along {name} "
@@ -216,6 +218,9 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         if cloud is None:
             cloud = read_again()
         t = time.perf_counter()
+        offsets, indices = folder.point_index()
+        if len(offsets) != m.frames + 1 or (len(indices) and int(indices.max()) >= n_points):
+            raise SequenceError(f"{folder.path / 'points.npz'}: no longer the index of {cloud_path}'s slices")
         good, bad = recover_sequence(res.tracks, cloud.xyz, m, offsets, indices,
                                      params=params.recovery, sequence=name, progress=progress)
         timings[f"recovery {name}"] = time.perf_counter() - t
