@@ -1,7 +1,7 @@
 """``slicetrack detect`` on synthetic plants whose seeds training never saw (issue 6).
 
     .venv/bin/python benchmarks/bench_detect.py accuracy [--seed 12] [--noise 0 1 3 5 10] [--axes z]
-    .venv/bin/python benchmarks/bench_detect.py speed [--preset large] [--seed 12]
+    .venv/bin/python benchmarks/bench_detect.py speed [--preset large] [--seed 12] [--noise 1]
     .venv/bin/python benchmarks/bench_detect.py density [--preset small] [--density 1 2 3 5]
 
 * **accuracy**: medium plants at each noise level (DESIGN.md's contract: sigma = p % of the radius):
@@ -12,7 +12,9 @@
   1e5 points), and the peak resident set over the loaded interpreter against the xyz array
   (target: under 2x; "loaded" is after a warm-up detection on the small plant, whose freed heap is
   given back first: the compiled kernels and the model are the interpreter's, not the cloud's;
-  ``--cold`` measures from the bare import);
+  ``--cold`` measures from the bare import). The scene's noise moves its lowest point, and with it
+  where the slabs fall: medium plant 12's floor (4 M of its 10 M points) lies between two slabs at
+  1 % noise and in the first one at 3 % (``--noise 3``), whose frames then hold 8.1 M points, not 3.9 M;
 * **density**: time against point density (paper Table 5: nearly flat).
 
 Scenes are made here from their seed when missing (``datasets/generated/bench/``). Figures go to
@@ -169,7 +171,7 @@ def accuracy(args) -> None:
 
 
 def speed(args) -> None:
-    d = scene(args.preset, args.seed, 1.0)
+    d = scene(args.preset, args.seed, args.noise)
     cold = PeakRSS.now()
     if args.warm:
         # the loaded interpreter: slicetrack's compiled kernels and the model in memory, from a
@@ -182,7 +184,7 @@ def speed(args) -> None:
                      proposal_memory=args.proposal_memory)
     n = res["points"]
     xyz_bytes = n * 3 * 4
-    print(f"{args.preset} seed {args.seed}: {n:,} points")
+    print(f"{args.preset} seed {args.seed} at {args.noise:g} % noise: {n:,} points")
     for k, v in res["timings"].items():
         print(f"  {k:<16} {v:8.2f} s")
     tot = res["timings"]["total"]
@@ -193,11 +195,11 @@ def speed(args) -> None:
     # a stage runs from its first progress report to the next stage's: "write" holds the model's
     # loading and the first slices' proposals, "proposals" the rest of them
     print("  peak by stage: " + ", ".join(f"{k} {v / xyz_bytes:.2f}x" for k, v in res["stage_peaks_over_base"].items()))
-    write(f"speed-{args.preset}", {"points": n, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
-                                   "peak_over_base": res["peak_over_base"],
-                                   "stage_peaks_over_base": res["stage_peaks_over_base"], "warm": args.warm,
-                                   "workers": args.workers, "proposal_memory": args.proposal_memory,
-                                   "xyz_bytes": xyz_bytes})
+    name = f"speed-{args.preset}" + ("" if args.noise == 1.0 else f"-n{args.noise:g}")
+    write(name, {"points": n, "noise": args.noise, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
+                 "peak_over_base": res["peak_over_base"], "stage_peaks_over_base": res["stage_peaks_over_base"],
+                 "warm": args.warm, "workers": args.workers, "proposal_memory": args.proposal_memory,
+                 "xyz_bytes": xyz_bytes})
 
 
 def density(args) -> None:
@@ -234,6 +236,7 @@ def main() -> int:
     p = sub.add_parser("speed")
     p.add_argument("--preset", default="large")
     p.add_argument("--seed", type=int, default=12)
+    p.add_argument("--noise", type=float, default=1.0, help="noise of the scene, %% of the radius (default 1)")
     p.add_argument("--workers", type=int, default=None, help="proposal threads (default: up to 2)")
     p.add_argument("--proposal-memory", type=_budget, default="default",
                    help="the proposals' memory budget, times the xyz array ('none': no limit; default: "

@@ -157,6 +157,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
     reader = open_cloud(cloud_path)
     stamp = _stamp(cloud_path)
     cloud = reader.read_xyz()
+    give_back()                          # the read's chunk buffers (a quarter of the xyz array), before slicing
     n_points = len(cloud)
     if n_points == 0:
         raise EmptyCloudError(f"{cloud_path}: no points")
