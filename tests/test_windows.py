@@ -253,3 +253,18 @@ def test_region_windows_read_the_callers_occupancy_integral_only_of_the_same_occ
     assert list(region_windows(img, WindowParams(), keys=True, occupancy=wrong)) == []   # it is read
     cleaned = [k for _, k in region_windows(img, WindowParams(clean=1), keys=True, occupancy=wrong)]
     assert sum(len(k) for k in cleaned) > 0                                              # it is not
+
+
+def test_the_narrow_side_test_of_packed_keys_is_the_numpy_formula():
+    """``_keys_at_least`` (one compiled pass) keeps the windows the shifts and masks of the whole key
+    array kept."""
+    from slicetrack.detection.windows import _keys_at_least, _window_keys
+
+    rng = np.random.default_rng(5)
+    wins = np.c_[rng.integers(1, 2000, (5000, 2)), rng.integers(1, 300, (5000, 2))].astype(np.float64)
+    keys = _window_keys(wins)
+    side = (1 << 16) - 1
+    for thr in (1, 3, 4.5, 40, 299, 300):
+        expected = np.minimum((keys >> 16) & side, keys & side) >= thr
+        np.testing.assert_array_equal(_keys_at_least(keys, thr), expected)
+    assert _keys_at_least(np.zeros(0, np.int64), 3).shape == (0,)

@@ -579,8 +579,9 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
             continue
         found = _distinct_keys(np.concatenate(parts))
         del parts
-        side = (1 << 16) - 1
-        found = found[np.minimum((found >> 16) & side, found & side) >= min(MIN_SIDE, params.min_size)]
+        # the narrow side in one compiled pass: the shifts and masks of the whole key array held
+        # three copies of it (a floor's slice: 10 M windows, 2.1 times the cloud's xyz array)
+        found = found[_keys_at_least(found, min(MIN_SIDE, params.min_size))]
         if params.snap and len(found) and params.min_occupied > 0:
             found = found[_key_counts(occ, found) >= params.min_occupied]
         if not len(found):
@@ -652,6 +653,21 @@ def _from_keys(key: np.ndarray) -> np.ndarray:
     if len(key):
         _keys_kernel(np.ascontiguousarray(key, np.int64), out)
     return out
+
+
+def _keys_at_least(key: np.ndarray, side: float) -> np.ndarray:
+    """(m,) bool: whether the narrow side of each window of keys (m,) (:func:`_window_keys`) is at
+    least ``side`` pixels."""
+    out = np.empty(len(key), np.bool_)
+    _keys_at_least_kernel(np.ascontiguousarray(key, np.int64), float(side), out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _keys_at_least_kernel(key, side, out):  # pragma: no cover - compiled
+    mask = (1 << 16) - 1
+    for i in range(len(key)):
+        out[i] = min((key[i] >> 16) & mask, key[i] & mask) >= side
 
 
 def _key_counts(integral: np.ndarray, key: np.ndarray) -> np.ndarray:
