@@ -2013,3 +2013,39 @@ def test_axial_radial_is_the_numpy_formula_and_can_leave_the_angles_out(dtype):
     assert ang2.shape == (0,)
     empty = axial_radial(np.zeros((0, 3)), fit)
     assert all(len(v) == 0 for v in empty)
+
+
+@pytest.mark.parametrize("circle", [True, False])
+def test_a_variant_tracks_start_read_a_chunk_at_a_time_is_the_whole_copys_bit_for_bit(circle):
+    """``_initial`` reads a strip's points in chunks (:mod:`.gathered`): the axis, centre and radius
+    of the numpy formulas on the whole float64 copy, bit for bit, over more points than a chunk."""
+    from types import SimpleNamespace
+
+    from slicetrack.detection.gathered import CHUNK
+    from slicetrack.detection.track_fit import _initial
+    from slicetrack.geometry.cylinder_fit import circle_along
+
+    rng = np.random.default_rng(12)
+    pipe = cylinder_surface((0.0, 0.0, 1.0), (6.0, 1.0, 1.0), 0.2, 3 * CHUNK, rng)
+    xyz = np.r_[rng.uniform(-2, 8, (5000, 3)), pipe].astype(np.float32)
+    idx = np.sort(rng.choice(len(xyz), 2 * CHUNK + 777, replace=False)).astype(np.int32)
+    mapping = SimpleNamespace(pixel=0.01, u=np.array([1.0, 0, 0]), v=np.array([0, 1.0, 0]), axis=np.array([0, 0, 1.0]))
+    track = SimpleNamespace(variant=True, boxes=np.array([[1.0, 1.0, 600.0, 40.0], [1.0, 1.0, 600.0, 38.0]]))
+    rp = RecoveryParams(variant_circle_start=circle)
+    axis, centre, radius = _initial(track, xyz, idx, mapping, rp)
+    # the formulas on the whole copy, as they were
+    pts = np.asarray(xyz[idx], dtype=np.float64)
+    q = pts - pts.mean(axis=0)
+    _, v = np.linalg.eigh(np.cov(np.stack([q @ mapping.u, q @ mapping.v])))
+    d2 = v[:, -1]
+    expected_axis = d2[0] * mapping.u + d2[1] * mapping.v
+    np.testing.assert_array_equal(axis, expected_axis)
+    found = circle_along(pts, expected_axis, params=rp.fit) if circle else None
+    assert (found is not None) == circle                      # the pipe's circle, seen along its axis
+    if found is not None:
+        assert found[1] == pytest.approx(0.2, rel=0.05)
+        np.testing.assert_array_equal(centre, found[0])
+        assert radius == found[1]
+    else:
+        np.testing.assert_array_equal(centre, pts.mean(axis=0))
+        assert radius == pytest.approx(0.2)                   # half the widest box's narrow side

@@ -49,7 +49,7 @@ def axial_radial(pts: np.ndarray, fit: CylinderFit, *, angles: bool = True
     Returns
     -------
     t, rho, ang : (n,) float64
-        ``ang`` in ``[-pi, pi]`` around the axis from :func:`across_frame`'s first vector (0 values
+        ``ang`` in ``[-pi, pi]`` around the axis from :func:`across_frame`'s first vector (empty
         when ``angles`` is False).
     """
     pts = np.asarray(pts)

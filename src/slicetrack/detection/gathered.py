@@ -4,8 +4,9 @@ The 3D recovery reads tracks of up to 800 000 points (a floor, a platform, a gro
 joined) out of the float32 xyz array, and wants them as float64. ``np.asarray(xyz[idx],
 np.float64)`` makes a float32 copy first and then the float64 one (36 bytes a point at once);
 :func:`gather64` makes the float64 one directly. :func:`gathered_mean` gives the mean of those
-points without any copy, the same value as numpy's ``mean(axis=0)`` of the float64 copy (numpy
-adds the rows of a C-ordered array one after the other along the first axis, as it does).
+points without any copy, the same value as numpy's ``mean(axis=0)`` of the float64 copy (for a
+mean along the first axis of a C-ordered array numpy adds the rows one after the other, as the
+compiled loop does; the tests check it bit for bit).
 """
 
 from __future__ import annotations
