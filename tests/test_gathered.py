@@ -31,3 +31,19 @@ def test_an_index_outside_the_cloud_is_refused_and_nothing_gives_empty_results()
             gathered_mean(xyz, np.array(bad))
     assert gather64(xyz, np.zeros(0, np.int64)).shape == (0, 3)
     assert np.isnan(gathered_mean(xyz, np.zeros(0, np.int64))).all()
+
+
+def test_a_mask_is_refused_and_a_strided_cloud_is_read_as_it_is():
+    rng = np.random.default_rng(3)
+    wide = rng.normal(size=(1000, 6))
+    xyz = wide[:, ::2]                                   # a strided view: read through, not copied
+    assert not xyz.flags.c_contiguous
+    idx = np.array([5, 0, 999, 5])
+    np.testing.assert_array_equal(gather64(xyz, idx), np.asarray(xyz[idx], dtype=np.float64))
+    np.testing.assert_array_equal(gathered_mean(xyz, idx), np.asarray(xyz[idx], dtype=np.float64).mean(axis=0))
+    with pytest.raises(TypeError):
+        gather64(xyz, np.zeros(1000, bool))
+    with pytest.raises(TypeError):
+        gather64(xyz, np.array([1.0, 2.0]))
+    with pytest.raises(ValueError):
+        gather64(xyz[:, :2], idx)

@@ -27,30 +27,39 @@ def gather64(xyz: np.ndarray, idx: np.ndarray) -> np.ndarray:
     ----------
     xyz : (N, 3) float32 or float64
     idx : (n,) int
-        Indices into ``xyz``, in bounds (not checked beyond numpy's conversion).
+        Indices into ``xyz``, each in ``[0, N)`` (a negative one, or a boolean mask, is refused:
+        the compiled loop takes them as they are).
 
     Returns
     -------
     (n, 3) float64
     """
-    idx = np.ascontiguousarray(idx)
-    xyz = np.ascontiguousarray(xyz)
-    if len(idx) and (int(idx.min()) < 0 or int(idx.max()) >= len(xyz)):
-        raise IndexError("a point index outside the cloud")
+    xyz, idx = _checked(xyz, idx)
     out = np.empty((len(idx), 3), np.float64)
     _gather(xyz, idx, out)
     return out
 
 
 def gathered_mean(xyz: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """(3,) float64: ``gather64(xyz, idx).mean(axis=0)``, bit for bit, without the copy."""
-    idx = np.ascontiguousarray(idx)
-    xyz = np.ascontiguousarray(xyz)
+    """(3,) float64: ``gather64(xyz, idx).mean(axis=0)``, bit for bit, without the copy (NaN for
+    no point)."""
+    xyz, idx = _checked(xyz, idx)
     if not len(idx):
         return np.full(3, np.nan)
-    if int(idx.min()) < 0 or int(idx.max()) >= len(xyz):
-        raise IndexError("a point index outside the cloud")
     return _mean(xyz, idx)
+
+
+def _checked(xyz: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cloud as it is (any strides: never a copy of it) and the indices, contiguous, checked."""
+    xyz = np.asarray(xyz)
+    idx = np.ascontiguousarray(idx)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise ValueError(f"points of shape {xyz.shape}: expected (N, 3)")
+    if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+        raise TypeError(f"point indices of dtype {idx.dtype} and shape {idx.shape}: expected (n,) integers")
+    if len(idx) and (int(idx.min()) < 0 or int(idx.max()) >= len(xyz)):
+        raise IndexError("a point index outside the cloud")
+    return xyz, idx
 
 
 @numba.njit(cache=True, nogil=True, boundscheck=False)

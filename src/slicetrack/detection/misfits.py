@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 
 from slicetrack.detection.cylinder_checks import axial_radial, interior_share, two_face_ratio
+from slicetrack.detection.gathered import gather64
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.detection.track_fit import fit_points, roundness, shape_failure, without_heads
 from slicetrack.geometry.cylinder_fit import CylinderFit
@@ -68,7 +69,7 @@ def reject_rms_outliers(recovered: list[Recovered], params: RecoveryParams | Non
         return kept, refused
     still = []
     for r in refused:
-        pts = np.asarray(xyz[r.points], dtype=np.float64)
+        pts = gather64(xyz, r.points)
         headless = without_heads(r.fit, pts, rp)
         if headless is not None:
             fit, sel = headless
@@ -118,7 +119,7 @@ def reject_out_of_round(recovered: list[Recovered], xyz: np.ndarray, params: Rec
     rp = params or RecoveryParams()
 
     def departs(r: Recovered) -> tuple[float, float]:
-        return roundness(r.fit, np.asarray(xyz[r.points], dtype=np.float64), rp)
+        return roundness(r.fit, gather64(xyz, r.points), rp)
 
     def reason(r: Recovered) -> str:
         departure, bar = departs(r)
@@ -158,7 +159,7 @@ def _straight_part(r: Recovered, xyz: np.ndarray, rp: RecoveryParams, round_: Ca
     changed only that cylinder.
     """
     fit = r.fit
-    pts = np.asarray(xyz[r.points], dtype=np.float64)
+    pts = gather64(xyz, r.points)
     t = (pts - fit.p0) @ fit.axis
     for cut in rp.end_trims:
         if fit.length - cut < max(rp.min_length, rp.min_length_over_radius * fit.radius):
@@ -195,7 +196,7 @@ def reject_filled(recovered: list[Recovered], xyz: np.ndarray, params: RecoveryP
     rp = params or RecoveryParams()
 
     def reason(r: Recovered) -> str:
-        share = interior_share(r.fit, np.asarray(xyz[r.points], dtype=np.float64))
+        share = interior_share(r.fit, gather64(xyz, r.points))
         if share <= rp.max_interior_share:
             return ""
         return (f"filled: {share:.2f} points per inlier lie 0.4 radii or more inside the circle "
@@ -228,7 +229,7 @@ def reject_two_faces(recovered: list[Recovered], xyz: np.ndarray, params: Recove
 
     def reason(r: Recovered) -> str:
         idx = _inlier_sample(r, rng)
-        ratio, true_arc = two_face_ratio(r.fit, np.asarray(xyz[idx], dtype=np.float64))
+        ratio, true_arc = two_face_ratio(r.fit, gather64(xyz, idx))
         if ratio >= rp.max_two_face_ratio or true_arc < rp.two_face_true_arc:
             return ""                              # (a narrow arc: a true one would be near the bar)
         return (f"two straight faces fit its inliers {ratio:.2f} as far off as its circle (under "
@@ -330,14 +331,14 @@ def reject_shared_support(recovered: list[Recovered], xyz: np.ndarray, params: R
     for i in order:
         r = good[i]
         idx = samples[i] = _inlier_sample(r, rng)
-        pts = np.asarray(xyz[idx], float)
+        pts = gather64(xyz, idx)
         best, by = 0.0, None
         for j in kept_idx:
             share = float(on_surface(good[j].fit, pts).mean()) if len(pts) else 0.0
             if share > best:
                 best, by = share, j
         if (best > rp.max_shared_support and rp.shared_support_mutual
-                and _explains_better(r, good[by], np.asarray(xyz[samples[by]], float), rp)):
+                and _explains_better(r, good[by], gather64(xyz, samples[by]), rp)):
             o = r.fit
             refused[by] = (f"{best:.2f} of the inliers of a fit of {o.n_inliers} inliers (r "
                            f"{o.radius:.3f} m) lie on its surface, and that fit explains its own inliers "

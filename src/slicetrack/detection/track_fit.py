@@ -265,7 +265,7 @@ class FramePoints:
 
     def _near_filter(self, cand: np.ndarray, col: float, row: float, reach: float) -> np.ndarray:
         m = self.mapping
-        p = np.asarray(self.xyz[cand], dtype=np.float64)
+        p = gather64(self.xyz, cand)
         cc = np.floor((p @ m.u - m.a_min) / m.pixel)
         rr = np.floor((m.b_max - p @ m.v) / m.pixel)
         return cand[(np.abs(cc - col) <= reach) & (np.abs(rr - row) <= reach)]
@@ -591,7 +591,7 @@ def _refit_across_gaps(rec: Recovered, idx: np.ndarray, track: Track, frame_poin
     if not len(gaps):
         return rec
     xyz = frame_points.xyz
-    gap_pts = np.asarray(xyz[gaps], dtype=np.float64)
+    gap_pts = gather64(xyz, gaps)
 
     def around(f: CylinderFit) -> np.ndarray:
         """All the gaps' points within the reach of ``f``'s axis (not only those on its surface:
@@ -642,7 +642,7 @@ def _only_short(rec: Recovered, xyz: np.ndarray, rp: RecoveryParams) -> bool:
     if (fit is None or not fit.ok or fit.length < rp.min_length
             or fit.length >= rp.min_length_over_radius * fit.radius):
         return False
-    pts = np.asarray(xyz[rec.points], dtype=np.float64)
+    pts = gather64(xyz, rec.points)
     return not shape_failure(fit, pts, rp, check_length=False)
 
 
@@ -667,7 +667,7 @@ def _run_flanges(fit: CylinderFit, track: Track, frame_points: FramePoints, rp: 
     whatever was trimmed or refitted before.)"""
     wide = _ring_points(fit, track, frame_points, rp)
     at = fit if radius is None else replace(fit, radius=radius)
-    brk = _flanges(at, np.asarray(frame_points.xyz[wide], dtype=np.float64), rp)
+    brk = _flanges(at, gather64(frame_points.xyz, wide), rp)
     return fit.p0 + brk[:, None] * fit.axis
 
 
@@ -698,7 +698,7 @@ def _across_flanges(fit: CylinderFit, frame_points: FramePoints, rp: RecoveryPar
             or abs(float(fit.axis @ frame_points.mapping.axis)) >= _ACROSS_COS):
         return np.zeros((0, 3))
     idx = frame_points.around(fit, reach=2.2 * fit.radius + 0.02)
-    brk = _flanges(fit, np.asarray(frame_points.xyz[idx], dtype=np.float64), replace(rp, flange_not_collar=True))
+    brk = _flanges(fit, gather64(frame_points.xyz, idx), replace(rp, flange_not_collar=True))
     return fit.p0 + brk[:, None] * fit.axis
 
 
@@ -765,7 +765,7 @@ def extend_run(rec: Recovered, frames: np.ndarray, frame_points: FramePoints,
     if cos < _ACROSS_COS or not len(frames):
         return rec, none
     xyz = frame_points.xyz
-    inl = np.asarray(xyz[rec.points[fit.inliers]], dtype=np.float64)
+    inl = gather64(xyz, rec.points[fit.inliers])
     inl_frames = m.frame_of_c(inl @ d)
     _, _, ang = axial_radial(inl, fit)
     sec = sector_of(ang)
@@ -1088,7 +1088,7 @@ def _split(rec: Recovered, wide: np.ndarray, xyz: np.ndarray, rp: RecoveryParams
     fit = rec.fit
     if fit.radius > rp.max_flange_pipe_radius:
         return [rec]
-    wide_pts = np.asarray(xyz[wide], dtype=np.float64)
+    wide_pts = gather64(xyz, wide)
     brk = _flanges(fit, wide_pts, rp)
     found = brk
     if known is not None and len(known):
@@ -1141,7 +1141,7 @@ def cut_at_flanges(rec: Recovered, brk: np.ndarray, xyz: np.ndarray, rp: Recover
         where = ", ".join(f"{v:.2f}" for v in inner)
         return [replace(rec, breaks=break_points, reason=f"a flange {where} m inside a {fit.length:.2f} m run "
                         "and no piece long enough: the stubs of two pipes")]
-    pts = np.asarray(xyz[rec.points], dtype=np.float64)
+    pts = gather64(xyz, rec.points)
     t, _, _ = axial_radial(pts, fit, angles=False)
     edges = np.concatenate([[-np.inf], inner, [np.inf]])
     pieces = []

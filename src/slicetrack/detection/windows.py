@@ -665,9 +665,9 @@ def _keys_at_least(key: np.ndarray, side: float) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def _keys_at_least_kernel(key, side, out):  # pragma: no cover - compiled
-    mask = (1 << 16) - 1
     for i in range(len(key)):
-        out[i] = min((key[i] >> 16) & mask, key[i] & mask) >= side
+        _, _, ww, wh = _key_box(key[i])
+        out[i] = min(ww, wh) >= side
 
 
 def _key_counts(integral: np.ndarray, key: np.ndarray) -> np.ndarray:
