@@ -58,6 +58,7 @@ def test_the_output_folder_follows_the_contract(out):
     run_doc = json.loads((o / "run.json").read_text())
     assert {"read", "slice z", "proposals z", "tracking z", "recovery z", "total"} <= set(run_doc["timings_s"])
     assert run_doc["input"]["hash"].startswith("blake2b:") and run_doc["cylinders"] == len(cyl)
+    assert run_doc["parameters"]["plane_box"] == 1.5          # no window inside a floor, by default
     # labels: per point, the id of its cylinder
     cloud = read_cloud(o / "labels.ply")
     labels = np.asarray(cloud.fields["cylinder"]).astype(int)

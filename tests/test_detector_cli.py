@@ -173,6 +173,24 @@ def test_the_shipped_model_is_used_when_none_is_named(data, tmp_path):
     assert len(SequenceFolder(seq).read_proposals()) > 0
 
 
+def test_the_plane_box_is_a_detection_option_and_training_places_windows_everywhere(data):
+    from slicetrack.detection.proposals import sequence_detector
+    from slicetrack.detection.windows import PLANE_BOX
+
+    folder = SequenceFolder(data / "seq")
+    pixel = json.loads((data / "seq" / "slices.json").read_text())["pixel"]
+    trained, _ = sequence_detector(folder, data / "model")
+    assert trained.windows.plane == 0                          # as the training placed them
+    on, _ = sequence_detector(folder, data / "model", plane=PLANE_BOX)
+    assert on.windows.plane == round(PLANE_BOX / pixel) > 0
+    assert on.windows == trained.windows.with_plane(PLANE_BOX, pixel)
+    assert sequence_detector(folder, data / "model", plane=0.0)[0].windows == trained.windows
+    p = run("proposals", str(data / "seq"), "--model", str(data / "model"), "--plane-box", "-1", "-q")
+    assert p.returncode == 2 and "must be >= 0" in p.stderr, p.stderr
+    with pytest.raises(ParameterError):
+        trained.windows.with_plane(-1.0, pixel)
+
+
 def test_faithful_training_is_the_papers_cascade(tmp_path, capsys, recorded_detector_training):
     """``--faithful`` hands the trainer the 7.1 windows, no verifier and no growing of arcs."""
     import slicetrack.trainer.detector as trainer

@@ -34,6 +34,8 @@ def test_proposals_on_two_threads_are_the_proposals_on_one(demo_slices):
         propose_sequence(folder, det, frames=frames, workers=0)
     with pytest.raises(ParameterError, match="workers 0"):
         DetectParams(workers=0)
+    with pytest.raises(ParameterError, match="plane box"):
+        DetectParams(plane_box=-0.5)
 
 
 def test_compact_scores_decide_as_all_scores(demo_slices):

@@ -268,3 +268,68 @@ def test_the_narrow_side_test_of_packed_keys_is_the_numpy_formula():
         expected = np.minimum((keys >> 16) & side, keys & side) >= thr
         np.testing.assert_array_equal(_keys_at_least(keys, thr), expected)
     assert _keys_at_least(np.zeros(0, np.int64), 3).shape == (0,)
+
+
+def _floor_slice(seed: int = 3) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
+    """A 500 x 700 slice: a floor (a speckle of 40 % of its pixels, a shadow cut out of it) on the
+    left, and beside it a pipe's ring, a 60 px wide strip (a large pipe cut near its top) and a
+    rack of thin strips 10 px apart."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((500, 700), np.uint8)
+    floor = rng.random((480, 380)) < 0.4
+    floor[200:260, 150:400] = False                      # a pipe's shadow on the floor
+    img[10:490, 10:390][floor] = 150
+    truths = [ring(img, 560, 80, 25)]
+    img[200:260, 430:690] = 90
+    truths.append((431, 201, 260, 60))
+    for y in range(330, 480, 10):
+        img[y:y + 2, 430:690] = 60
+    return img, truths
+
+
+def test_plane_interior_is_a_floors_inside_and_never_a_ring_or_a_strip():
+    from slicetrack.detection.windows import plane_interior
+
+    img, _ = _floor_slice()
+    mask = (img > 0).astype(np.uint8)
+    inside = plane_interior(mask, side=150, share=0.7)
+    assert inside.dtype == bool and inside.shape == img.shape
+    assert not inside[:, 400:].any()                     # the ring, the wide strip, the rack
+    assert not inside[mask == 0].any()                   # occupied pixels only
+    floor = mask[10:490, 10:390] > 0
+    share = inside[10:490, 10:390][floor].mean()
+    assert 0.6 < share < 0.95, share                     # most of it; a band along its edges stays
+    # a band of side * (share - 0.5) px along its edges and its shadow's
+    assert not inside[10:490, 10:35].any() and not inside[195:265, 230:390].any()
+    assert inside[100:150, 100:300][floor[90:140, 90:290]].all()
+    # nothing inside a slice without a surface (most slices): no work and no mask
+    only = img.copy()
+    only[:, :400] = 0
+    assert plane_interior((only > 0).astype(np.uint8), side=150, share=0.7) is None
+    assert plane_interior(np.zeros((100, 100), np.uint8), side=150) is None
+
+
+def test_windows_skip_a_floors_interior_and_keep_every_ingredient_beside_it():
+    from slicetrack.detection.windows import region_windows
+
+    img, truths = _floor_slice()
+    plain, plane = WindowParams(), WindowParams(plane=150)
+    off = np.concatenate([k for _, k in region_windows(img, plain, keys=True)])
+    on = np.concatenate([k for _, k in region_windows(img, plane, keys=True)])
+    assert len(on) < len(off) / 2, (len(on), len(off))
+    from slicetrack.detection.windows import windows_of_keys
+    best = iou_matrix(np.asarray(truths, float), windows_of_keys(on)).max(axis=1)
+    assert (best >= 0.9).all(), best
+    # without a surface the windows are those of the plain placement, crop by crop
+    only = img.copy()
+    only[:, :400] = 0
+    a = [(c, k.copy()) for c, k in region_windows(only, plain, keys=True)]
+    b = [(c, k.copy()) for c, k in region_windows(only, plane, keys=True, occupancy=occupancy_integral(only))]
+    assert len(a) == len(b) >= 1
+    for (ca, ka), (cb, kb) in zip(a, b):
+        assert ca == cb
+        np.testing.assert_array_equal(ka, kb)
+    with pytest.raises(ParameterError):
+        WindowParams(plane=-1)
+    with pytest.raises(ParameterError):
+        WindowParams(plane=150, plane_share=0.5)

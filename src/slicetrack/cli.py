@@ -306,11 +306,29 @@ def _cmd_train_tracker(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_plane_option(p: argparse.ArgumentParser) -> None:
+    from slicetrack.detection.windows import PLANE_BOX
+
+    p.add_argument("--plane-box", type=_non_negative, default=PLANE_BOX, metavar="M",
+                   help="place no window inside a surface seen face-on (a floor in a slab) that fills "
+                   f"this square, m (default {PLANE_BOX:g}; 0: windows everywhere, as in training)")
+
+
+def _non_negative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"{text}: must be >= 0")
+    return v
+
+
 def _cmd_detect(args: argparse.Namespace) -> int:
     from slicetrack.detection.pipeline import DetectParams, detect_cloud
 
     axes = tuple(a for a in args.axes.replace(" ", "").split("+") if a)
-    params = DetectParams(axes=axes, slicing=_slice_params(args))
+    params = DetectParams(axes=axes, slicing=_slice_params(args), plane_box=args.plane_box)
     progress = _Progress(not args.quiet)
     try:
         run = detect_cloud(args.cloud, args.output, model=args.model, params=params, progress=progress)
@@ -376,7 +394,7 @@ def _cmd_proposals(args: argparse.Namespace) -> int:
     progress = _Progress(not args.quiet)
     t0 = time.perf_counter()
     try:
-        props, stages = write_proposals(args.sequence, model=args.model, progress=progress)
+        props, stages = write_proposals(args.sequence, model=args.model, plane=args.plane_box, progress=progress)
     finally:
         progress.close()
     from slicetrack.datasets.sequence import SequenceFolder
@@ -403,7 +421,7 @@ def _cmd_evaluate_proposals(args: argparse.Namespace) -> int:
     if args.model is not None:
         from slicetrack.detection.proposals import propose_sequence, sequence_detector
 
-        detector, _ = sequence_detector(folder, args.model)
+        detector, _ = sequence_detector(folder, args.model, plane=args.plane_box)
         threshold = detector.final_threshold
         progress = _Progress(not args.quiet)
         try:   # down to a zero fern score, for the whole curve
@@ -555,6 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("proposals", help="detect ingredients on every slice: SEQ/det/det.txt and proposals.csv")
     p.add_argument("sequence", help="sequence folder")
     p.add_argument("--model", default=None, help="model folder (default: the shipped model)")
+    _add_plane_option(p)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_proposals)
 
@@ -567,6 +586,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default=None, help="scene folder for radii (default: beside the sliced cloud)")
     p.add_argument("--min-radius", type=float, default=0.03, help="the target's radius floor, m (default 0.03)")
     p.add_argument("--plot", default=None, help="curve PNG (default SEQ/eval/proposals-pr.png)")
+    _add_plane_option(p)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_evaluate_proposals)
 
@@ -589,6 +609,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--axes", default="z", help="slicing axes joined by +: z, z+x+y, or directions "
                    "nx,ny,nz (default z)")
     _add_slicing_options(p, axis=False)
+    _add_plane_option(p)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=_cmd_detect)
 

@@ -445,6 +445,12 @@ class CascadeDetector:
                                windows=self.windows, verifier=self.verifier, profiles=self.profiles,
                                extend=self.extend, strips=self.strips, rings=self.rings)
 
+    def with_windows(self, windows: WindowParams) -> "CascadeDetector":
+        """A detector of the same stages and thresholds (shared) that places ``windows``."""
+        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=self.thresholds,
+                               windows=windows, verifier=self.verifier, profiles=self.profiles,
+                               extend=self.extend, strips=self.strips, rings=self.rings)
+
     def with_strips(self, strips: StripStage | None) -> "CascadeDetector":
         """A detector of the same cascade (stages and thresholds shared) with ``strips`` as its strip
         stage (None: the cascade alone)."""

@@ -30,6 +30,7 @@ from slicetrack.detection.mdp import MDPTracker, write_results
 from slicetrack.detection.proposals import default_model_dir, propose_sequence, sequence_detector
 from slicetrack.detection.recovery import Recovered, RecoveryParams, fuse_and_check, recover_sequence
 from slicetrack.detection.tracker_files import load_tracker
+from slicetrack.detection.windows import PLANE_BOX
 from slicetrack.errors import CloudFormatError, EmptyCloudError, ParameterError, SequenceError
 from slicetrack.geometry.cylinders import Cylinder
 from slicetrack.slicing.params import SliceParams, parse_axis
@@ -62,6 +63,13 @@ class DetectParams:
         2026-12-21 with the code of that day, whole detections: no limit 79 s at a peak of 2.04x,
         1.25 82 s at 1.81x, 1.0 84 and 89 s at 1.73x and 1.76x, 0.75 93 s at 1.77x (a thread
         waited 14 of 32 s of proposals on 60 frames); so 1.0. None: no limit.
+    plane_box : float
+        Metres: no window is placed inside a surface a slice sees face-on that fills a square this
+        size (a floor or a deck in a slab; :func:`~slicetrack.detection.windows.plane_interior`).
+        0 places windows everywhere, as the models' training does. A floor in a slab of medium plant
+        12 at 3 % noise made 10.4 M windows in its slice, 2.7 M with the default 1.5 m box (one
+        proposal either way). On the thirteen medium benchmark scenes the cylinders are the same with
+        and without, and so are the proposals but in three of 1,573 frames.
     keep_cloud : bool
         Keep the cloud in memory from slicing to recovery. By default it is let go once sliced
         (the proposals and the tracking read only the images) and read again for the recovery: one
@@ -75,6 +83,7 @@ class DetectParams:
     min_frames: int = 2
     workers: int | None = None
     proposal_memory: float | None = 1.0
+    plane_box: float = PLANE_BOX
     keep_cloud: bool = False
 
     def __post_init__(self) -> None:
@@ -82,6 +91,8 @@ class DetectParams:
             raise ParameterError(f"proposal memory {self.proposal_memory}: must be positive (or None: no limit)")
         if not self.axes:
             raise ParameterError("detect needs at least one slicing axis")
+        if not self.plane_box >= 0:
+            raise ParameterError(f"plane box {self.plane_box} m: must be >= 0 (0: off)")
         if self.workers is not None and self.workers < 1:
             raise ParameterError(f"workers {self.workers}: must be at least 1")
         for a in self.axes:
@@ -203,7 +214,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
             raise EmptyCloudError(f"{cloud_path}: {m.frames} frames of {sp.interval} m along {name} "
                                   f"(the cloud spans {m.c_max - m.c_min:.3f} m): too small to slice")
         folder = SequenceFolder(seq_path)
-        detector, _ = sequence_detector(folder, model_dir)
+        detector, _ = sequence_detector(folder, model_dir, plane=params.plane_box)
         if not params.keep_cloud:
             cloud = None                        # the proposals and the tracking read only the images
         give_back()
@@ -252,7 +263,7 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         "model": {"path": str(model_dir), "tracker": tracker_doc.get("provenance", {}).get("thresholds")},
         "parameters": {"axes": list(params.axes), "slicing": params.slicing.to_json()
                        if hasattr(params.slicing, "to_json") else _plain(asdict(params.slicing)),
-                       "recovery": _plain(asdict(params.recovery))},
+                       "recovery": _plain(asdict(params.recovery)), "plane_box": params.plane_box},
         "timings_s": {k: round(v, 3) for k, v in timings.items()},
         "seconds_per_1e5_points": round(timings["total"] / n_points * 1e5, 4),
         "sequences": counts, "cylinders": len(cylinders),

@@ -22,6 +22,7 @@ from slicetrack.detection.cascade import CascadeDetector
 from slicetrack.detection.detector_files import check_rendering, load_detector
 from slicetrack.detection.heap import trim_heap
 from slicetrack.detection.memory_gate import MemoryGate
+from slicetrack.detection.windows import PLANE_BOX
 from slicetrack.errors import ModelError, ParameterError, SequenceError
 from slicetrack.geometry.boxes import iou_matrix
 from slicetrack.slicing.mapping import SliceMapping
@@ -37,12 +38,19 @@ def default_model_dir() -> Path:
     return path
 
 
-def sequence_detector(folder: SequenceFolder, model: str | Path | None = None) -> tuple[CascadeDetector, dict]:
-    """The detector of ``model`` (the shipped one when None), checked against the sequence's rendering."""
+def sequence_detector(folder: SequenceFolder, model: str | Path | None = None, *,
+                      plane: float | None = None) -> tuple[CascadeDetector, dict]:
+    """The detector of ``model`` (the shipped one when None), checked against the sequence's rendering.
+
+    ``plane`` (metres) places no window inside a surface the slice sees face-on that fills that box
+    (:func:`~slicetrack.detection.windows.plane_interior`; 0: windows everywhere); None keeps the
+    model's own placement, as its training saw it (the tracker's training reads proposals so)."""
     model_dir = Path(model) if model is not None else default_model_dir()
     detector, doc = load_detector(model_dir)
     mapping = SliceMapping.from_json(folder.slices_json(), where=str(folder.path / "slices.json"))
     check_rendering(doc, pixel=mapping.pixel, render=mapping.render.to_json(), where=str(folder.path))
+    if plane is not None:
+        detector = detector.with_windows(detector.windows.with_plane(plane, mapping.pixel))
     return detector, doc
 
 
@@ -152,15 +160,16 @@ def _in_order(fn, items: list, workers: int):
             yield x, fut.result()
 
 
-def write_proposals(seq: str | Path, *, model: str | Path | None = None,
+def write_proposals(seq: str | Path, *, model: str | Path | None = None, plane: float = PLANE_BOX,
                     progress: Callable[[str, int, int], None] | None = None) -> tuple[Proposals, dict]:
-    """Detect on every frame of ``seq`` and write its ``det/`` files."""
+    """Detect on every frame of ``seq`` and write its ``det/`` files (``plane`` as
+    :func:`sequence_detector`'s)."""
     folder = SequenceFolder(seq)
     missing = folder.check_images()
     if missing:
         raise SequenceError(f"{folder.path}: {len(missing)} of {folder.frames} images missing "
                             f"(first: frame {missing[0]})")
-    detector, _ = sequence_detector(folder, model)
+    detector, _ = sequence_detector(folder, model, plane=plane)
     props, stages = propose_sequence(folder, detector, progress=progress)
     folder.write_det(props)
     return props, stages

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numba
@@ -32,7 +32,12 @@ from slicetrack.errors import ParameterError
 
 __all__ = ["WindowParams", "scan_windows", "region_windows", "candidate_regions", "occupancy_integral",
            "window_counts", "edge_support", "occupied_windows", "windows_of_keys", "clean_occupancy", "snap_windows",
-           "grow_windows", "feature_crop", "dedupe_windows", "FAITHFUL_WINDOWS", "STRIP_ASPECTS"]
+           "grow_windows", "feature_crop", "dedupe_windows", "plane_interior", "PLANE_BOX", "FAITHFUL_WINDOWS",
+           "STRIP_ASPECTS"]
+
+#: side, metres, of the box a surface seen face-on must fill for detection to place no window inside it
+#: (:func:`plane_interior`; a detection option, ``--plane-box``: the models are trained on every window)
+PLANE_BOX = 1.5
 
 #: the narrowest window side, pixels (an ingredient under 3 px across does not count)
 MIN_SIDE = 3.0
@@ -79,6 +84,12 @@ class WindowParams:
     context : float
         Features see the window grown by this fraction of its size on every side (whether a shape
         goes on beyond the window tells a whole strip from a piece of one; 0 in the faithful version).
+    plane : int
+        Side, pixels, of the box :func:`plane_interior` measures a surface seen face-on in (a floor or
+        a deck lying in the slab); windows are not placed on its interior (0: off; region mode only).
+        Detection sets it from :data:`PLANE_BOX` metres (:meth:`with_plane`).
+    plane_share : float
+        The share of that box a surface fills (after closing its gaps) for its pixels to be interior.
     """
 
     mode: str = "regions"
@@ -94,6 +105,8 @@ class WindowParams:
     clean: int = 0
     snap: bool = True
     context: float = 0.25
+    plane: int = 0
+    plane_share: float = 0.7
 
     def __post_init__(self) -> None:
         if self.mode not in ("regions", "exhaustive"):
@@ -108,6 +121,9 @@ class WindowParams:
             raise ParameterError("aspects must be positive")
         if self.clean < 0 or not 0 <= self.context <= 2:
             raise ParameterError("clean >= 0 and context within [0, 2]")
+        if self.plane < 0 or not 0.5 < self.plane_share <= 1:
+            raise ParameterError(f"plane box {self.plane} px >= 0 (0: off) and its share {self.plane_share} "
+                                 "within (0.5, 1]")
 
     @classmethod
     def for_pixel(cls, pixel: float, *, min_radius: float = 0.03, max_extent: float = 6.0, **kw) -> "WindowParams":
@@ -118,6 +134,12 @@ class WindowParams:
             kw["links"] = tuple((max(1, round(kx * 0.01 / pixel)), max(1, round(ky * 0.01 / pixel)))
                                 for kx, ky in cls.links)
         return cls(min_size=max(3.0, 2 * min_radius / pixel * 0.8), max_size=max(8.0, max_extent / pixel), **kw)
+
+    def with_plane(self, box: float, pixel: float) -> "WindowParams":
+        """These windows skipping the interior of surfaces that fill a ``box`` metre square (0: off)."""
+        if not box >= 0:
+            raise ParameterError(f"plane box {box} m: must be >= 0 (0: off)")
+        return replace(self, plane=int(round(box / pixel)) if box > 0 else 0)
 
 
 #: The faithful configuration of the paper's 7.1.
@@ -133,6 +155,37 @@ def clean_occupancy(image: np.ndarray, *, neighbours: int = 1) -> np.ndarray:
         return occ
     count = cv2.boxFilter(occ, cv2.CV_16U, (5, 5), normalize=False, borderType=cv2.BORDER_CONSTANT)
     return ((occ > 0) & (count >= 1 + neighbours)).astype(np.uint8)
+
+
+def plane_interior(mask: np.ndarray, *, side: int, share: float = 0.7, close: int = 2) -> np.ndarray | None:
+    """(h, w) bool: the occupied pixels inside a surface the slice sees face-on, or None when it has
+    none (most slices).
+
+    A floor or a deck that lies in the slab fills the slice around it; a ring or a strip does not. A
+    pixel is interior when the occupancy, its gaps closed (dilated by ``close`` px: the points of a
+    far floor are a speckle), fills ``share`` of the ``side`` x ``side`` box around it (pixels
+    outside the slice count as empty). A strip fills at most its width over ``side``: at the default
+    1.5 m box and 0.7 share, every strip narrower than 1 m keeps its pixels, and so does a band of
+    ``side * (share - 0.5)`` px along a surface's edges and the shadows in it.
+
+    Parameters
+    ----------
+    mask : (h, w) uint8
+        Occupied pixels (0 or 1).
+    side : int
+        Box side, pixels.
+    share : float
+    close : int
+    """
+    m = np.asarray(mask, np.uint8)
+    if side <= 0 or np.count_nonzero(m) < share * side * side / (2 * close + 1) ** 2:
+        return None                                  # too few pixels to fill one box, even dilated
+    if close > 0:
+        m = cv2.dilate(m, np.ones((2 * close + 1, 2 * close + 1), np.uint8))
+    filled = cv2.boxFilter(m, cv2.CV_32F, (int(side), int(side)), normalize=True,
+                           borderType=cv2.BORDER_CONSTANT)
+    inside = (filled >= share) & (np.asarray(mask) > 0)
+    return inside if inside.any() else None
 
 
 def _block(integral: np.ndarray, ya, yb, xa, xb) -> np.ndarray:
@@ -528,6 +581,10 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
         return
     m = params.margin
     mask = clean_occupancy(img, neighbours=params.clean)
+    interior = plane_interior(mask, side=params.plane, share=params.plane_share) if params.plane else None
+    if interior is not None:             # no window is placed on a floor's interior, nor snapped to it
+        mask[interior] = 0
+        occupancy = interior = None
     occ = occupancy_integral(mask) if occupancy is None or params.clean > 0 else occupancy
     pixels = np.nonzero(mask)
     inner = candidate_regions(mask, link=params.link, min_pixels=params.min_occupied, pixels=pixels)
