@@ -69,7 +69,7 @@ class DetectParams:
         0 places windows everywhere, as the models' training does. A floor in a slab of medium plant
         12 at 3 % noise made 10.4 M windows in its slice, 2.7 M with the default 1.5 m box (one
         proposal either way). On the thirteen medium benchmark scenes the cylinders are the same with
-        and without, and so are the proposals but in three of 1,573 frames.
+        and without, and so are the proposals but in three of 1,579 frames.
     keep_cloud : bool
         Keep the cloud in memory from slicing to recovery. By default it is let go once sliced
         (the proposals and the tracking read only the images) and read again for the recovery: one
