@@ -146,10 +146,10 @@ def _frame_matrix(degrees: float) -> np.ndarray:
 
 
 def _rotated(points: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, int, int]]:
-    """(n,) int64 along and across coordinates (from 0) of pixels ``points`` (n, 2) rows, cols,
+    """(n,) int32 along and across coordinates (from 0) of pixels ``points`` (n, 2) rows, cols,
     and the frame they are in (its matrix and offsets, for :func:`_to_frame`)."""
     m = _frame_matrix(degrees)
-    uv = np.rint(np.stack([points[:, 1], points[:, 0]], axis=1) @ m.T).astype(np.int64)
+    uv = np.rint(np.stack([points[:, 1], points[:, 0]], axis=1) @ m.T).astype(np.int32)
     u0, v0 = int(uv[:, 0].min()), int(uv[:, 1].min())
     return uv[:, 0] - u0, uv[:, 1] - v0, (m, u0, v0)
 
@@ -221,13 +221,13 @@ def _fragments(points: np.ndarray, degrees: float, p: StripParams, pixel: float)
         order = np.lexsort((v, label))
         label, pts, u, v = label[order], pts[order], u[order], v[order]
         new = np.r_[True, (np.diff(label) != 0) | (np.diff(v) > p.split_rows)]
-        label = np.cumsum(new) - 1
+        label = np.cumsum(new, dtype=np.int32) - 1
         k = int(label[-1]) + 2
     # fragments numbered 0..k-1 in label order, as _group lists them
     if len(label):
         present = np.zeros(k, bool)
         present[label] = True
-        label = (np.cumsum(present) - 1)[label]
+        label = (np.cumsum(present, dtype=np.int32) - 1)[label]
     boxes, ext = _group(label, pts, u, v)
     return boxes, ext, (label, pts, u, v, frame), mask
 
@@ -464,7 +464,9 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
     """
     p = params or StripParams()
     img = np.asarray(image)
-    points = np.argwhere(img > 0)
+    # int32 rows and columns, and so the pixels behind each direction's fragments (four directions
+    # are held at once: a floor's 962 000 pixels took 1.3 times the cloud's xyz array in int64)
+    points = np.argwhere(img > 0).astype(np.int32)
     if not len(points):
         return np.zeros((0, 4)), np.zeros((0, N_SHAPE))
     max_gap = p.max_pair_gap / pixel
