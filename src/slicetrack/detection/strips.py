@@ -172,9 +172,13 @@ def _group(label, pts, u, v):
     grouped by ``label``."""
     if not len(label):
         return np.zeros((0, 4)), np.zeros((0, 4))
-    order = np.argsort(label, kind="stable")
-    label, pts, u, v = label[order], pts[order], u[order], v[order]
-    starts = np.flatnonzero(np.r_[True, np.diff(label) != 0])
+    step = np.diff(label)
+    if (step < 0).any():             # a fragment's pixels come sorted by label (no copies then)
+        order = np.argsort(label, kind="stable")
+        label, pts, u, v = label[order], pts[order], u[order], v[order]
+        step = np.diff(label)
+    starts = np.flatnonzero(np.r_[True, step != 0])
+    del step
     lo, hi = np.minimum.reduceat, np.maximum.reduceat
     boxes = np.stack([lo(pts[:, 1], starts), lo(pts[:, 0], starts), hi(pts[:, 1], starts), hi(pts[:, 0], starts)], 1)
     ext = np.stack([lo(u, starts), hi(u, starts), lo(v, starts), hi(v, starts)], 1)
@@ -471,23 +475,38 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
         return np.zeros((0, 4)), np.zeros((0, N_SHAPE))
     max_gap = p.max_pair_gap / pixel
     out_b, out_s = [], []
-    found = [_fragments(points, degrees, p, pixel) for degrees in p.directions]
+    found: dict[int, tuple] = {}
+
+    def direction(e: int) -> tuple:
+        """The fragments of direction ``e``, found when first asked for."""
+        if e not in found:
+            found[e] = _fragments(points, p.directions[e], p, pixel)
+        return found[e]
+
     for d, degrees in enumerate(p.directions):
-        frag, fext, pixels, mask = found[d]
+        frag, fext, pixels, mask = direction(d)
+        # its pixels and mask are read only now: let go after this pass (a floor's slice held four
+        # directions' pixels at once, 80 bytes an occupied pixel); the boxes, extents and frame stay
+        # for the directions across it
+        found[d] = (frag, fext, (None, None, None, None, pixels[4]), None)
         if not len(frag):
+            pixels = mask = None
             continue
         whole = fext
         if p.split_at_crossings:       # pieces join the fragments: chained and paired as they are
             perpendicular = [e for e, other in enumerate(p.directions) if (other - degrees) % 180 == 90]
             for e in perpendicular:
-                pb, pe = _pieces(whole, pixels, found[e][1], found[e][2][4], p, pixel)
+                cross = direction(e)
+                pb, pe = _pieces(whole, pixels, cross[1], cross[2][4], p, pixel)
                 frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
+                del cross
         if p.split_at_flanges:
             pb, pe = _flange_pieces(whole, pixels, mask, p, pixel)
             frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
         if p.split_at_bends:
             pb, pe = _bent_end_pieces(whole, pixels, p, pixel)
             frag, fext = np.concatenate([frag, pb]), np.concatenate([fext, pe])
+        pixels = mask = None
         for gap_m in p.chain_gaps:
             cb, ce, nfrag, covered = _chains(frag, fext, gap_m / pixel)
             length = ce[:, 1] - ce[:, 0] + 1
