@@ -176,3 +176,24 @@ def test_write_refuses_a_different_sequence(seq, tmp_path):
     assert (tmp_path / "junk" / "file.txt").read_text() == "keep me"
     write_sequence(res, folder.path)  # the same sequence again: replaced in place
     assert SequenceFolder(folder.path).frames == res.frames
+
+
+def test_the_point_index_is_written_as_np_savez_writes_it(tmp_path):
+    """``points.npz`` is written a megabyte at a time, and its members are ``np.savez``'s, byte for byte."""
+    import zipfile
+
+    from slicetrack.datasets.sequence import read_point_index, write_point_index
+
+    for n, dtype in ((0, np.int32), (7, np.int32), (600_001, np.int64)):
+        idx = np.arange(n, dtype=dtype)[::-1].copy()
+        off = np.array([0, n // 3, n])
+        ours = write_point_index(tmp_path / f"p{n}.npz", off, idx)
+        np.savez(tmp_path / f"s{n}.npz", offsets=off.astype(np.int64), indices=idx)
+        with zipfile.ZipFile(ours) as a, zipfile.ZipFile(tmp_path / f"s{n}.npz") as b:
+            assert sorted(a.namelist()) == sorted(b.namelist()) == ["indices.npy", "offsets.npy"]
+            for name in a.namelist():
+                assert a.read(name) == b.read(name)
+        got_off, got_idx = read_point_index(ours)
+        np.testing.assert_array_equal(got_off, off)
+        np.testing.assert_array_equal(got_idx, idx)
+        assert got_idx.dtype == dtype

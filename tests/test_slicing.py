@@ -215,3 +215,42 @@ def test_point_pixels_are_the_pixels_the_slicer_wrote(axis):
     np.testing.assert_array_equal(got_idx, idx[span])
     np.testing.assert_array_equal(got_col, col[span])
     np.testing.assert_array_equal(got_row, row[span])
+
+
+def test_large_frames_are_ordered_by_row_in_place_as_small_ones_through_a_copy(monkeypatch):
+    """Above ``SORT_IN_PLACE`` entries a frame is permuted into its rows in place and each row sorted
+    by point index: the same order as the stable counting sort of a copy (the fill writes a frame's
+    indices ascending); a frame whose indices do not ascend still takes the copy."""
+    from slicetrack.slicing import kernels
+
+    rng = np.random.default_rng(4)
+    width, height = 37, 23
+    sizes = [0, 1, 2, 9, 300, 5000, 40]
+    offsets = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    indices = np.concatenate([np.sort(rng.choice(10**6, n, replace=False)) for n in sizes]).astype(np.int32)
+    pixels = rng.integers(0, width * height, len(indices)).astype(np.int32)
+    pixels[offsets[4]:offsets[4] + 50] = 3 * width + 5          # one crowded row
+    # the reference: each frame stably sorted by row
+    want_i, want_p = indices.copy(), pixels.copy()
+    for a, b in zip(offsets[:-1], offsets[1:]):
+        order = np.argsort(pixels[a:b] // width, kind="stable")
+        want_i[a:b], want_p[a:b] = indices[a:b][order], pixels[a:b][order]
+    compiled_i, compiled_p = indices.copy(), pixels.copy()   # every frame under the compiled limit
+    kernels.order_by_row(offsets, compiled_i, compiled_p, width, height)
+    monkeypatch.setattr(kernels, "SORT_IN_PLACE", 5)        # the Python loop reads the module's limit
+    in_place_i, in_place_p = indices.copy(), pixels.copy()
+    kernels.order_by_row.py_func(offsets, in_place_i, in_place_p, width, height)
+    for got_i, got_p in ((compiled_i, compiled_p), (in_place_i, in_place_p)):
+        np.testing.assert_array_equal(got_i, want_i)
+        np.testing.assert_array_equal(got_p, want_p)
+    # not ascending: the in-place order would sort each row by index, the copy keeps the given order
+    shuffled = indices.copy()
+    a, b = offsets[5], offsets[6]
+    shuffled[a:b] = shuffled[a:b][::-1]
+    want = shuffled.copy()
+    order = np.argsort(pixels[a:b] // width, kind="stable")
+    want[a:b] = shuffled[a:b][order]
+    got, pix = shuffled.copy(), pixels.copy()
+    kernels.order_by_row.py_func(offsets, got, pix, width, height)
+    np.testing.assert_array_equal(got[a:b], want[a:b])
+    assert not kernels._ascending(shuffled, a, b) and kernels._ascending(indices, a, b)

@@ -21,11 +21,13 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.lib import format as npy_format
 
 from slicetrack.datasets import sidecars
 from slicetrack.datasets.mot import MotTable, read_mot, write_mot
@@ -99,10 +101,21 @@ def write_seqinfo(path: str | Path, info: SeqInfo) -> Path:
 
 
 def write_point_index(path: str | Path, offsets: np.ndarray, indices: np.ndarray) -> Path:
-    """Write ``points.npz`` (uncompressed: it is read often and compresses poorly)."""
+    """Write ``points.npz`` (uncompressed: it is read often and compresses poorly).
+
+    The members are those ``np.savez`` writes, byte for byte, written 1 MB at a time: ``np.savez``
+    copies 16 MB at a time (0.14 times the xyz array of a 10 M point cloud, at the slicing's peak).
+    """
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, offsets=np.asarray(offsets, dtype=np.int64), indices=indices)
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, arr in (("offsets", np.asarray(offsets, dtype=np.int64)), ("indices", np.asarray(indices))):
+            arr = np.ascontiguousarray(arr).reshape(-1)
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                npy_format.write_array_header_1_0(f, npy_format.header_data_from_array_1_0(arr))
+                step = max(1, (1 << 20) // max(arr.itemsize, 1))
+                for s in range(0, len(arr), step):
+                    f.write(memoryview(arr[s:s + step]).cast("B"))
     os.replace(tmp, path)
     return path
 

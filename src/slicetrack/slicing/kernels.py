@@ -4,8 +4,9 @@ Each loop reads the float32 xyz once, computes the (a, b, c) it needs in float64
 per-point temporary, so slicing costs the output arrays and little more. Work is split into blocks
 that run in parallel; blocks keep point order, so the indices of a frame come out ascending, and
 :func:`order_by_row` then orders each frame by pixel row (ascending within a row), holding a copy of
-the frames it is ordering (the slicer's peak growth 1.37x -> 1.42x the xyz array): the recovery
-reads a box's points as one run of rows instead of testing every point of its frame.
+the frames it is ordering up to a million points (the slicer's peak growth 1.37x -> 1.42x the xyz
+array) and ordering larger ones in place: the recovery reads a box's points as one run of rows
+instead of testing every point of its frame.
 """
 
 from __future__ import annotations
@@ -145,10 +146,20 @@ def fill_frames(xyz, basis, c_min, interval, half_width, n_frames, a_min, b_max,
             pos[k - 1] = q + 1
 
 
+#: a frame of more entries than this is ordered in place (a floor in a slab: 3.7 M points, whose
+#: copies were 0.25 times the cloud's xyz array); smaller ones through a copy, in one pass
+SORT_IN_PLACE = 1 << 20
+
+
 @numba.njit(parallel=True, cache=True, nogil=True)
 def order_by_row(offsets, indices, pixels, width, height):  # pragma: no cover - compiled
-    """Order each frame's entries by pixel row, in place, keeping their order within a row (a
-    counting sort per frame; the frames run in parallel).
+    """Order each frame's entries by pixel row, in place, keeping their order within a row (the
+    frames run in parallel).
+
+    A frame of up to :data:`SORT_IN_PLACE` entries goes through a counting sort into a copy of
+    itself. A larger one whose indices ascend (as :func:`fill_frames` writes them) is permuted into
+    its rows in place and each row then sorted by index, which is the same order without the copy;
+    one whose indices do not ascend takes the copy too.
 
     Parameters
     ----------
@@ -167,6 +178,9 @@ def order_by_row(offsets, indices, pixels, width, height):  # pragma: no cover -
             starts[pixels[q] // width + 1] += 1
         for r in range(height):
             starts[r + 1] += starts[r]
+        if b - a > SORT_IN_PLACE and _ascending(indices, a, b):
+            _rows_in_place(indices, pixels, a, starts, width, height)
+            continue
         idx = indices[a:b].copy()
         pix = pixels[a:b].copy()
         for q in range(b - a):
@@ -175,6 +189,43 @@ def order_by_row(offsets, indices, pixels, width, height):  # pragma: no cover -
             indices[t] = idx[q]
             pixels[t] = pix[q]
             starts[r] += 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _ascending(indices, a, b):  # pragma: no cover - compiled
+    for q in range(a + 1, b):
+        if indices[q] <= indices[q - 1]:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows_in_place(indices, pixels, a, starts, width, height):  # pragma: no cover - compiled
+    """:func:`order_by_row` of one frame (from entry ``a``; ``starts`` its rows' cumulative counts)
+    without a copy: each entry swapped into its row's next free slot (every entry moves at most
+    once into place), then each row sorted by point index."""
+    nxt = starts[:height].copy()
+    for r in range(height):
+        end = starts[r + 1]
+        while nxt[r] < end:
+            q = a + nxt[r]
+            t = pixels[q] // width
+            if t == r:
+                nxt[r] += 1
+            else:
+                s = a + nxt[t]
+                indices[q], indices[s] = indices[s], indices[q]
+                pixels[q], pixels[s] = pixels[s], pixels[q]
+                nxt[t] += 1
+    for r in range(height):
+        lo, hi = a + starts[r], a + starts[r + 1]
+        if hi - lo < 2:
+            continue
+        order = np.argsort(indices[lo:hi])
+        idx = indices[lo:hi][order]
+        pix = pixels[lo:hi][order]
+        indices[lo:hi] = idx
+        pixels[lo:hi] = pix
 
 
 @numba.njit(cache=True, nogil=True)
