@@ -227,6 +227,9 @@ def detect_cloud(cloud_path: str | Path, out: str | Path, *, model: str | Path |
         t = time.perf_counter()
         res = MDPTracker(tracker_model).track(folder.read_image, folder.frames, props, progress=progress)
         timings[f"tracking {name}"] = time.perf_counter() - t
+        # the tracker's frames (K + T + 2 slices kept for association, 0.4 times the xyz array of a
+        # medium plant) stayed in the heap beneath the cloud read again and the recovery
+        give_back()
         if cloud is None:
             cloud = read_again()
         t = time.perf_counter()
