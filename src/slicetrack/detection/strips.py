@@ -468,8 +468,9 @@ def strip_candidates(image: np.ndarray, params: StripParams | None = None, *,
     """
     p = params or StripParams()
     img = np.asarray(image)
-    # int32 rows and columns, and so the pixels behind each direction's fragments (four directions
-    # are held at once: a floor's 962 000 pixels took 1.3 times the cloud's xyz array in int64)
+    # int32 rows and columns, and so the pixels behind each direction's fragments (in int64 they
+    # were 40 bytes an occupied pixel a direction: a floor's 962 000 pixels, four directions, 1.3
+    # times the cloud's xyz array)
     points = np.argwhere(img > 0).astype(np.int32)
     if not len(points):
         return np.zeros((0, 4)), np.zeros((0, N_SHAPE))
