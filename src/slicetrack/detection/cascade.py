@@ -439,30 +439,29 @@ class CascadeDetector:
         stages = {"placed": int(s.get("placed", s["scanned"])), **stages}
         return Detections(boxes, scores, orient, part_scores, stages, bands)
 
+    def _with(self, **changes) -> "CascadeDetector":
+        """A detector sharing every stage of this one but ``changes`` (constructor arguments)."""
+        kw = dict(thresholds=self.thresholds, windows=self.windows, verifier=self.verifier,
+                  profiles=self.profiles, extend=self.extend, strips=self.strips, rings=self.rings)
+        kw.update(changes)
+        return CascadeDetector(self.parts, self.ferns, self.orientation, **kw)
+
     def with_thresholds(self, thresholds: Thresholds) -> "CascadeDetector":
         """A detector of the same stages (shared) cut at ``thresholds``."""
-        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=thresholds,
-                               windows=self.windows, verifier=self.verifier, profiles=self.profiles,
-                               extend=self.extend, strips=self.strips, rings=self.rings)
+        return self._with(thresholds=thresholds)
 
     def with_windows(self, windows: WindowParams) -> "CascadeDetector":
         """A detector of the same stages and thresholds (shared) that places ``windows``."""
-        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=self.thresholds,
-                               windows=windows, verifier=self.verifier, profiles=self.profiles,
-                               extend=self.extend, strips=self.strips, rings=self.rings)
+        return self._with(windows=windows)
 
     def with_strips(self, strips: StripStage | None) -> "CascadeDetector":
         """A detector of the same cascade (stages and thresholds shared) with ``strips`` as its strip
         stage (None: the cascade alone)."""
-        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=self.thresholds,
-                               windows=self.windows, verifier=self.verifier, profiles=self.profiles,
-                               extend=self.extend, strips=strips, rings=self.rings)
+        return self._with(strips=strips)
 
     def with_rings(self, rings: RingStage | None) -> "CascadeDetector":
         """A detector of the same cascade and strips with ``rings`` as its ring stage (None: none)."""
-        return CascadeDetector(self.parts, self.ferns, self.orientation, thresholds=self.thresholds,
-                               windows=self.windows, verifier=self.verifier, profiles=self.profiles,
-                               extend=self.extend, strips=self.strips, rings=rings)
+        return self._with(rings=rings)
 
     def strip_scores(self, probability: np.ndarray) -> np.ndarray:
         """(n,) proposal scores of strips of classifier ``probability`` (n,): a piecewise linear map

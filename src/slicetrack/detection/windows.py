@@ -561,8 +561,9 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
 
     The exhaustive mode gives one crop, the whole slice; the region mode one crop per candidate
     region, grown so every window and its part padding fit. ``occupancy`` is the slice's
-    :func:`occupancy_integral` when the caller has it (read only when ``params.clean`` is 0: then
-    it is that of the occupancy the windows are placed on; a slice's is 4 bytes a pixel).
+    :func:`occupancy_integral` when the caller has it (read only when ``params.clean`` is 0 and the
+    slice has no :func:`plane_interior`: then it is that of the occupancy the windows are placed on;
+    a slice's is 4 bytes a pixel).
     """
     img = np.asarray(image)
     h, w = img.shape[:2]
@@ -581,11 +582,12 @@ def region_windows(image: np.ndarray, params: WindowParams, *, stats: dict | Non
         return
     m = params.margin
     mask = clean_occupancy(img, neighbours=params.clean)
+    own = params.clean > 0                 # the windows' occupancy is not the slice's
     interior = plane_interior(mask, side=params.plane, share=params.plane_share) if params.plane else None
     if interior is not None:             # no window is placed on a floor's interior, nor snapped to it
         mask[interior] = 0
-        occupancy = interior = None
-    occ = occupancy_integral(mask) if occupancy is None or params.clean > 0 else occupancy
+        own, interior = True, None
+    occ = occupancy_integral(mask) if occupancy is None or own else occupancy
     pixels = np.nonzero(mask)
     inner = candidate_regions(mask, link=params.link, min_pixels=params.min_occupied, pixels=pixels)
     # groups of joined boxes at every link; the widest links give the crops features are computed on
