@@ -1306,7 +1306,7 @@ def test_track_points_are_each_point_once_with_its_first_frame():
         for margin, grow in ((1, 0.0), (2, 1.0)):
             want_idx, want_fr = _track_points_reference(t, fp, margin, grow)
             idx, pf = track_points(t, fp, margin=margin, grow=grow, frames=True)
-            assert len(idx) > 1000 and idx.dtype == np.int64 and pf.dtype == np.int64
+            assert len(idx) > 1000 and idx.dtype == np.int32 and pf.dtype == np.int32
             np.testing.assert_array_equal(idx, want_idx)
             np.testing.assert_array_equal(pf, want_fr)
             np.testing.assert_array_equal(track_points(t, fp, margin=margin, grow=grow), want_idx)

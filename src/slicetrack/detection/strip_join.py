@@ -150,6 +150,7 @@ def join_failed_strips(tracks: list[Track], good: list[Recovered], bad: list[Rec
                 joined.extend(result)
                 replaced.update(ids)
                 break
+            result = None           # not held while the next start is fitted (a floor's group: 828 000 points)
     if not replaced:
         return good, bad
     return _without_tracks(good, replaced, sequence) + joined, _without_tracks(bad, replaced, sequence)

@@ -23,6 +23,7 @@ import numpy as np
 from slicetrack.detection.cylinder_checks import across_axis, across_frame, arc_and_flatness, arc_clusters, \
     axial_radial, flange_breaks, head_ends, out_of_round, radius_change, sector_of
 from slicetrack.detection.gathered import CHUNK, gather64, gathered_mean
+from slicetrack.detection.heap import trim_heap
 from slicetrack.detection.mdp import Track
 from slicetrack.detection.recovered import Recovered, RecoveryParams
 from slicetrack.geometry.cylinder_fit import CylinderFit, CylinderFitParams, circle_along_sample, circle_fit_2d, \
@@ -360,11 +361,12 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
         Each side grown by this fraction of the box's size too (the ring of a flange is wider than
         its pipe's box).
     frames : bool
-        Also return the frame of each point ((n,) int64; a slab holds each point once).
+        Also return the frame of each point ((n,) int32; a slab holds each point once); the indices
+        are then int32 when every one fits.
     """
     track_frames = np.asarray(track.frames, np.int64)
     if not len(track_frames):
-        return (np.zeros(0, np.int64), np.zeros(0, np.int64)) if frames else np.zeros(0, np.int64)
+        return (np.zeros(0, np.int32), np.zeros(0, np.int32)) if frames else np.zeros(0, np.int64)
     # with ``frames`` each index carries its frame's place in the track in its low bits, so one
     # sort of one array orders both (a track over the floor or a tank holds a million points: the
     # sorts of indices and of an order, and their copies, were 90 MB of the recovery's peak)
@@ -394,7 +396,10 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
             keep = np.ones(len(a), bool)
             keep[1:] = ~same                        # its first frame in the track's order, as before
             a, point = a[keep], point[keep]
-    return point, track_frames[a & ((1 << bits) - 1)]
+    # int32 where they fit (as the slices' own index): 8 bytes a point held through the fit, not 16
+    small = np.int32 if not len(point) or int(point[-1]) < 2**31 else np.int64
+    a &= (1 << bits) - 1                            # each point's place in the track, in place
+    return point.astype(small), track_frames.astype(np.int32)[a]
 
 
 def end_frames_off(frames: np.ndarray, point_frames: np.ndarray, inlier: np.ndarray, min_share: float,
@@ -815,12 +820,21 @@ def trimmed_track(track: Track, head: int, tail: int) -> Track:
                    online=track.online[sl])
 
 
+#: points from which a fit first gives the heap's free pages back (a few milliseconds, beside seconds)
+TRIM_POINTS = 100_000
+
+
 def fit_points(idx: np.ndarray, xyz: np.ndarray, key, orientation: str, score: float, rp: RecoveryParams, *,
          axis=None, centre=None, radius=None) -> Recovered:
     """Fit the points ``xyz[idx]`` (from ``axis``, ``centre``, ``radius`` when given) and judge the
     fit's shape (:func:`shape_failure`); one object of several is kept (``rp.one_object``)."""
     if len(idx) < rp.min_points:
         return Recovered(key, None, idx, f"{len(idx)} points (fewer than {rp.min_points})", orientation, score)
+    if len(idx) >= TRIM_POINTS:
+        # the pages the last fits freed go back before this one takes its own: unreturned, the holes
+        # they leave stay resident beside new pages (medium plant 12 at 3 %: a join of the floor's
+        # strips, 828 000 points, fitted from four starts)
+        trim_heap()
     # each fit centres its own gathered copy in place (one copy of up to 800 000 points fewer)
     fit = fit_cylinder(gather64(xyz, idx), axis=axis, centre=centre, radius=radius, params=rp.fit,
                        overwrite_points=True)

@@ -633,27 +633,33 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
         return _fail("degenerate: radius not finite", n, nfev)
     if status <= 0:
         return _fail(f"not converged in {params.max_iterations} evaluations", n, nfev, radius=r)
+    # the end holds one copy of the inliers and three coordinates of them (a track over a floor or
+    # a tank holds up to 800 000 points): |resid| in place, its squares the same; (qi - c) in place
     resid = cylinder_residuals(src, model.frame, x, origin=off)         # of pts - origin
     resid += x[4] - r
-    inliers = np.abs(resid) <= threshold(r)
+    np.abs(resid, out=resid)
+    inliers = resid <= threshold(r)
     n_in = int(inliers.sum())
     if n_in < params.min_points:
         return _fail(f"too few inliers ({n_in} < {params.min_points})", n, nfev, radius=r)
     if n_in < params.min_inlier_fraction * n:
         return _fail(f"too few inliers ({n_in} of {n} points, under {params.min_inlier_fraction:g})", n, nfev,
                      radius=r)
+    rms = float(np.sqrt(np.mean(resid[inliers] ** 2)))
+    del resid
     qi = src[inliers] if off is None else src[inliers] - off
-    xi, yi, _ = _project(qi - c, a)
+    qi -= c
+    xi, yi, _ = _project(qi, a)
+    # canonical sense: the largest component of the axis positive
+    sense = -a if a[np.argmax(np.abs(a))] < 0 else a
+    t = qi @ sense
+    del qi
     chord = _chord(xi, yi)
     if r > params.max_radius_over_extent * chord:
         return _fail(f"degenerate: radius {r:.4g} m larger than the inliers' extent across the axis "
                      f"{chord:.4g} m", n, nfev, radius=r)
-    # canonical sense: the largest component of the axis positive
-    if a[np.argmax(np.abs(a))] < 0:
-        a = -a
-    t = (qi - c) @ a
+    a = sense
     p0 = origin + c + t.min() * a
     p1 = origin + c + t.max() * a
-    rms = float(np.sqrt(np.mean(resid[inliers] ** 2)))
     return CylinderFit(ok=True, reason="", p0=p0, p1=p1, radius=r, inliers=inliers, rms=rms, n_inliers=n_in,
                        nfev=nfev)
