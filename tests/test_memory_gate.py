@@ -11,7 +11,7 @@ import pytest
 
 from slicetrack.cli import main
 from slicetrack.datasets.sequence import SequenceFolder
-from slicetrack.detection.memory_gate import MemoryGate, region_working_set
+from slicetrack.detection.memory_gate import MemoryGate, region_working_set, strip_working_set
 from slicetrack.detection.pipeline import DetectParams
 from slicetrack.detection.proposals import propose_sequence, sequence_detector
 from slicetrack.errors import ParameterError
@@ -92,8 +92,20 @@ def test_the_working_set_grows_with_the_crop_and_the_windows():
     small = region_working_set((100, 100), 10)
     assert region_working_set((1000, 1000), 10) > small
     assert region_working_set((100, 100), 100_000) > small
-    # a rack region of a medium plant: 4000 x 3000 pixels, a million windows, near 200 MiB
-    assert 150 * 2**20 < region_working_set((4000, 3000), 1_000_000) < 250 * 2**20
+    # measured on medium plant 12 at 3 % noise (resident set, heap given back before): its rack
+    # region of 1902 x 1532 pixels and 1.17 M windows held 135 MB, one of 1902 x 1279 and 174 000
+    # windows 91 MB, the floor's region (2.5 M windows) 146 MB; the estimate is within a fifth
+    for shape, windows, held in (((1532, 1902), 1_167_841, 135.4e6), ((1279, 1902), 173_514, 91.2e6),
+                                 ((1532, 1902), 2_524_894, 146.3e6)):
+        assert 0.85 * held < region_working_set(shape, windows) < 1.2 * held
+
+
+def test_the_strip_stage_estimate_grows_with_the_slice_and_its_occupied_pixels():
+    # measured there too: 40-58 MB on slices of 1532 x 1902 pixels with 4 500-87 000 occupied, 127 MB
+    # on the floor's slice (962 000 occupied); the estimate errs on the side of holding more
+    for occupied, held in ((4_498, 57.7e6), (87_113, 57.5e6), (962_016, 126.8e6)):
+        assert 0.95 * held < strip_working_set((1532, 1902), occupied) < 1.5 * held
+    assert strip_working_set((1532, 1902), 10) < strip_working_set((3000, 3000), 10)
 
 
 @pytest.fixture(scope="module")
@@ -124,3 +136,26 @@ def test_proposals_under_a_tight_budget_are_the_proposals_without_one(demo_slice
     assert len(a.frame) > 20 and sa == sb and a.orientation == b.orientation
     for x, y in ((a.frame, b.frame), (a.boxes, b.boxes), (a.scores, b.scores)):
         np.testing.assert_array_equal(x, y)
+
+
+def test_the_strip_stage_holds_the_gate_for_its_estimate(demo_slices):
+    class Recorded(MemoryGate):
+        def __init__(self):
+            super().__init__(None)
+            self.costs: list[float] = []
+
+        def hold(self, cost):
+            self.costs.append(float(cost))
+            return super().hold(cost)
+
+    det, _ = sequence_detector(demo_slices, None)
+    assert det.strips is not None
+    image = demo_slices.read_image(6)
+    gate = Recorded()
+    with_gate, _ = det.detect_with_scores(image, compact=True, gate=gate)
+    want = strip_working_set(image.shape, int(np.count_nonzero(image)))
+    # the regions' holds, then the strip stage's, after them (decide runs once the regions are scored)
+    assert len(gate.costs) >= 2 and gate.costs[-1] == pytest.approx(want)
+    alone = det.detect(image)
+    np.testing.assert_array_equal(with_gate.boxes, alone.boxes)
+    np.testing.assert_array_equal(with_gate.scores, alone.scores)

@@ -22,7 +22,7 @@ import numpy as np
 from slicetrack.detection.context import context_features, n_context
 from slicetrack.detection.ferns import FernEnsemble
 from slicetrack.detection.hog import CHANNELS, channels
-from slicetrack.detection.memory_gate import MemoryGate, region_working_set
+from slicetrack.detection.memory_gate import MemoryGate, region_working_set, strip_working_set
 from slicetrack.detection.parts import PartModel
 from slicetrack.detection.rings import RingStage
 from slicetrack.detection.score_maps import band_edges, onto_threshold, size_bands
@@ -367,7 +367,7 @@ class CascadeDetector:
         evaluation; with ``compact`` only those :meth:`decide` reads); ``gate`` as
         :meth:`score_windows`'."""
         s = self.score_windows(image, compact=compact, gate=gate)
-        return self.decide(s, ferns_floor=ferns_floor), s
+        return self.decide(s, ferns_floor=ferns_floor, gate=gate), s
 
     def score(self, s: dict) -> np.ndarray:
         """(n,) the proposal score of each scored window: the verifier's probability, or without a
@@ -398,8 +398,9 @@ class CascadeDetector:
             alive["verifier"] = alive["ferns"] & (self.score(s) >= cut)
         return alive
 
-    def decide(self, s: dict, *, ferns_floor: float | None = None) -> Detections:
-        """Proposals from the stage scores of :meth:`score_windows`."""
+    def decide(self, s: dict, *, ferns_floor: float | None = None, gate: MemoryGate | None = None) -> Detections:
+        """Proposals from the stage scores of :meth:`score_windows`; the strip stage runs under
+        ``gate`` as :meth:`merge_strips`' does."""
         t = self.thresholds
         n = len(s["windows"])
         alive = self.survivors(s, ferns_floor=ferns_floor)
@@ -422,7 +423,7 @@ class CascadeDetector:
         if self.strips is not None and s.get("image") is not None:
             boxes, scores, part_scores, orient, bands, extra_counts = self.merge_strips(
                 s["image"], boxes, scores, part_scores, orient, bands=bands, occupancy=s.get("occupancy"),
-                cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor))
+                cut=self.final_threshold if ferns_floor is None else min(self.final_threshold, ferns_floor), gate=gate)
         if self.rings is not None and s.get("image") is not None:
             boxes, scores, part_scores, orient, bands, ring_counts = self.merge_rings(
                 s["image"], boxes, scores, part_scores, orient, bands=bands, occupancy=s.get("occupancy"))
@@ -472,14 +473,19 @@ class CascadeDetector:
 
     def merge_strips(self, image: np.ndarray, boxes: np.ndarray, scores: np.ndarray, part_scores: np.ndarray,
                      orient: tuple[str, ...], *, cut: float, bands: np.ndarray | None = None,
-                     occupancy: np.ndarray | None = None):
+                     occupancy: np.ndarray | None = None, gate: MemoryGate | None = None):
         """The cascade's proposals (boxes (n, 4), scores, part scores and labels, best first) and the
         strips whose score (:meth:`strip_scores`) is at least ``cut``, suppressed together (best
         score first; a strip's part score is NaN, its band -1), with the strip counts of the stage
         table (``strips``: candidates, ``strips kept``: above the cut, ``proposals``: after the last
         NMS): ``(boxes, scores, part_scores, labels, bands, counts)``. ``occupancy`` is the slice's
-        :func:`~slicetrack.detection.windows.occupancy_integral` when the caller has it."""
-        sb, sp = self.strips.score(image, occupancy_integral(image) if occupancy is None else occupancy)
+        :func:`~slicetrack.detection.windows.occupancy_integral` when the caller has it. The strip
+        stage holds ``gate`` (threads scoring other slices share it) for its estimated working set
+        (:func:`~slicetrack.detection.memory_gate.strip_working_set`): a floor's slice held 127 MB
+        there, beside another slice's region of as much (medium plant 12 at 3 % noise)."""
+        occ = occupancy_integral(image) if occupancy is None else occupancy
+        with (gate or _NO_GATE).hold(strip_working_set(np.shape(image), int(occ[-1, -1]))):
+            sb, sp = self.strips.score(image, occ)
         ss = self.strip_scores(sp)
         up = ss >= cut
         counts = {"strips": int(len(up)), "strips kept": int(up.sum())}

@@ -4,9 +4,16 @@ The proposals score two slices at once on two cores. Most of a slice's work hold
 scoring of a pipe rack's region holds the channels of a crop covering most of the slice (13 bytes a
 pixel), its windows' keys and plan (24 bytes a window) and a tile's integrals: 80-100 MiB on a
 medium plant, so two rack slices side by side held as much as the cloud itself. The cascade scores
-a region inside :meth:`MemoryGate.hold` with :func:`region_working_set`'s estimate: it starts beside
-the regions of other threads only while all of their estimates fit the budget. One always runs, so
-any budget makes progress, and the proposals are the same whatever runs beside what.
+a region inside :meth:`MemoryGate.hold` with :func:`region_working_set`'s estimate, and the strip
+stage of a slice with :func:`strip_working_set`'s: each starts beside the work of other threads only
+while all of their estimates fit the budget. One always runs, so any budget makes progress, and the
+proposals are the same whatever runs beside what.
+
+The estimates are of the resident set, measured on medium plant 12 at 3 % noise (its floor lies in
+a slab) with the heap given back before each: its regions' arrays, and the temporaries of the
+gradients, the grids and the compiled stages that a trace of Python's allocations does not see
+(the regions of eight slices held 1.09-1.41 times the arrays' sum); the strip stage, ungated
+before, 40-58 MB on a slice of 2.9 M pixels and 127 MB on the floor's (962 000 occupied pixels).
 """
 
 from __future__ import annotations
@@ -17,10 +24,13 @@ from contextlib import contextmanager
 
 from slicetrack.errors import ParameterError
 
-__all__ = ["MemoryGate", "region_working_set"]
+__all__ = ["MemoryGate", "region_working_set", "strip_working_set"]
 
 #: bytes of a crop pixel's channels (magnitude, fraction, grey: float32; bin: int8; the image)
 CHANNEL_BYTES = 13
+#: bytes a crop pixel costs beside them while a region is scored: the temporaries of its gradients
+#: and grids, unseen by a trace of Python's allocations (measured: 7-13 on the regions of eight slices)
+SCRATCH_BYTES = 11
 #: bytes a window costs while its region is scored: its key, its place in the tile plan and the
 #: plan's sort (8 each)
 WINDOW_BYTES = 24
@@ -31,6 +41,10 @@ TILE_SPAN = 512 * 512
 #: the stage scores and feature grids of a chunk of windows (4096 root grids, 512 part grids)
 CHUNK_BYTES = 12 * 2**20
 CHUNK = 4096
+#: bytes the strip stage costs a slice pixel (each direction's frame: the mask, its counts, the line
+#: image and its labels) and an occupied pixel (its coordinates in each frame, its fragment's labels)
+STRIP_PIXEL_BYTES = 20
+STRIP_POINT_BYTES = 90
 
 
 def region_working_set(crop_shape: tuple[int, int], windows: int) -> float:
@@ -44,8 +58,21 @@ def region_working_set(crop_shape: tuple[int, int], windows: int) -> float:
         Its windows that passed the occupancy tests.
     """
     px = float(crop_shape[0]) * float(crop_shape[1])
-    return (CHANNEL_BYTES * px + WINDOW_BYTES * windows + TILE_BYTES * min(px, TILE_SPAN)
+    return ((CHANNEL_BYTES + SCRATCH_BYTES) * px + WINDOW_BYTES * windows + TILE_BYTES * min(px, TILE_SPAN)
             + CHUNK_BYTES * min(1.0, windows / CHUNK))
+
+
+def strip_working_set(image_shape: tuple[int, int], occupied: int) -> float:
+    """Estimated bytes the strip stage holds on one slice.
+
+    Parameters
+    ----------
+    image_shape : (h, w)
+        The slice's.
+    occupied : int
+        Its occupied (non-zero) pixels.
+    """
+    return STRIP_PIXEL_BYTES * float(image_shape[0]) * float(image_shape[1]) + STRIP_POINT_BYTES * float(occupied)
 
 
 class MemoryGate:
