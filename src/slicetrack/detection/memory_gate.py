@@ -12,7 +12,7 @@ proposals are the same whatever runs beside what.
 The estimates are of the resident set, measured on medium plant 12 at 3 % noise (its floor lies in
 a slab) with the heap given back before each: its regions' arrays, and the temporaries of the
 gradients, the grids and the compiled stages that a trace of Python's allocations does not see
-(the regions of eight slices held 1.09-1.41 times the arrays' sum); the strip stage, ungated
+(the regions of eight slices held 1.09-1.41 times the estimate without it); the strip stage, ungated
 before, 40-58 MB on a slice of 2.9 M pixels and 127 MB on the floor's (962 000 occupied pixels).
 """
 

@@ -399,7 +399,7 @@ def track_points(track: Track, frame_points: FramePoints, *, margin: int = 1, gr
     # int32 where they fit (as the slices' own index): 8 bytes a point held through the fit, not 16
     small = np.int32 if not len(point) or int(point[-1]) < 2**31 else np.int64
     a &= (1 << bits) - 1                            # each point's place in the track, in place
-    return point.astype(small), track_frames.astype(np.int32)[a]
+    return point.astype(small, copy=False), track_frames.astype(np.int32)[a]
 
 
 def end_frames_off(frames: np.ndarray, point_frames: np.ndarray, inlier: np.ndarray, min_share: float,

@@ -633,8 +633,8 @@ def fit_cylinder(points: np.ndarray, *, axis: np.ndarray | None = None, centre: 
         return _fail("degenerate: radius not finite", n, nfev)
     if status <= 0:
         return _fail(f"not converged in {params.max_iterations} evaluations", n, nfev, radius=r)
-    # the end holds one copy of the inliers and three coordinates of them (a track over a floor or
-    # a tank holds up to 800 000 points): |resid| in place, its squares the same; (qi - c) in place
+    # the end holds one copy of the inliers' coordinates and their three projections (a track over
+    # a floor or a tank holds up to 800 000 points): |resid| in place, its squares the same; qi - c in place
     resid = cylinder_residuals(src, model.frame, x, origin=off)         # of pts - origin
     resid += x[4] - r
     np.abs(resid, out=resid)
