@@ -1,7 +1,7 @@
 """``slicetrack detect`` on synthetic plants whose seeds training never saw (issue 6).
 
     .venv/bin/python benchmarks/bench_detect.py accuracy [--seed 12] [--noise 0 1 3 5 10] [--axes z]
-    .venv/bin/python benchmarks/bench_detect.py speed [--preset large] [--seed 12] [--noise 1]
+    .venv/bin/python benchmarks/bench_detect.py speed [--preset large] [--seed 12] [--noise 1] [--repeat 3]
     .venv/bin/python benchmarks/bench_detect.py density [--preset small] [--density 1 2 3 5]
 
 * **accuracy**: medium plants at each noise level (DESIGN.md's contract: sigma = p % of the radius):
@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import threading
@@ -47,13 +48,16 @@ def scene(preset: str, seed: int, noise: float, density: float = 1.0) -> Path:
 
 
 class PeakRSS:
-    """Samples this process's resident set every 20 ms (``/proc/self/status``): the peak, and the
-    peak while each ``stage`` lasted (set it from a progress callback)."""
+    """Samples this process's resident set every 20 ms (``/proc/self/status``): the peak, the peak
+    while each ``stage`` lasted (set it from a progress callback) and the first sample of each: what
+    the stage found resident when it began (the pipeline gives the heap back between stages, so a
+    high start is what the stages before left behind, not the stage's own)."""
 
     def __init__(self) -> None:
         self.peak = self.now()
         self.stage = "start"
         self.stage_peaks: dict[str, int] = {}
+        self.stage_starts: dict[str, int] = {}
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
 
@@ -69,6 +73,7 @@ class PeakRSS:
             now, stage = self.now(), self.stage
             self.peak = max(self.peak, now)
             self.stage_peaks[stage] = max(self.stage_peaks.get(stage, 0), now)
+            self.stage_starts.setdefault(stage, now)
 
     def __enter__(self) -> "PeakRSS":
         self._t.start()
@@ -107,7 +112,8 @@ def run_detect(cloud: Path, out: Path, axes: tuple[str, ...], *, model: str | No
                            progress=progress)
     return {"cylinders": run.cylinders, "timings": run.timings, "points": run.run["input"]["points"],
             "peak_over_base": rss.peak - base,
-            "stage_peaks_over_base": {k: v - base for k, v in rss.stage_peaks.items()}}
+            "stage_peaks_over_base": {k: v - base for k, v in rss.stage_peaks.items()},
+            "stage_starts_over_base": {k: v - base for k, v in rss.stage_starts.items()}}
 
 
 def evaluate(det, truth_path: Path, axes) -> dict:
@@ -180,11 +186,40 @@ def speed(args) -> None:
         run_detect(w / "cloud.ply", w / "detect-z", ("z",), model=args.model, workers=args.workers,
                    proposal_memory=args.proposal_memory)
         print(f"  warm-up on the small plant: +{(PeakRSS.now() - cold) / 2**20:,.0f} MiB resident after it")
-    res = run_detect(d / "cloud.ply", d / "detect-z", ("z",), model=args.model, workers=args.workers,
-                     proposal_memory=args.proposal_memory)
+    if args.repeat < 1:
+        raise SystemExit(f"--repeat {args.repeat}: must be at least 1")
+    runs = []
+    for k in range(args.repeat):
+        res = run_detect(d / "cloud.ply", d / "detect-z", ("z",), model=args.model, workers=args.workers,
+                         proposal_memory=args.proposal_memory)
+        runs.append(res)
+        _print_speed(res, args, f" (run {k + 1} of {args.repeat})" if args.repeat > 1 else "")
+    n = runs[0]["points"]
+    xyz_bytes = n * 3 * 4
+    if len(runs) > 1:
+        # one run does not show a memory change: the threads' heaps move the peak by half the xyz
+        # array from run to run (medium plant 12 at 3 %: 2.01-2.57x with the same code)
+        peaks = sorted(r["peak_over_base"] / xyz_bytes for r in runs)
+        totals = sorted(r["timings"]["total"] for r in runs)
+        print(f"  over {len(runs)} runs: peak {peaks[0]:.2f} / {statistics.median(peaks):.2f} / {peaks[-1]:.2f}x, "
+              f"total {totals[0]:.1f} / {statistics.median(totals):.1f} / {totals[-1]:.1f} s (min / median / max)")
+    res = runs[-1]
+    tot = res["timings"]["total"]
+    name = f"speed-{args.preset}" + ("" if args.noise == 1.0 else f"-n{args.noise:g}")
+    write(name, {"points": n, "noise": args.noise, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
+                 "peak_over_base": res["peak_over_base"], "stage_peaks_over_base": res["stage_peaks_over_base"],
+                 "stage_starts_over_base": res["stage_starts_over_base"],
+                 "runs": [{"timings": r["timings"], "peak_over_base": r["peak_over_base"],
+                           "stage_peaks_over_base": r["stage_peaks_over_base"],
+                           "stage_starts_over_base": r["stage_starts_over_base"]} for r in runs],
+                 "warm": args.warm, "workers": args.workers, "proposal_memory": args.proposal_memory,
+                 "xyz_bytes": xyz_bytes})
+
+
+def _print_speed(res: dict, args, label: str) -> None:
     n = res["points"]
     xyz_bytes = n * 3 * 4
-    print(f"{args.preset} seed {args.seed} at {args.noise:g} % noise: {n:,} points")
+    print(f"{args.preset} seed {args.seed} at {args.noise:g} % noise: {n:,} points{label}")
     for k, v in res["timings"].items():
         print(f"  {k:<16} {v:8.2f} s")
     tot = res["timings"]["total"]
@@ -195,11 +230,8 @@ def speed(args) -> None:
     # a stage runs from its first progress report to the next stage's: "write" holds the model's
     # loading and the first slices' proposals, "proposals" the rest of them
     print("  peak by stage: " + ", ".join(f"{k} {v / xyz_bytes:.2f}x" for k, v in res["stage_peaks_over_base"].items()))
-    name = f"speed-{args.preset}" + ("" if args.noise == 1.0 else f"-n{args.noise:g}")
-    write(name, {"points": n, "noise": args.noise, "timings": res["timings"], "s_per_1e5": tot / n * 1e5,
-                 "peak_over_base": res["peak_over_base"], "stage_peaks_over_base": res["stage_peaks_over_base"],
-                 "warm": args.warm, "workers": args.workers, "proposal_memory": args.proposal_memory,
-                 "xyz_bytes": xyz_bytes})
+    print("  resident at each stage's start: "
+          + ", ".join(f"{k} {v / xyz_bytes:.2f}x" for k, v in res["stage_starts_over_base"].items()), flush=True)
 
 
 def density(args) -> None:
@@ -241,6 +273,8 @@ def main() -> int:
     p.add_argument("--proposal-memory", type=_budget, default="default",
                    help="the proposals' memory budget, times the xyz array ('none': no limit; default: "
                         "DetectParams')")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="measured detections, one after another (min / median / max of their peaks and times)")
     p.add_argument("--cold", dest="warm", action="store_false",
                    help="measure memory over the freshly imported interpreter, without a warm-up run")
     p = sub.add_parser("density")
