@@ -55,10 +55,11 @@ class DetectParams:
         Slices scored at once by the proposal stage (threads; the same proposals whatever the
         number). Default: the machine's cores, at most 2; 1 uses least memory.
     proposal_memory : float, optional
-        Bytes the proposals' threads may hold at once in the regions they score, as a multiple of
-        the xyz array (12 bytes a point), by :func:`~slicetrack.detection.memory_gate.region_working_set`'s
-        estimate: a region waits while it would not fit beside the other threads' (one always runs;
-        the proposals are the same). On medium plant 12 (10 M points) a limit of 0.75 took the
+        Bytes the proposals' threads may hold at once in the regions they score and their strip
+        stages, as a multiple of the xyz array (12 bytes a point), by the estimates of
+        :func:`~slicetrack.detection.memory_gate.region_working_set` and
+        :func:`~slicetrack.detection.memory_gate.strip_working_set`: each waits while it would not
+        fit beside the other threads' (one always runs; the proposals are the same). On medium plant 12 (10 M points) a limit of 0.75 took the
         proposals' peak from 3.04x to 1.76x the xyz array at the same speed. Measured on
         2026-12-21 with the code of that day, whole detections: no limit 79 s at a peak of 2.04x,
         1.25 82 s at 1.81x, 1.0 84 and 89 s at 1.73x and 1.76x, 0.75 93 s at 1.77x (a thread

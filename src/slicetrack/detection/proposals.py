@@ -69,10 +69,11 @@ def propose_sequence(folder: SequenceFolder, detector: CascadeDetector, *, ferns
         scores), and its idle threads spinning for work took the cores from the scoring threads
         (24 frames of a medium plant on 2 cores: 12.4 -> 9.3 s, 24 -> 17 s of CPU time).
     memory : float, optional
-        Bytes the regions scored at once on the threads may hold together, by the estimate of
-        :func:`~slicetrack.detection.memory_gate.region_working_set`: a region waits for the
-        others while it would not fit beside them (one always runs; the proposals are the same).
-        None: no limit.
+        Bytes the regions and strip stages run at once on the threads may hold together, by the
+        estimates of :func:`~slicetrack.detection.memory_gate.region_working_set` and
+        :func:`~slicetrack.detection.memory_gate.strip_working_set`: each waits for the others
+        while it would not fit beside them (one always runs; the proposals are the same). None:
+        no limit.
     truth : dict of int to (k, 4) arrays, optional
         Counting gt boxes per frame: ``stages`` then also counts, per stage, the gt boxes that a
         window surviving it still covers at IoU >= 0.5 (keys ``covered_<stage>``).
