@@ -17,6 +17,21 @@ from slicetrack.detection.proposals import propose_sequence, sequence_detector
 from slicetrack.errors import ParameterError
 
 
+class _Recorded(MemoryGate):
+    """A gate that keeps every cost asked of it, and (in ``made``) every gate of its kind made."""
+
+    made: list["_Recorded"] = []
+
+    def __init__(self, budget=None):
+        super().__init__(budget)
+        self.costs: list[float] = []
+        _Recorded.made.append(self)
+
+    def hold(self, cost):
+        self.costs.append(float(cost))
+        return super().hold(cost)
+
+
 def _run_two(gate: MemoryGate, costs: tuple[float, float]) -> list[str]:
     """Two threads hold ``costs``; the first holds until the second has tried. The events in order."""
     events: list[str] = []
@@ -118,14 +133,8 @@ def demo_slices(tmp_path_factory):
 def test_proposals_under_a_tight_budget_are_the_proposals_without_one(demo_slices, monkeypatch):
     import slicetrack.detection.proposals as proposals
 
-    gates: list[MemoryGate] = []
-
-    class Recorded(MemoryGate):
-        def __init__(self, budget=None):
-            super().__init__(budget)
-            gates.append(self)
-
-    monkeypatch.setattr(proposals, "MemoryGate", Recorded)
+    gates = _Recorded.made = []
+    monkeypatch.setattr(proposals, "MemoryGate", _Recorded)
     det, _ = sequence_detector(demo_slices, None)
     frames = list(range(1, 13))
     a, sa = propose_sequence(demo_slices, det, frames=frames, workers=2)
@@ -139,19 +148,10 @@ def test_proposals_under_a_tight_budget_are_the_proposals_without_one(demo_slice
 
 
 def test_the_strip_stage_holds_the_gate_for_its_estimate(demo_slices):
-    class Recorded(MemoryGate):
-        def __init__(self):
-            super().__init__(None)
-            self.costs: list[float] = []
-
-        def hold(self, cost):
-            self.costs.append(float(cost))
-            return super().hold(cost)
-
     det, _ = sequence_detector(demo_slices, None)
     assert det.strips is not None
     image = demo_slices.read_image(6)
-    gate = Recorded()
+    gate = _Recorded()
     with_gate, _ = det.detect_with_scores(image, compact=True, gate=gate)
     want = strip_working_set(image.shape, int(np.count_nonzero(image)))
     # the regions' holds, then the strip stage's, after them (decide runs once the regions are scored)

@@ -59,8 +59,9 @@ class DetectParams:
         stages, as a multiple of the xyz array (12 bytes a point), by the estimates of
         :func:`~slicetrack.detection.memory_gate.region_working_set` and
         :func:`~slicetrack.detection.memory_gate.strip_working_set`: each waits while it would not
-        fit beside the other threads' (one always runs; the proposals are the same). On medium plant 12 (10 M points) a limit of 0.75 took the
-        proposals' peak from 3.04x to 1.76x the xyz array at the same speed. Measured on
+        fit beside the other threads' (one always runs; the proposals are the same). On medium
+        plant 12 (10 M points) a limit of 0.75 took the proposals' peak from 3.04x to 1.76x the
+        xyz array at the same speed. Measured on
         2026-12-21 with the code of that day, whole detections: no limit 79 s at a peak of 2.04x,
         1.25 82 s at 1.81x, 1.0 84 and 89 s at 1.73x and 1.76x, 0.75 93 s at 1.77x (a thread
         waited 14 of 32 s of proposals on 60 frames); so 1.0. None: no limit.
